@@ -1,0 +1,1 @@
+//! # swarm-chain: what a block means
