@@ -1,0 +1,126 @@
+//! The `swarm-node` command line: parsing and validation only, so that every malformed
+//! flag fails at start with one clear line.
+
+use std::{net::SocketAddr, path::PathBuf};
+
+use clap::Parser;
+use libp2p::Multiaddr;
+
+use crate::NodeError;
+
+/// One swarm-rl worker node: trains PPO on its local arm, gossips updates, mines blocks.
+#[derive(Debug, Clone, Parser)]
+#[command(name = "swarm-node", version, about)]
+pub struct Cli {
+    /// Genesis file of the chain to join.
+    #[arg(long, value_name = "FILE")]
+    pub genesis: PathBuf,
+    /// Data directory (block store, node key).
+    #[arg(long, value_name = "DIR", default_value = "swarm-node-data")]
+    pub data_dir: PathBuf,
+    /// Listen address (a multiaddr); the default picks a free port on all interfaces.
+    #[arg(long, value_name = "MULTIADDR", default_value = "/ip4/0.0.0.0/tcp/0", value_parser = parse_multiaddr)]
+    pub listen: Multiaddr,
+    /// Bootstrap peer to dial and keep connected (repeatable).
+    #[arg(long = "peer", value_name = "MULTIADDR", value_parser = parse_multiaddr)]
+    pub peers: Vec<Multiaddr>,
+    /// RPC (HTTP + JSON) address; port 0 picks a free one.
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:0")]
+    pub rpc: SocketAddr,
+    /// Do not mine.
+    #[arg(long)]
+    pub no_mine: bool,
+    /// Do not train.
+    #[arg(long)]
+    pub no_train: bool,
+    /// Train alone with no network (the baseline).
+    #[arg(long, conflicts_with_all = ["peers", "no_train"])]
+    pub solo: bool,
+    /// Turn off mDNS LAN discovery.
+    #[arg(long)]
+    pub no_mdns: bool,
+    /// Override a local arm parameter that genesis allows to differ (repeatable).
+    #[arg(long = "env", value_name = "KEY=VALUE", value_parser = parse_env_override)]
+    pub env: Vec<(String, String)>,
+    /// Seed of the local environment and training randomness.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// Parses a multiaddr, naming the flag's expected form on failure.
+pub fn parse_multiaddr(s: &str) -> Result<Multiaddr, NodeError> {
+    s.parse().map_err(|_| NodeError::Arg {
+        flag: "multiaddr",
+        got: s.to_owned(),
+        expected: "a multiaddr such as /ip4/127.0.0.1/tcp/4001",
+    })
+}
+
+/// Parses `KEY=VALUE`: a non-empty key of letters, digits, `_`, `.` or `-`, and a
+/// non-empty value.
+pub fn parse_env_override(s: &str) -> Result<(String, String), NodeError> {
+    let err = || NodeError::Arg {
+        flag: "--env",
+        got: s.to_owned(),
+        expected: "KEY=VALUE with a non-empty key of [A-Za-z0-9_.-] and a non-empty value",
+    };
+    let (key, value) = s.split_once('=').ok_or_else(err)?;
+    let key_ok = !key.is_empty()
+        && key
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'.' | b'-'));
+    if !key_ok || value.is_empty() {
+        return Err(err());
+    }
+    Ok((key.to_owned(), value.to_owned()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(args: &[&str]) -> Result<Cli, clap::Error> {
+        Cli::try_parse_from(["swarm-node"].iter().chain(args))
+    }
+
+    #[test]
+    fn parses_the_issue_flags() {
+        let cli = parse(&[
+            "--genesis",
+            "g.json",
+            "--data-dir",
+            "d",
+            "--listen",
+            "/ip4/127.0.0.1/tcp/4001",
+            "--peer",
+            "/ip4/127.0.0.1/tcp/4002",
+            "--peer",
+            "/ip4/127.0.0.1/tcp/4003",
+            "--rpc",
+            "127.0.0.1:8080",
+            "--no-mine",
+            "--no-mdns",
+            "--env",
+            "link_mass=1.5",
+            "--seed",
+            "7",
+        ])
+        .unwrap();
+        assert_eq!(cli.peers.len(), 2);
+        assert_eq!(cli.env, [("link_mass".to_owned(), "1.5".to_owned())]);
+        assert!(cli.no_mine && cli.no_mdns && !cli.no_train && !cli.solo);
+        assert_eq!(cli.seed, Some(7));
+    }
+
+    #[test]
+    fn rejects_malformed_values() {
+        assert!(parse(&[]).is_err(), "--genesis is required");
+        assert!(parse(&["--genesis", "g", "--peer", "127.0.0.1:4001"]).is_err());
+        assert!(parse(&["--genesis", "g", "--env", "novalue"]).is_err());
+        assert!(parse(&["--genesis", "g", "--env", "=1"]).is_err());
+        assert!(parse(&["--genesis", "g", "--env", "k="]).is_err());
+        assert!(parse(&["--genesis", "g", "--solo", "--peer", "/ip4/1.2.3.4/tcp/1"]).is_err());
+        let msg = parse_multiaddr("nonsense").unwrap_err().to_string();
+        assert!(msg.contains("nonsense") && msg.contains("/ip4/"), "{msg}");
+    }
+}

@@ -1,0 +1,98 @@
+//! The crate's one error type. Network failures surface here as plain values so the
+//! node's tasks (chain service, worker, RPC) can report them without depending on libp2p
+//! error types.
+
+use std::io;
+
+/// Everything that can go wrong in the node.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    /// The chain id is not a non-empty lowercase hex string (it names the gossip topics and
+    /// the sync protocol, so every node must spell it identically).
+    #[error("invalid chain id {got:?}: expected {expected}")]
+    ChainId {
+        /// The string given.
+        got: String,
+        /// What a chain id must look like.
+        expected: &'static str,
+    },
+    /// The transport (TCP + noise + yamux) could not be built.
+    #[error("transport setup failed: {0}")]
+    Transport(String),
+    /// A behaviour (gossipsub, mDNS, ...) rejected its configuration.
+    #[error("network behaviour setup failed: {0}")]
+    Behaviour(String),
+    /// Listening on an address failed (busy port, bad address).
+    #[error("cannot listen on {addr}: {reason}")]
+    Listen {
+        /// The address.
+        addr: String,
+        /// Why.
+        reason: String,
+    },
+    /// Starting a dial failed.
+    #[error("cannot dial {addr}: {reason}")]
+    Dial {
+        /// The address.
+        addr: String,
+        /// Why.
+        reason: String,
+    },
+    /// The network event loop has stopped, so the command could not be delivered.
+    #[error("the network task has stopped")]
+    NetworkStopped,
+    /// Gossipsub refused to publish (no subscribed peers, duplicate, too large, ...).
+    #[error("publish failed: {0}")]
+    Publish(String),
+    /// A payload is larger than the configured limit.
+    #[error("{what} is {got} bytes, limit {expected}")]
+    TooLarge {
+        /// Which payload.
+        what: &'static str,
+        /// Its size.
+        got: usize,
+        /// The limit.
+        expected: usize,
+    },
+    /// An outbound request failed (timeout, closed connection, oversize response, ...).
+    #[error("request to {peer} failed: {reason}")]
+    Request {
+        /// The peer asked.
+        peer: String,
+        /// Why.
+        reason: String,
+    },
+    /// A response was sent for an inbound request that is unknown or has already timed out.
+    #[error("inbound request {0} is unknown or expired")]
+    UnknownRequest(String),
+    /// A command-line argument is malformed.
+    #[error("invalid {flag} {got:?}: expected {expected}")]
+    Arg {
+        /// The flag.
+        flag: &'static str,
+        /// The value given.
+        got: String,
+        /// What it should look like.
+        expected: &'static str,
+    },
+    /// The node key file in the data dir is malformed.
+    #[error(
+        "node key {path} is {got} bytes, expected {expected} (delete it to make a new identity)"
+    )]
+    NodeKey {
+        /// The file.
+        path: String,
+        /// Its size.
+        got: usize,
+        /// The size of an ed25519 secret.
+        expected: usize,
+    },
+    /// An I/O error outside the network (files, signals).
+    #[error("{context}: {source}")]
+    Io {
+        /// What was being done.
+        context: String,
+        /// The error.
+        source: io::Error,
+    },
+}

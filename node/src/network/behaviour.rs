@@ -1,0 +1,58 @@
+//! The composed libp2p behaviour: gossip for updates and blocks, request-response for
+//! sync, identify, optional mDNS, and a block list the node (and tests) use to shut peers
+//! out.
+
+use libp2p::{
+    allow_block_list::{self, BlockedPeers},
+    gossipsub, identify, mdns,
+    request_response::{self, ProtocolSupport},
+    swarm::{NetworkBehaviour, behaviour::toggle::Toggle},
+};
+
+use super::{codec::FrameCodec, config::NetworkConfig, gossip, topics::ChainNames};
+use crate::NodeError;
+
+/// Identify protocol version: peers of other software are still identified, but this
+/// string tells operators what a peer runs.
+const IDENTIFY_PROTOCOL: &str = "/swarm-rl/id/1";
+
+#[derive(NetworkBehaviour)]
+pub(crate) struct Behaviour {
+    /// First, so a blocked peer is refused before any other behaviour sees it.
+    pub(crate) block_list: allow_block_list::Behaviour<BlockedPeers>,
+    pub(crate) gossipsub: gossipsub::Behaviour,
+    pub(crate) sync: request_response::Behaviour<FrameCodec>,
+    pub(crate) identify: identify::Behaviour,
+    pub(crate) mdns: Toggle<mdns::tokio::Behaviour>,
+}
+
+impl Behaviour {
+    pub(crate) fn new(config: &NetworkConfig, names: &ChainNames) -> Result<Self, NodeError> {
+        let keypair = &config.keypair;
+        let local = keypair.public().to_peer_id();
+        let sync = request_response::Behaviour::with_codec(
+            FrameCodec::new(config.frame_limits),
+            [(names.sync_protocol().clone(), ProtocolSupport::Full)],
+            request_response::Config::default().with_request_timeout(config.request_timeout),
+        );
+        let identify = identify::Behaviour::new(
+            identify::Config::new(IDENTIFY_PROTOCOL.to_owned(), keypair.public())
+                .with_agent_version(format!("swarm-node/{}", env!("CARGO_PKG_VERSION"))),
+        );
+        let mdns = if config.mdns {
+            Some(
+                mdns::tokio::Behaviour::new(mdns::Config::default(), local)
+                    .map_err(|e| NodeError::Behaviour(format!("mdns: {e}")))?,
+            )
+        } else {
+            None
+        };
+        Ok(Self {
+            block_list: allow_block_list::Behaviour::default(),
+            gossipsub: gossip::behaviour(config, names)?,
+            sync,
+            identify,
+            mdns: mdns.into(),
+        })
+    }
+}
