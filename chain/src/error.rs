@@ -1,0 +1,485 @@
+//! The one error type of the chain crate. Every rule failure is its own variant; mismatch
+//! variants carry what was got and what was expected.
+
+/// Everything that can go wrong in `swarm-chain`.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ChainError {
+    // -- encoding, types, genesis, validation rules (validate.rs and friends)
+    // Encoding (encode.rs, header.rs, update.rs, block.rs). Decode failures never say a
+    // header is invalid: the bytes are only this copy (disposition `Mutated`).
+    /// The input ended before a field did.
+    #[error("unexpected end of input: needed {needed} more bytes, {remaining} remain")]
+    UnexpectedEnd {
+        /// Bytes the next field needs.
+        needed: usize,
+        /// Bytes left.
+        remaining: usize,
+    },
+    /// Bytes left over after a complete value.
+    #[error("{got} trailing bytes after a complete value, expected none")]
+    TrailingBytes {
+        /// Number of extra bytes.
+        got: usize,
+    },
+    /// An encoded header is not exactly 136 bytes.
+    #[error("header is {got} bytes, expected {expected}")]
+    HeaderLength {
+        /// Its length.
+        got: usize,
+        /// `HEADER_LEN`.
+        expected: usize,
+    },
+    /// Unknown header version.
+    #[error("header version {got}, expected {expected}")]
+    HeaderVersion {
+        /// The header's version.
+        got: u32,
+        /// The version this code speaks.
+        expected: u32,
+    },
+    /// An encoded update vector's length prefix differs from genesis `param_count`
+    /// (rejected before allocating).
+    #[error("encoded update has {got} values, expected param_count = {expected}")]
+    EncodedUpdateLength {
+        /// The length prefix.
+        got: u32,
+        /// Genesis `param_count`.
+        expected: u32,
+    },
+    /// A pseudonym's bytes are not the canonical encoding of an ed25519 point.
+    #[error("pseudonym {pseudonym} is not a canonical ed25519 point encoding")]
+    NonCanonicalPseudonym {
+        /// The pseudonym, hex.
+        pseudonym: String,
+    },
+    /// An encoded update message is larger than genesis `max_msg_bytes`.
+    #[error("update message is {got} bytes, expected at most {max}")]
+    MsgTooLarge {
+        /// Its size (or the size `param_count` implies).
+        got: u64,
+        /// Genesis `max_msg_bytes`.
+        max: u64,
+    },
+    /// A received block encoding is larger than genesis `max_block_bytes`.
+    #[error("encoded block is {got} bytes, expected at most {max}")]
+    EncodedBlockTooLarge {
+        /// Bytes received.
+        got: u64,
+        /// Genesis `max_block_bytes`.
+        max: u64,
+    },
+    /// An encoded body's count prefix exceeds genesis `max_updates` (before allocating).
+    #[error("encoded body claims {got} updates, expected at most {max}")]
+    EncodedTooManyUpdates {
+        /// The count prefix.
+        got: u32,
+        /// Genesis `max_updates`.
+        max: u32,
+    },
+
+    // Validation rules (validate.rs), DESIGN.md §3 order.
+    /// The header commits to a block larger than genesis `max_block_bytes`.
+    #[error("block size {got} bytes (header + body_bytes), expected at most {max}")]
+    BlockTooLarge {
+        /// `HEADER_LEN + body_bytes`.
+        got: u64,
+        /// Genesis `max_block_bytes`.
+        max: u64,
+    },
+    /// `sha256d(header) > target`.
+    #[error("block hash {hash} is above target {target}")]
+    BadProofOfWork {
+        /// The block's hash.
+        hash: crate::hash::BlockHash,
+        /// The header's compact target.
+        target: swarm_consensus::CompactTarget,
+    },
+    /// The header's target is not the difficulty rule's output for the parent.
+    #[error("target {got}, expected {expected}")]
+    WrongTarget {
+        /// The header's compact target.
+        got: swarm_consensus::CompactTarget,
+        /// The difficulty rule's output.
+        expected: swarm_consensus::CompactTarget,
+    },
+    /// Timestamp not after the median of the last 11 blocks.
+    #[error("timestamp {got} ms, expected more than the median time past {median} ms")]
+    TimestampTooOld {
+        /// The header's timestamp.
+        got: u64,
+        /// Median of the parent and its up to 10 ancestors.
+        median: u64,
+    },
+    /// Timestamp beyond local time plus the genesis drift (may become valid later).
+    #[error("timestamp {got} ms, expected at most now + drift = {max} ms")]
+    TimestampTooFarAhead {
+        /// The header's timestamp.
+        got: u64,
+        /// `now_ms + max_future_drift_ms`.
+        max: u64,
+    },
+    /// Height is not the parent's plus one.
+    #[error("height {got}, expected {expected}")]
+    WrongHeight {
+        /// The header's height.
+        got: u64,
+        /// Parent height + 1.
+        expected: u64,
+    },
+    /// The parent is not known (may become valid once it arrives).
+    #[error("unknown parent {parent}")]
+    UnknownParent {
+        /// The header's parent hash.
+        parent: crate::hash::BlockHash,
+    },
+    /// The body's Merkle root differs from the header's.
+    #[error("msgs_root of the body is {got}, header commits to {expected}")]
+    MsgsRootMismatch {
+        /// Root computed from the body.
+        got: crate::hash::MsgsRoot,
+        /// The header's `msgs_root`.
+        expected: crate::hash::MsgsRoot,
+    },
+    /// The body's message count differs from the header's `update_count`.
+    #[error("body has {got} updates, header commits to {expected}")]
+    UpdateCountMismatch {
+        /// Messages in the body.
+        got: u64,
+        /// The header's `update_count`.
+        expected: u32,
+    },
+    /// The body's encoded length differs from the header's `body_bytes`.
+    #[error("body encodes to {got} bytes, header commits to {expected}")]
+    BodyBytesMismatch {
+        /// Encoded body length.
+        got: u64,
+        /// The header's `body_bytes`.
+        expected: u32,
+    },
+    /// Fewer updates than genesis `min_updates`.
+    #[error("block has {got} updates, expected at least {min}")]
+    TooFewUpdates {
+        /// Update count.
+        got: u64,
+        /// Genesis `min_updates`.
+        min: u32,
+    },
+    /// More updates than genesis `max_updates`.
+    #[error("block has {got} updates, expected at most {max}")]
+    TooManyUpdates {
+        /// Update count.
+        got: u64,
+        /// Genesis `max_updates`.
+        max: u32,
+    },
+    /// The same message twice in one block.
+    #[error("message {id} appears twice, expected each message once")]
+    DuplicateMsg {
+        /// The repeated id.
+        id: crate::hash::MsgId,
+    },
+    /// The same pseudonym signs two messages of one block.
+    #[error("pseudonym {pseudonym} signs two messages, expected one message per pseudonym")]
+    DuplicatePseudonym {
+        /// The repeated pseudonym, hex.
+        pseudonym: String,
+    },
+    /// A message is for another chain.
+    #[error("update {index} is for chain {got}, expected {expected}")]
+    WrongChainId {
+        /// Position in block order.
+        index: usize,
+        /// The message's chain id.
+        got: crate::hash::ChainId,
+        /// This chain's id.
+        expected: crate::hash::ChainId,
+    },
+    /// A message's base is neither the parent nor an ancestor within the staleness bound.
+    #[error(
+        "update {index} is based on {got}, expected the parent {parent} or one of its \
+         {staleness} nearest ancestors"
+    )]
+    StaleBase {
+        /// Position in block order.
+        index: usize,
+        /// The message's base.
+        got: crate::hash::BlockHash,
+        /// The block's parent.
+        parent: crate::hash::BlockHash,
+        /// Genesis `staleness_blocks`.
+        staleness: u32,
+    },
+    /// `verify_strict` rejected a message's signature.
+    #[error("bad signature on message {id}")]
+    BadSignature {
+        /// The message.
+        id: crate::hash::MsgId,
+    },
+    /// A NaN or infinite value in an update.
+    #[error("update {index} has non-finite value {value} at position {position}, expected finite")]
+    NonFiniteUpdate {
+        /// Position of the update in block order.
+        index: usize,
+        /// Position of the value in the vector.
+        position: usize,
+        /// The value.
+        value: f32,
+    },
+    /// An update's L2 norm (computed in f64) exceeds genesis `max_update_norm`.
+    #[error("update {index} has L2 norm {got}, expected at most {max}")]
+    NormTooLarge {
+        /// Position in block order.
+        index: usize,
+        /// Its norm.
+        got: f64,
+        /// Genesis `max_update_norm`.
+        max: f64,
+    },
+    /// A message's round statistics are out of range.
+    #[error("update {index} has {field} = {got}, expected {expected}")]
+    BadStats {
+        /// Position in block order.
+        index: usize,
+        /// `mean_return` or `success_rate`.
+        field: &'static str,
+        /// The value.
+        got: f32,
+        /// The allowed range, as text.
+        expected: &'static str,
+    },
+    /// The header's model_root is not the root of the state the block implies.
+    #[error("model_root after applying the block is {got}, header commits to {expected}")]
+    ModelRootMismatch {
+        /// Root of `apply(parent_state, aggregate(updates))`.
+        got: crate::hash::ModelRoot,
+        /// The header's `model_root`.
+        expected: crate::hash::ModelRoot,
+    },
+    /// Another rule of `swarm-consensus` failed (an invalid compact target, for one).
+    #[error(transparent)]
+    Consensus(#[from] swarm_consensus::ConsensusError),
+    /// The parent's header is known but its model state is not (a local store problem).
+    #[error("no model state stored for block {block}")]
+    MissingState {
+        /// The block whose state is missing.
+        block: crate::hash::BlockHash,
+    },
+
+    // Genesis (genesis.rs).
+    /// genesis.json could not be read.
+    #[error("cannot read genesis file {path}: {source}")]
+    GenesisIo {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// genesis.json does not parse into the config (unknown field, wrong type, ...).
+    #[error("genesis field `{field}`: {problem}")]
+    GenesisParse {
+        /// Path of the field, e.g. `limits.max_updates`.
+        field: String,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// A genesis value is out of range.
+    #[error("genesis field `{field}` = {got}, expected {expected}")]
+    GenesisField {
+        /// Path of the field.
+        field: &'static str,
+        /// Its value, as text.
+        got: String,
+        /// The allowed range, as text.
+        expected: String,
+    },
+    /// The initial parameter vector has the wrong length.
+    #[error("initial parameters have {got} values, expected model.param_count = {expected}")]
+    GenesisParamCount {
+        /// Length of the vector the node passed.
+        got: usize,
+        /// Genesis `model.param_count`.
+        expected: u32,
+    },
+    /// The initial state's root differs from genesis `model.model_root`.
+    #[error("initial model_root is {got}, genesis `model.model_root` expects {expected}")]
+    GenesisModelRoot {
+        /// Root of the state built from the given parameters.
+        got: crate::hash::ModelRoot,
+        /// The config's check value.
+        expected: crate::hash::ModelRoot,
+    },
+
+    // -- aggregation, state, store, fork choice (aggregate.rs, state.rs, store.rs, tree.rs)
+    /// An aggregation was asked to combine zero updates.
+    #[error("aggregation needs at least one update, got none")]
+    NoUpdates,
+    /// An update's vector length differs from the model's.
+    #[error("update {index} has {got} values, expected {expected}")]
+    UpdateLength {
+        /// Position of the update in block order.
+        index: usize,
+        /// Its length.
+        got: usize,
+        /// The model's parameter count.
+        expected: usize,
+    },
+    /// The aggregation rule needs more updates than the block has (trimmed_mean needs
+    /// `2k + 1`, krum `2f + 3`).
+    #[error("aggregation rule {rule} needs at least {expected} updates, got {got}")]
+    TooFewForRule {
+        /// The rule, as text.
+        rule: String,
+        /// Updates given.
+        got: usize,
+        /// Updates the rule needs.
+        expected: usize,
+    },
+    /// `weighted_mean` over updates whose sample counts sum to zero or overflow u64.
+    #[error("weighted_mean: sample counts sum to {got}, expected a total in 1..=u64::MAX")]
+    BadSampleTotal {
+        /// The sum (saturated at u64::MAX on overflow).
+        got: u64,
+    },
+    /// A server optimizer or aggregation parameter is out of range.
+    #[error("{field} = {got}, expected {expected}")]
+    BadParameter {
+        /// The parameter's name.
+        field: &'static str,
+        /// Its value, as text.
+        got: String,
+        /// The allowed range, as text.
+        expected: &'static str,
+    },
+    /// Applying the aggregate produced a NaN or infinite value (the block is invalid).
+    #[error("model state is not finite after the update: {what}[{index}] = {value}")]
+    NonFiniteState {
+        /// Which vector (`params`, `adam.m`, `adam.v`, `adam.beta_pow`).
+        what: &'static str,
+        /// Index of the first bad value.
+        index: usize,
+        /// The value.
+        value: f32,
+    },
+    /// The optimizer state's kind does not match the genesis server optimizer.
+    #[error("optimizer state is {got}, expected {expected}")]
+    OptimizerMismatch {
+        /// The state's kind.
+        got: &'static str,
+        /// What the server optimizer needs.
+        expected: &'static str,
+    },
+    /// The aggregate's length differs from the model's.
+    #[error("aggregate has {got} values, expected {expected}")]
+    AggregateLength {
+        /// Its length.
+        got: usize,
+        /// The model's parameter count.
+        expected: usize,
+    },
+    /// Stored model state bytes do not decode.
+    #[error("bad model state encoding: {0}")]
+    StateEncoding(String),
+    /// The database failed (I/O, corruption detected by redb, ...).
+    #[error("block store: {0}")]
+    Store(#[from] redb::Error),
+    /// A file-system operation on the data directory failed.
+    #[error("block store: {0}")]
+    StoreIo(String),
+    /// The store's contents are inconsistent (a record of the wrong size, a missing tip).
+    #[error("block store is corrupt: {0}")]
+    StoreCorrupt(String),
+    /// The data directory holds another chain.
+    #[error("the store belongs to genesis {got}, expected genesis {expected}")]
+    WrongGenesis {
+        /// Genesis hash recorded in the store.
+        got: crate::hash::BlockHash,
+        /// Genesis hash of the loaded genesis.json.
+        expected: crate::hash::BlockHash,
+    },
+    /// The block's header hash was marked invalid earlier.
+    #[error("block {hash} was marked invalid earlier: {reason}")]
+    KnownInvalid {
+        /// The block.
+        hash: crate::hash::BlockHash,
+        /// The recorded reason.
+        reason: String,
+    },
+    /// The block descends from a block marked invalid.
+    #[error("block {hash} descends from invalid block {ancestor}")]
+    InvalidAncestor {
+        /// The block.
+        hash: crate::hash::BlockHash,
+        /// Its invalid ancestor (its parent).
+        ancestor: crate::hash::BlockHash,
+    },
+}
+
+/// What a failure says about the block it came from (how the node should treat the hash).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Disposition {
+    /// The header commits to something that breaks a rule: mark the hash invalid forever.
+    Invalid,
+    /// This copy's body does not match what its header commits to (or does not decode):
+    /// drop the copy and never mark the header hash invalid, because the honest block with
+    /// the same header may still arrive (Bitcoin CVE-2012-2459).
+    Mutated,
+    /// May become valid later (future timestamp, unknown parent): keep or retry.
+    Transient,
+    /// A local failure (store, configuration): says nothing about the block.
+    Internal,
+}
+
+impl ChainError {
+    /// Classifies the error for the node's invalid-block bookkeeping.
+    #[must_use]
+    pub fn disposition(&self) -> Disposition {
+        use Disposition::{Internal, Invalid, Mutated, Transient};
+        match self {
+            Self::UnexpectedEnd { .. }
+            | Self::TrailingBytes { .. }
+            | Self::HeaderLength { .. }
+            | Self::EncodedUpdateLength { .. }
+            | Self::NonCanonicalPseudonym { .. }
+            | Self::MsgTooLarge { .. }
+            | Self::EncodedBlockTooLarge { .. }
+            | Self::EncodedTooManyUpdates { .. }
+            | Self::MsgsRootMismatch { .. }
+            | Self::UpdateCountMismatch { .. }
+            | Self::BodyBytesMismatch { .. } => Mutated,
+            Self::TimestampTooFarAhead { .. } | Self::UnknownParent { .. } => Transient,
+            Self::Consensus(e) if e.is_transient() => Transient,
+            Self::HeaderVersion { .. }
+            | Self::BlockTooLarge { .. }
+            | Self::BadProofOfWork { .. }
+            | Self::WrongTarget { .. }
+            | Self::TimestampTooOld { .. }
+            | Self::WrongHeight { .. }
+            | Self::TooFewUpdates { .. }
+            | Self::TooManyUpdates { .. }
+            | Self::DuplicateMsg { .. }
+            | Self::DuplicatePseudonym { .. }
+            | Self::WrongChainId { .. }
+            | Self::StaleBase { .. }
+            | Self::BadSignature { .. }
+            | Self::NonFiniteUpdate { .. }
+            | Self::NormTooLarge { .. }
+            | Self::BadStats { .. }
+            | Self::ModelRootMismatch { .. }
+            | Self::Consensus(_)
+            // Aggregation/state failures on a block's (already checked) updates.
+            | Self::NoUpdates
+            | Self::UpdateLength { .. }
+            | Self::TooFewForRule { .. }
+            | Self::BadSampleTotal { .. }
+            | Self::NonFiniteState { .. }
+            | Self::AggregateLength { .. }
+            | Self::KnownInvalid { .. }
+            | Self::InvalidAncestor { .. } => Invalid,
+            // Everything else (store, genesis, configuration) is local. New variants land
+            // here unless listed above: the safe default never marks a block invalid.
+            #[allow(unreachable_patterns)]
+            _ => Internal,
+        }
+    }
+}

@@ -1,0 +1,137 @@
+//! The block template: the one pure function the miner uses to build a block, and the
+//! state transition validation replays, so the two cannot drift.
+//!
+//! [`apply_updates`] is `apply(parent_state, aggregate(updates))` with the genesis rule and
+//! optimizer; validation rule 7 calls exactly it. [`build_template`] picks the candidates
+//! that pass every per-message rule (the same `validate::check_msg` and base check that
+//! validation applies), in a canonical order (ascending MsgId, first message per pseudonym
+//! kept, up to `max_updates` and the block size limit), and returns a header (nonce 0)
+//! with the target the difficulty rule demands and a timestamp the time rule accepts.
+
+#![deny(
+    clippy::unwrap_used,
+    clippy::indexing_slicing,
+    clippy::arithmetic_side_effects
+)]
+
+use std::collections::HashSet;
+
+use crate::aggregate::{UpdateView, aggregate};
+use crate::block::body_encoded_len;
+use crate::encode::Encode;
+use crate::error::ChainError;
+use crate::genesis::Genesis;
+use crate::header::{HEADER_LEN, HEADER_VERSION, Header, SealedHeader};
+use crate::merkle::msgs_root;
+use crate::state::ModelState;
+use crate::update::UpdateMsg;
+use crate::validate::{ChainView, allowed_bases, check_msg, median_time_past, next_target_for};
+
+/// The aggregate of `msgs` (block order) applied to `parent_state`: the state after a block.
+///
+/// # Errors
+/// Aggregation errors (too few updates for the rule, a zero sample total) or a non-finite
+/// resulting state: the block is invalid.
+pub fn apply_updates(
+    genesis: &Genesis,
+    parent_state: &ModelState,
+    msgs: &[UpdateMsg],
+) -> Result<ModelState, ChainError> {
+    let views: Vec<UpdateView<'_>> = msgs
+        .iter()
+        .map(|m| UpdateView {
+            values: m.update(),
+            samples: m.samples(),
+        })
+        .collect();
+    let cfg = genesis.config();
+    let g_bar = aggregate(cfg.aggregation, &views)?;
+    crate::state::apply(parent_state, &g_bar, &cfg.server_optimizer)
+}
+
+/// What the miner hashes: the header (nonce 0), the body, and the state it implies.
+#[derive(Debug, Clone)]
+pub struct Template {
+    /// The header to search nonces for.
+    pub header: Header,
+    /// The chosen messages, in block order.
+    pub msgs: Vec<UpdateMsg>,
+    /// The model state after the block.
+    pub state: ModelState,
+}
+
+/// Builds the next block on `parent` (whose state is `parent_state`) from `candidates`.
+///
+/// `now_ms` is the miner's clock; the header gets `max(now_ms, median_time_past + 1)`, the
+/// earliest timestamp the time rule accepts if the clock lags. Candidates that fail any
+/// per-message rule (wrong chain, stale base, bad signature, ...) are skipped, not errors.
+///
+/// # Errors
+/// `TooFewUpdates` when fewer than `min_updates` valid
+/// candidates remain, or a state error from applying them.
+pub fn build_template<V: ChainView + ?Sized>(
+    genesis: &Genesis,
+    view: &V,
+    parent: &SealedHeader,
+    parent_state: &ModelState,
+    candidates: impl IntoIterator<Item = UpdateMsg>,
+    now_ms: u64,
+) -> Result<Template, ChainError> {
+    let limits = genesis.limits();
+    let bases = allowed_bases(view, parent, limits.staleness_blocks);
+    let mut pool: Vec<UpdateMsg> = candidates.into_iter().collect();
+    pool.sort_by_key(UpdateMsg::id);
+    pool.dedup_by_key(|m| m.id());
+
+    let max_updates = usize::try_from(limits.max_updates).unwrap_or(usize::MAX);
+    let max_body = usize::try_from(limits.max_block_bytes)
+        .unwrap_or(usize::MAX)
+        .saturating_sub(HEADER_LEN);
+    let mut seen = HashSet::new();
+    let mut body_len = body_encoded_len(&[]);
+    let mut msgs = Vec::new();
+    for (index, m) in pool.into_iter().enumerate() {
+        if msgs.len() >= max_updates {
+            break;
+        }
+        let next_len = body_len.saturating_add(m.encoded_len());
+        if next_len > max_body
+            || !bases.contains(&m.base())
+            || seen.contains(m.pseudonym())
+            || check_msg(genesis, &m, index).is_err()
+        {
+            continue;
+        }
+        seen.insert(*m.pseudonym());
+        body_len = next_len;
+        msgs.push(m);
+    }
+    let count = u32::try_from(msgs.len()).unwrap_or(u32::MAX);
+    if count < limits.min_updates {
+        return Err(ChainError::TooFewUpdates {
+            got: u64::from(count),
+            min: limits.min_updates,
+        });
+    }
+
+    let state = apply_updates(genesis, parent_state, &msgs)?;
+    let mtp = median_time_past(view, parent);
+    let ids: Vec<_> = msgs.iter().map(UpdateMsg::id).collect();
+    let header = Header {
+        version: HEADER_VERSION,
+        height: parent.height.saturating_add(1),
+        parent: parent.hash(),
+        timestamp_ms: now_ms.max(mtp.saturating_add(1)),
+        target: next_target_for(genesis, parent),
+        msgs_root: msgs_root(&ids),
+        model_root: state.model_root(),
+        update_count: count,
+        body_bytes: u32::try_from(body_len).unwrap_or(u32::MAX),
+        nonce: 0,
+    };
+    Ok(Template {
+        header,
+        msgs,
+        state,
+    })
+}

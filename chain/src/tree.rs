@@ -1,0 +1,750 @@
+//! The chain service: block acceptance, fork choice and reorgs over the store. The node owns
+//! one [`Chain`] (single owner, no locks) and feeds it every block it hears of.
+//!
+//! Data flow: network/miner -> [`Chain::accept_block`] -> `validate.rs` (header, body and
+//! state rules, against this chain as its [`ChainView`]) -> `store.rs` (one write
+//! transaction) -> fork choice -> [`Accepted`] back to the node (new tip, reorg with the
+//! messages to return to the mempool, side chain, orphan, duplicate).
+//!
+//! Every block is fully validated (state rule included) when it arrives, on whichever
+//! branch, before it is stored; so switching branches never needs re-validation, only
+//! moving the tip. The state of a block's parent comes from, in order: the in-memory tip
+//! state, the state of the last block validated off the best chain (a one-entry cache, so a
+//! side branch arriving block by block costs one apply per block), a kept state in the store,
+//! or a replay of at most K - 1 stored blocks from the nearest kept ancestor (store.rs).
+//!
+//! Fork choice: most cumulative work; a block switches the tip only with strictly more work
+//! than the current tip (ties: first seen wins; block count never matters).
+//!
+//! Error handling by [`Disposition`]: `Invalid` persists an invalid mark on the header hash
+//! (and descendants are rejected and marked); `Mutated` (a body that does not match its
+//! header, an undecodable copy) rejects without marking, so the honest block with the same
+//! header can still be accepted; `Transient` (future timestamp) marks nothing; `Internal`
+//! (store failure) marks nothing.
+//!
+//! An in-memory index of every valid block's header and cumulative work (like Bitcoin
+//! Core's block index) and of the best chain by height is loaded at open; a few hundred
+//! bytes per block.
+
+#![deny(
+    clippy::unwrap_used,
+    clippy::indexing_slicing,
+    clippy::arithmetic_side_effects
+)]
+
+use std::collections::{HashMap, HashSet};
+use std::path::Path;
+
+use swarm_consensus::target::Target;
+use swarm_consensus::work::{TipChoice, Work, choose_tip};
+
+use crate::ChainError;
+use crate::block::{Block, Checked, Unchecked};
+use crate::encode::Encode;
+use crate::error::Disposition;
+use crate::genesis::Genesis;
+use crate::hash::{BlockHash, ModelRoot};
+use crate::header::SealedHeader;
+use crate::orphans::{DEFAULT_MAX_ORPHAN_BYTES, DEFAULT_MAX_ORPHANS, OrphanPool};
+use crate::state::ModelState;
+use crate::store::{BestChange, Commit, GenesisInit, IndexRecord, Store};
+use crate::template::apply_updates;
+use crate::update::UpdateMsg;
+use crate::validate::{self, ChainView};
+
+/// Tunables of the chain service that are not consensus rules.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChainOptions {
+    /// Keep a state snapshot every this many heights (>= 1). Larger saves disk, smaller
+    /// makes rebuilding an old state (reorg, side chain, `state_at`) cheaper.
+    pub snapshot_interval: u64,
+    /// Most orphans held in memory.
+    pub max_orphans: usize,
+    /// Most orphan bytes held in memory.
+    pub max_orphan_bytes: usize,
+}
+
+impl Default for ChainOptions {
+    fn default() -> Self {
+        Self {
+            snapshot_interval: 32,
+            max_orphans: DEFAULT_MAX_ORPHANS,
+            max_orphan_bytes: DEFAULT_MAX_ORPHAN_BYTES,
+        }
+    }
+}
+
+/// The best tip, as the node reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TipInfo {
+    /// Its hash.
+    pub hash: BlockHash,
+    /// Its height.
+    pub height: u64,
+    /// Cumulative work through it.
+    pub work: Work,
+    /// Root of the model state after it.
+    pub model_root: ModelRoot,
+}
+
+/// A change of branch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reorg {
+    /// The last block both branches share.
+    pub fork_point: BlockHash,
+    /// Blocks that left the best chain, old tip first.
+    pub disconnected: Vec<BlockHash>,
+    /// Updates from the disconnected blocks that the new branch does not carry (in block
+    /// order); the mempool re-admits those that are still valid for the new tip.
+    pub returned_msgs: Vec<UpdateMsg>,
+}
+
+/// What [`Chain::accept_block`] did with a block.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Accepted {
+    /// The best tip moved (to this block, or further through orphans it unlocked).
+    NewTip {
+        /// The new tip.
+        tip: TipInfo,
+        /// Blocks that joined the best chain, oldest first (the new tip last).
+        connected: Vec<BlockHash>,
+        /// Set when blocks also left the best chain.
+        reorg: Option<Reorg>,
+    },
+    /// Valid and stored, but its branch does not have more work than the tip.
+    SideChain,
+    /// Parent unknown: held in the orphan pool.
+    Orphan {
+        /// The block to ask peers for (the missing bottom of the orphan chain).
+        missing_parent: BlockHash,
+    },
+    /// Already known (stored, or already waiting as an orphan).
+    Duplicate,
+}
+
+/// The chain service (module docs).
+#[derive(Debug)]
+pub struct Chain {
+    store: Store,
+    genesis: Genesis,
+    snapshot_interval: u64,
+    index: HashMap<BlockHash, IndexRecord>,
+    /// Best chain by height; `best[h]` is the block at height h, the last is the tip.
+    best: Vec<BlockHash>,
+    tip_state: ModelState,
+    /// State of the last block validated off the best chain.
+    side_state: Option<(BlockHash, ModelState)>,
+    next_seen: u64,
+    orphans: OrphanPool<Block<Unchecked>>,
+    /// Test hook: the next block write is dropped without commit (a crash mid-write).
+    crash_next_commit: bool,
+}
+
+impl Chain {
+    /// Opens the chain in data directory `dir` with default options.
+    ///
+    /// # Errors
+    /// As [`Chain::open_with`].
+    pub fn open(dir: &Path, genesis: Genesis) -> Result<Self, ChainError> {
+        Self::open_with(dir, genesis, ChainOptions::default())
+    }
+
+    /// Opens (or initialises) the chain in `dir`, resuming at the stored tip.
+    ///
+    /// # Errors
+    /// A store of another genesis (`WrongGenesis`), a store error, or an inconsistent store.
+    pub fn open_with(dir: &Path, genesis: Genesis, opts: ChainOptions) -> Result<Self, ChainError> {
+        let g_block = genesis.block();
+        let g_work = block_work(g_block.header())?;
+        let store = Store::open(
+            dir,
+            GenesisInit {
+                block: &g_block,
+                work: g_work,
+                state: genesis.state(),
+                limits: genesis.decode_limits(),
+            },
+        )?;
+        let mut index = HashMap::new();
+        let mut next_seen = 0u64;
+        for record in store.load_index()? {
+            next_seen = next_seen.max(record.seen.saturating_add(1));
+            index.insert(record.header.hash(), record);
+        }
+        let tip = store.tip()?;
+        let tip_rec = index
+            .get(&tip)
+            .copied()
+            .ok_or_else(|| ChainError::StoreCorrupt(format!("tip {tip} not in the index")))?;
+        let best = store.best_range(0, tip_rec.header.height)?;
+        let expected_len = usize::try_from(tip_rec.header.height)
+            .ok()
+            .and_then(|h| h.checked_add(1));
+        if Some(best.len()) != expected_len || best.last() != Some(&tip) {
+            return Err(ChainError::StoreCorrupt(format!(
+                "best-chain index has {} entries ending at {:?}, expected {} ending at {tip}",
+                best.len(),
+                best.last(),
+                tip_rec.header.height.saturating_add(1)
+            )));
+        }
+        let tip_state = store
+            .state(&tip)?
+            .ok_or_else(|| ChainError::StoreCorrupt(format!("no state kept for tip {tip}")))?;
+        if tip_state.model_root() != tip_rec.header.model_root {
+            return Err(ChainError::StoreCorrupt(format!(
+                "tip state hashes to {}, the tip header says {}",
+                tip_state.model_root(),
+                tip_rec.header.model_root
+            )));
+        }
+        Ok(Self {
+            store,
+            genesis,
+            snapshot_interval: opts.snapshot_interval.max(1),
+            index,
+            best,
+            tip_state,
+            side_state: None,
+            next_seen,
+            orphans: OrphanPool::new(opts.max_orphans, opts.max_orphan_bytes),
+            crash_next_commit: false,
+        })
+    }
+
+    /// The genesis this chain follows.
+    #[must_use]
+    pub fn genesis(&self) -> &Genesis {
+        &self.genesis
+    }
+
+    /// Validates and stores `block` and runs fork choice; connects any orphans it unlocks.
+    /// `now_ms` is the local clock (for the future-timestamp rule).
+    ///
+    /// # Errors
+    /// The rule the block broke (its [`Disposition`] says whether the hash was marked
+    /// invalid), `KnownInvalid` / `InvalidAncestor`, or a store error.
+    pub fn accept_block(
+        &mut self,
+        block: Block<Unchecked>,
+        now_ms: u64,
+    ) -> Result<Accepted, ChainError> {
+        let hash = block.hash();
+        if self.index.contains_key(&hash) {
+            return Ok(Accepted::Duplicate);
+        }
+        if let Some(reason) = self.store.invalid_reason(&hash)? {
+            return Err(ChainError::KnownInvalid { hash, reason });
+        }
+        if self.orphans.contains(&hash) {
+            return Ok(Accepted::Duplicate);
+        }
+        let parent = block.header().parent;
+        if !self.index.contains_key(&parent) {
+            self.check_parent_not_invalid(hash, parent)?;
+            self.check_orphan_pow(block.header())?;
+            let bytes = block.encoded_len();
+            self.orphans.insert(hash, parent, bytes, block);
+            return Ok(Accepted::Orphan {
+                missing_parent: self.orphans.missing_root(&hash),
+            });
+        }
+        let old_tip = self.tip_hash();
+        if let Err(e) = self.connect(block, now_ms) {
+            if e.disposition() == Disposition::Invalid {
+                self.reject_orphan_descendants(hash)?;
+            }
+            return Err(e);
+        }
+        // Orphans waiting on this block (and on those, ...). Their failures are theirs.
+        let mut queue = vec![hash];
+        while let Some(h) = queue.pop() {
+            for (child_hash, child) in self.orphans.take_children(&h) {
+                match self.connect(child, now_ms) {
+                    Ok(()) => queue.push(child_hash),
+                    Err(e) if e.disposition() == Disposition::Invalid => {
+                        self.reject_orphan_descendants(child_hash)?;
+                    }
+                    Err(_) => {}
+                }
+            }
+        }
+        let new_tip = self.tip_hash();
+        if new_tip == old_tip {
+            return Ok(Accepted::SideChain);
+        }
+        let fork = self.fork_point(old_tip, new_tip);
+        let connected = self.path_down_to(new_tip, fork);
+        let disconnected = self.path_down_to(old_tip, fork);
+        let reorg = if disconnected.is_empty() {
+            None
+        } else {
+            let mut new_ids = HashSet::new();
+            for h in &connected {
+                new_ids.extend(self.stored_block(h)?.msg_ids());
+            }
+            let mut returned_msgs = Vec::new();
+            for h in disconnected.iter().rev() {
+                let (_, msgs) = self.stored_block(h)?.into_parts();
+                returned_msgs.extend(msgs.into_iter().filter(|m| !new_ids.contains(&m.id())));
+            }
+            Some(Reorg {
+                fork_point: fork,
+                disconnected,
+                returned_msgs,
+            })
+        };
+        let mut connected = connected;
+        connected.reverse();
+        Ok(Accepted::NewTip {
+            tip: self.tip(),
+            connected,
+            reorg,
+        })
+    }
+
+    fn stored_block(&self, hash: &BlockHash) -> Result<Block<Checked>, ChainError> {
+        self.store
+            .block(hash)?
+            .ok_or_else(|| ChainError::StoreCorrupt(format!("indexed block {hash} has no body")))
+    }
+
+    /// What can be checked of a block whose parent is unknown, before it takes pool space:
+    /// its proof of work against its own target, and that target no easier than the floor.
+    fn check_orphan_pow(&self, header: &SealedHeader) -> Result<(), ChainError> {
+        let floor = self.genesis.config().difficulty.asert.pow_limit_target();
+        let target = Target::from_compact(header.target)?;
+        if target > floor {
+            return Err(ChainError::WrongTarget {
+                got: header.target,
+                expected: self.genesis.config().difficulty.asert.pow_limit(),
+            });
+        }
+        if !target.is_met_by(header.hash().as_bytes()) {
+            return Err(ChainError::BadProofOfWork {
+                hash: header.hash(),
+                target: header.target,
+            });
+        }
+        Ok(())
+    }
+
+    /// Marks every orphan waiting (transitively) on the invalid block `bad` invalid too.
+    fn reject_orphan_descendants(&mut self, bad: BlockHash) -> Result<(), ChainError> {
+        let mut queue = vec![bad];
+        while let Some(parent) = queue.pop() {
+            for (child, _) in self.orphans.take_children(&parent) {
+                self.store
+                    .mark_invalid(&child, &format!("descends from invalid block {parent}"))?;
+                queue.push(child);
+            }
+        }
+        Ok(())
+    }
+
+    fn check_parent_not_invalid(
+        &self,
+        hash: BlockHash,
+        parent: BlockHash,
+    ) -> Result<(), ChainError> {
+        if self.store.invalid_reason(&parent)?.is_some() {
+            let reason = format!("descends from invalid block {parent}");
+            self.store.mark_invalid(&hash, &reason)?;
+            return Err(ChainError::InvalidAncestor {
+                hash,
+                ancestor: parent,
+            });
+        }
+        Ok(())
+    }
+
+    /// Validates a block whose parent is known, stores it, and moves the tip if it wins.
+    fn connect(&mut self, block: Block<Unchecked>, now_ms: u64) -> Result<(), ChainError> {
+        let hash = block.hash();
+        let parent = block.header().parent;
+        let parent_rec = self
+            .index
+            .get(&parent)
+            .copied()
+            .ok_or(ChainError::UnknownParent { parent })?;
+        let (checked, state) = match validate::validate_block(&self.genesis, self, block, now_ms) {
+            Ok(v) => (v.block, v.state),
+            Err(rejected) => {
+                let e = rejected.error;
+                // A bad proof of work costs nothing to make: recheck it rather than let
+                // anyone grow the invalid table for free.
+                let free = matches!(e, ChainError::BadProofOfWork { .. });
+                if e.disposition() == Disposition::Invalid && !free {
+                    self.store.mark_invalid(&hash, &e.to_string())?;
+                }
+                return Err(e);
+            }
+        };
+        let header = *checked.header();
+        let work = parent_rec.work.saturating_add(block_work(&header)?);
+        let record = IndexRecord {
+            header,
+            work,
+            seen: self.next_seen,
+        };
+        let snapshot = header.height.is_multiple_of(self.snapshot_interval);
+        let tip = self.tip_record();
+        let mut commit = Commit {
+            block: Some((&checked, record)),
+            ..Commit::default()
+        };
+        let wins = choose_tip(tip.work, work) == TipChoice::SwitchToCandidate;
+        if wins {
+            let fork = self.fork_point(tip.header.hash(), parent);
+            let fork_height = self.height_of(fork);
+            let mut connect: Vec<(u64, BlockHash)> = self
+                .path_down_to(parent, fork)
+                .into_iter()
+                .map(|h| (self.height_of(h), h))
+                .collect();
+            connect.reverse();
+            connect.push((header.height, hash));
+            commit.best = Some(BestChange {
+                truncate_above: fork_height,
+                connect,
+                tip: hash,
+            });
+            commit.put_states.push((hash, &state));
+            let old_tip = tip.header;
+            if !old_tip.height.is_multiple_of(self.snapshot_interval) {
+                commit.drop_states.push(old_tip.hash());
+            }
+            self.write(&commit)?;
+            let connect = commit.best.map(|b| b.connect).unwrap_or_default();
+            self.best.truncate(
+                usize::try_from(fork_height)
+                    .unwrap_or(usize::MAX)
+                    .saturating_add(1),
+            );
+            self.best.extend(connect.into_iter().map(|(_, h)| h));
+            // The old tip's state is the side state now (cheap continuation of its branch).
+            let old_state = std::mem::replace(&mut self.tip_state, state);
+            self.side_state = Some((old_tip.hash(), old_state));
+        } else {
+            if snapshot {
+                commit.put_states.push((hash, &state));
+            }
+            self.write(&commit)?;
+            self.side_state = Some((hash, state));
+        }
+        self.index.insert(hash, record);
+        self.next_seen = self.next_seen.saturating_add(1);
+        Ok(())
+    }
+
+    fn write(&mut self, commit: &Commit<'_>) -> Result<(), ChainError> {
+        if std::mem::take(&mut self.crash_next_commit) {
+            self.store.write_then_crash(commit)?;
+            return Err(ChainError::StoreIo("simulated crash before commit".into()));
+        }
+        self.store.commit(commit)
+    }
+
+    /// Test hook: makes the next block write run its transaction and drop it without
+    /// committing, as a crash between the writes and the commit would. The `Chain` must be
+    /// dropped and reopened afterwards.
+    #[doc(hidden)]
+    pub fn simulate_crash_before_next_commit(&mut self) {
+        self.crash_next_commit = true;
+    }
+
+    // ---------------------------------------------------------------- queries
+
+    fn tip_hash(&self) -> BlockHash {
+        self.best
+            .last()
+            .copied()
+            .unwrap_or_else(|| self.store.genesis())
+    }
+
+    fn tip_record(&self) -> IndexRecord {
+        let tip = self.tip_hash();
+        // The tip is always indexed (open and connect keep it so).
+        self.index.get(&tip).map_or_else(
+            || IndexRecord {
+                header: *self.genesis.header(),
+                work: Work::ZERO,
+                seen: 0,
+            },
+            |r| *r,
+        )
+    }
+
+    /// The best tip.
+    #[must_use]
+    pub fn tip(&self) -> TipInfo {
+        let r = self.tip_record();
+        TipInfo {
+            hash: r.header.hash(),
+            height: r.header.height,
+            work: r.work,
+            model_root: r.header.model_root,
+        }
+    }
+
+    /// The model state after the best tip.
+    #[must_use]
+    pub fn tip_state(&self) -> &ModelState {
+        &self.tip_state
+    }
+
+    /// Header of a valid block on any branch.
+    #[must_use]
+    pub fn header(&self, hash: &BlockHash) -> Option<SealedHeader> {
+        self.index.get(hash).map(|r| r.header)
+    }
+
+    /// Cumulative work through a valid block.
+    #[must_use]
+    pub fn work_of(&self, hash: &BlockHash) -> Option<Work> {
+        self.index.get(hash).map(|r| r.work)
+    }
+
+    /// Whether `hash` is a stored valid block.
+    #[must_use]
+    pub fn contains(&self, hash: &BlockHash) -> bool {
+        self.index.contains_key(hash)
+    }
+
+    /// Whether `hash` is on the best chain.
+    #[must_use]
+    pub fn is_best(&self, hash: &BlockHash) -> bool {
+        self.header(hash)
+            .is_some_and(|h| self.best_hash(h.height) == Some(*hash))
+    }
+
+    /// Why `hash` was marked invalid, if it was.
+    ///
+    /// # Errors
+    /// Store error.
+    pub fn invalid_reason(&self, hash: &BlockHash) -> Result<Option<String>, ChainError> {
+        self.store.invalid_reason(hash)
+    }
+
+    /// Hash of the best-chain block at `height`.
+    #[must_use]
+    pub fn best_hash(&self, height: u64) -> Option<BlockHash> {
+        self.best.get(usize::try_from(height).ok()?).copied()
+    }
+
+    /// Header of the best-chain block at `height`.
+    #[must_use]
+    pub fn header_at(&self, height: u64) -> Option<SealedHeader> {
+        self.best_hash(height).and_then(|h| self.header(&h))
+    }
+
+    /// A stored block.
+    ///
+    /// # Errors
+    /// Store error.
+    pub fn block(&self, hash: &BlockHash) -> Result<Option<Block<Checked>>, ChainError> {
+        self.store.block(hash)
+    }
+
+    /// Encoded bytes of a stored block.
+    ///
+    /// # Errors
+    /// Store error.
+    pub fn block_bytes(&self, hash: &BlockHash) -> Result<Option<Vec<u8>>, ChainError> {
+        self.store.block_bytes(hash)
+    }
+
+    /// The best-chain block at `height`.
+    ///
+    /// # Errors
+    /// Store error.
+    pub fn block_at(&self, height: u64) -> Result<Option<Block<Checked>>, ChainError> {
+        match self.best_hash(height) {
+            Some(h) => self.store.block(&h),
+            None => Ok(None),
+        }
+    }
+
+    /// Best-chain blocks at heights `from..from + max` (clipped to the tip).
+    ///
+    /// # Errors
+    /// Store error.
+    pub fn block_range(&self, from: u64, max: usize) -> Result<Vec<Block<Checked>>, ChainError> {
+        let start = usize::try_from(from).unwrap_or(usize::MAX);
+        self.best
+            .iter()
+            .skip(start)
+            .take(max)
+            .map(|h| {
+                self.store
+                    .block(h)?
+                    .ok_or_else(|| ChainError::StoreCorrupt(format!("best block {h} missing")))
+            })
+            .collect()
+    }
+
+    /// A block locator for the best chain (Bitcoin's): the tip, the 9 blocks below it, then
+    /// exponentially sparser, always ending with genesis.
+    #[must_use]
+    pub fn locator(&self) -> Vec<BlockHash> {
+        let mut out = Vec::new();
+        let mut height = self.best.len().saturating_sub(1);
+        let mut step = 1usize;
+        loop {
+            if let Some(h) = self.best.get(height) {
+                out.push(*h);
+            }
+            if height == 0 {
+                break;
+            }
+            if out.len() >= 10 {
+                step = step.saturating_mul(2);
+            }
+            height = height.saturating_sub(step);
+        }
+        out
+    }
+
+    /// Best-chain headers after the first locator entry on our best chain (genesis if none
+    /// is), at most `max`. What a peer's `getheaders` is answered with.
+    #[must_use]
+    pub fn headers_after(&self, locator: &[BlockHash], max: usize) -> Vec<SealedHeader> {
+        let start = locator
+            .iter()
+            .find(|h| self.is_best(h))
+            .and_then(|h| self.header(h))
+            .map_or(1, |h| h.height.saturating_add(1));
+        let start = usize::try_from(start).unwrap_or(usize::MAX);
+        self.best
+            .iter()
+            .skip(start)
+            .take(max)
+            .filter_map(|h| self.header(h))
+            .collect()
+    }
+
+    /// The model state after any valid block (rebuilt by replay if not kept).
+    ///
+    /// # Errors
+    /// Store error, or a stored chain that no longer replays (corruption).
+    pub fn state_at(&self, hash: &BlockHash) -> Result<Option<ModelState>, ChainError> {
+        if !self.index.contains_key(hash) {
+            return Ok(None);
+        }
+        if *hash == self.tip_hash() {
+            return Ok(Some(self.tip_state.clone()));
+        }
+        if let Some((_, s)) = self.side_state.as_ref().filter(|(h, _)| h == hash) {
+            return Ok(Some(s.clone()));
+        }
+        // Walk back to the nearest ancestor whose state is at hand, then replay forward.
+        let mut path = Vec::new();
+        let mut cur = *hash;
+        let mut base = loop {
+            if let Some(s) = self.store.state(&cur)? {
+                break s;
+            }
+            if let Some((_, s)) = self.side_state.as_ref().filter(|(h, _)| *h == cur) {
+                break s.clone();
+            }
+            if cur == self.tip_hash() {
+                break self.tip_state.clone();
+            }
+            path.push(cur);
+            cur = self
+                .header(&cur)
+                .map(|h| h.parent)
+                .filter(|p| self.index.contains_key(p))
+                .ok_or_else(|| ChainError::StoreCorrupt(format!("no kept state below {hash}")))?;
+        };
+        for h in path.iter().rev() {
+            let block = self
+                .store
+                .block(h)?
+                .ok_or_else(|| ChainError::StoreCorrupt(format!("block {h} missing")))?;
+            base = self.replay(&base, &block)?;
+        }
+        Ok(Some(base))
+    }
+
+    /// Re-applies a stored (already validated) block to its parent's state, through the
+    /// same `template::apply_updates` that validation and the miner use.
+    fn replay(
+        &self,
+        parent: &ModelState,
+        block: &Block<Checked>,
+    ) -> Result<ModelState, ChainError> {
+        apply_updates(&self.genesis, parent, block.msgs())
+    }
+
+    /// Number of orphans held.
+    #[must_use]
+    pub fn orphan_count(&self) -> usize {
+        self.orphans.len()
+    }
+
+    fn height_of(&self, hash: BlockHash) -> u64 {
+        self.header(&hash).map_or(0, |h| h.height)
+    }
+
+    fn parent_of(&self, hash: BlockHash) -> Option<BlockHash> {
+        self.header(&hash)
+            .filter(|h| h.height > 0)
+            .map(|h| h.parent)
+    }
+
+    /// The last common ancestor of two indexed blocks.
+    fn fork_point(&self, mut a: BlockHash, mut b: BlockHash) -> BlockHash {
+        while a != b {
+            let (ha, hb) = (self.height_of(a), self.height_of(b));
+            let step = if ha >= hb { &mut a } else { &mut b };
+            match self.parent_of(*step) {
+                Some(p) => *step = p,
+                None => break,
+            }
+        }
+        a
+    }
+
+    /// Blocks from `from` down to (excluding) its ancestor `to`, `from` first.
+    fn path_down_to(&self, from: BlockHash, to: BlockHash) -> Vec<BlockHash> {
+        let mut out = Vec::new();
+        let mut cur = from;
+        while cur != to {
+            out.push(cur);
+            match self.parent_of(cur) {
+                Some(p) => cur = p,
+                None => break,
+            }
+        }
+        out
+    }
+}
+
+impl ChainView for Chain {
+    fn header(&self, hash: &BlockHash) -> Option<SealedHeader> {
+        Self::header(self, hash)
+    }
+
+    fn state(&self, hash: &BlockHash) -> Result<Option<ModelState>, ChainError> {
+        self.state_at(hash)
+    }
+}
+
+/// The work a header's target proves.
+fn block_work(header: &SealedHeader) -> Result<Work, ChainError> {
+    let target = Target::from_compact(header.target)?;
+    Ok(Work::from_target(&target))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chain_can_move_to_the_node_thread() {
+        fn send<T: Send>() {}
+        send::<Chain>();
+        send::<Accepted>();
+    }
+}

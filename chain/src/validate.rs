@@ -1,0 +1,450 @@
+//! Every block validity rule in one place (DESIGN.md §3), as pure functions.
+//!
+//! Storage is reached through [`ChainView`] (the store/tree implements it; tests use a
+//! `HashMap`), and the node passes the local clock in as `now_ms`: nothing here reads a
+//! clock, a file or the network. Order (cheap and header-only first):
+//!
+//! 1. size: `HEADER_LEN + body_bytes <= max_block_bytes`, version;
+//! 2. proof of work (`sha256d(header) <= target`), then the parent must be known, then
+//!    `target == next_target(parent)` (ASERT from the genesis anchor);
+//! 3. `median_time_past(parent and 10 ancestors) < timestamp <= now_ms + drift`;
+//! 4. `height == parent.height + 1`; the body matches the header: `update_count`,
+//!    `body_bytes` and `msgs_root` (a mismatch only condemns this copy: `Mutated`);
+//! 5. `min_updates <= count <= max_updates`; no MsgId or pseudonym twice;
+//! 6. per message ([`check_msg`] plus the base rule): chain id, base is the parent or one
+//!    of its `staleness_blocks` nearest ancestors, length, every value finite, L2 norm
+//!    `<= max_update_norm`, stats in range, then the signature (`verify_strict`);
+//! 7. `model_root == apply(parent_state, aggregate(updates)).model_root()`, through
+//!    `template::apply_updates`, the same code the miner runs.
+//!
+//! Norm. `sqrt(sum x_i^2)` is computed in f64 (each f32 is exact in f64), summing element
+//! `i` into accumulator `i mod 16` in index order, then adding the 16 accumulators left to
+//! right, then one correctly rounded `sqrt`. Every step is an IEEE 754 basic operation in
+//! a fixed order, so every machine gets the same bits and the same verdict; the lanes only
+//! let the compiler vectorise.
+
+#![deny(
+    clippy::unwrap_used,
+    clippy::indexing_slicing,
+    clippy::arithmetic_side_effects
+)]
+
+use std::collections::HashSet;
+
+use swarm_consensus::{CompactTarget, MEDIAN_TIME_SPAN, Target};
+
+use crate::block::{Block, Checked, Unchecked, body_encoded_len};
+use crate::error::ChainError;
+use crate::genesis::Genesis;
+use crate::hash::BlockHash;
+use crate::header::{HEADER_LEN, HEADER_VERSION, SealedHeader};
+use crate::merkle::msgs_root;
+use crate::state::ModelState;
+use crate::template::apply_updates;
+use crate::update::UpdateMsg;
+
+/// What validation needs to know about already accepted blocks.
+pub trait ChainView {
+    /// The header of a known, valid block (on any branch), or `None` if unknown.
+    fn header(&self, hash: &BlockHash) -> Option<SealedHeader>;
+
+    /// The model state after a known block. `Ok(None)` when the block is unknown or its
+    /// state is not kept; `Err` for a store failure.
+    fn state(&self, hash: &BlockHash) -> Result<Option<ModelState>, ChainError>;
+}
+
+/// A block that passed every rule, with the state it implies.
+#[derive(Debug, Clone)]
+pub struct Validated {
+    /// The checked block (what the store accepts).
+    pub block: Block<Checked>,
+    /// The model state after it.
+    pub state: ModelState,
+}
+
+/// A block that failed a rule, handed back with the reason (so a `Transient` one can wait
+/// in the orphan pool).
+#[derive(Debug)]
+pub struct Rejected {
+    /// The failed rule.
+    pub error: ChainError,
+    /// The block, unchanged.
+    pub block: Block<Unchecked>,
+}
+
+impl From<Box<Rejected>> for ChainError {
+    fn from(r: Box<Rejected>) -> Self {
+        r.error
+    }
+}
+
+/// Validates `block` against its parent in `view`, the genesis rules and the local clock.
+///
+/// # Errors
+/// The first rule broken, with the block handed back; see the module docs for the order
+/// and `ChainError::disposition` for what each error means for the block's hash.
+pub fn validate_block<V: ChainView + ?Sized>(
+    genesis: &Genesis,
+    view: &V,
+    block: Block<Unchecked>,
+    now_ms: u64,
+) -> Result<Validated, Box<Rejected>> {
+    match check_block(genesis, view, &block, now_ms) {
+        Ok(state) => Ok(Validated {
+            block: block.assume_checked(),
+            state,
+        }),
+        Err(error) => Err(Box::new(Rejected { error, block })),
+    }
+}
+
+/// Rules 1-7 on a borrowed block; returns the state after it.
+///
+/// # Errors
+/// As [`validate_block`].
+pub fn check_block<V: ChainView + ?Sized>(
+    genesis: &Genesis,
+    view: &V,
+    block: &Block<Unchecked>,
+    now_ms: u64,
+) -> Result<ModelState, ChainError> {
+    let parent = check_header(genesis, view, block.header(), now_ms)?;
+    check_body_matches_header(block)?;
+    check_body(genesis, view, &parent, block.msgs())?;
+    let parent_state = view
+        .state(&parent.hash())?
+        .ok_or(ChainError::MissingState {
+            block: parent.hash(),
+        })?;
+    let state = apply_updates(genesis, &parent_state, block.msgs())?;
+    let got = state.model_root();
+    if got != block.header().model_root {
+        return Err(ChainError::ModelRootMismatch {
+            got,
+            expected: block.header().model_root,
+        });
+    }
+    Ok(state)
+}
+
+/// Header rules 1-4 (size, version, proof of work, parent, target, time, height); returns
+/// the parent's header. Usable alone, before a body is fetched.
+///
+/// # Errors
+/// `HeaderVersion`, `BlockTooLarge`, `Consensus` (invalid compact target),
+/// `BadProofOfWork`, `UnknownParent`, `WrongTarget`, `TimestampTooOld`,
+/// `TimestampTooFarAhead`, `WrongHeight`.
+pub fn check_header<V: ChainView + ?Sized>(
+    genesis: &Genesis,
+    view: &V,
+    header: &SealedHeader,
+    now_ms: u64,
+) -> Result<SealedHeader, ChainError> {
+    check_header_alone(genesis, header)?;
+    let parent = view
+        .header(&header.parent)
+        .ok_or(ChainError::UnknownParent {
+            parent: header.parent,
+        })?;
+    let expected = next_target_for(genesis, &parent);
+    if header.target != expected {
+        return Err(ChainError::WrongTarget {
+            got: header.target,
+            expected,
+        });
+    }
+    let median = median_time_past(view, &parent);
+    if header.timestamp_ms <= median {
+        return Err(ChainError::TimestampTooOld {
+            got: header.timestamp_ms,
+            median,
+        });
+    }
+    let latest = now_ms.saturating_add(genesis.config().difficulty.max_future_drift_ms);
+    if header.timestamp_ms > latest {
+        return Err(ChainError::TimestampTooFarAhead {
+            got: header.timestamp_ms,
+            max: latest,
+        });
+    }
+    let expected_height = parent.height.saturating_add(1);
+    if header.height != expected_height {
+        return Err(ChainError::WrongHeight {
+            got: header.height,
+            expected: expected_height,
+        });
+    }
+    Ok(parent)
+}
+
+/// The header rules that need no parent: version, size bound, a valid compact target and
+/// proof of work. Cheap; the node runs them before holding a block as an orphan, so
+/// unmined junk cannot fill the orphan pool.
+///
+/// # Errors
+/// `HeaderVersion`, `BlockTooLarge`, `Consensus` (invalid compact target), `BadProofOfWork`.
+pub fn check_header_alone(genesis: &Genesis, header: &SealedHeader) -> Result<(), ChainError> {
+    if header.version != HEADER_VERSION {
+        return Err(ChainError::HeaderVersion {
+            got: header.version,
+            expected: HEADER_VERSION,
+        });
+    }
+    let size = u64::from(header.body_bytes).saturating_add(HEADER_LEN as u64);
+    let max = u64::from(genesis.limits().max_block_bytes);
+    if size > max {
+        return Err(ChainError::BlockTooLarge { got: size, max });
+    }
+    let target = Target::from_compact(header.target)?;
+    if !target.is_met_by(header.hash().as_bytes()) {
+        return Err(ChainError::BadProofOfWork {
+            hash: header.hash(),
+            target: header.target,
+        });
+    }
+    Ok(())
+}
+
+/// Rule 4's body half: the body is the one the header commits to (count, encoded length,
+/// Merkle root). A failure means this copy was altered, not that the header is bad.
+///
+/// # Errors
+/// `UpdateCountMismatch`, `BodyBytesMismatch`, `MsgsRootMismatch` (all `Mutated`).
+pub fn check_body_matches_header<S>(block: &Block<S>) -> Result<(), ChainError> {
+    let h = block.header();
+    let count = block.msgs().len() as u64;
+    if count != u64::from(h.update_count) {
+        return Err(ChainError::UpdateCountMismatch {
+            got: count,
+            expected: h.update_count,
+        });
+    }
+    let len = body_encoded_len(block.msgs()) as u64;
+    if len != u64::from(h.body_bytes) {
+        return Err(ChainError::BodyBytesMismatch {
+            got: len,
+            expected: h.body_bytes,
+        });
+    }
+    let root = msgs_root(&block.msg_ids());
+    if root != h.msgs_root {
+        return Err(ChainError::MsgsRootMismatch {
+            got: root,
+            expected: h.msgs_root,
+        });
+    }
+    Ok(())
+}
+
+/// Rules 5 and 6 on a body whose parent is `parent`.
+///
+/// # Errors
+/// `TooFewUpdates`, `TooManyUpdates`, `DuplicateMsg`, `DuplicatePseudonym`, `StaleBase`,
+/// or any error of [`check_msg`].
+pub fn check_body<V: ChainView + ?Sized>(
+    genesis: &Genesis,
+    view: &V,
+    parent: &SealedHeader,
+    msgs: &[UpdateMsg],
+) -> Result<(), ChainError> {
+    let limits = genesis.limits();
+    let count = msgs.len() as u64;
+    if count < u64::from(limits.min_updates) {
+        return Err(ChainError::TooFewUpdates {
+            got: count,
+            min: limits.min_updates,
+        });
+    }
+    if count > u64::from(limits.max_updates) {
+        return Err(ChainError::TooManyUpdates {
+            got: count,
+            max: limits.max_updates,
+        });
+    }
+    let mut ids = HashSet::with_capacity(msgs.len());
+    let mut pseudonyms = HashSet::with_capacity(msgs.len());
+    for m in msgs {
+        if !ids.insert(m.id()) {
+            return Err(ChainError::DuplicateMsg { id: m.id() });
+        }
+        if !pseudonyms.insert(*m.pseudonym()) {
+            return Err(ChainError::DuplicatePseudonym {
+                pseudonym: hex::encode(m.pseudonym()),
+            });
+        }
+    }
+    let bases = allowed_bases(view, parent, limits.staleness_blocks);
+    for (index, m) in msgs.iter().enumerate() {
+        if !bases.contains(&m.base()) {
+            return Err(ChainError::StaleBase {
+                index,
+                got: m.base(),
+                parent: parent.hash(),
+                staleness: limits.staleness_blocks,
+            });
+        }
+        check_msg(genesis, m, index)?;
+    }
+    Ok(())
+}
+
+/// The per-message rules that need no chain context (the mempool runs them on gossip):
+/// chain id, vector length, finite values, norm bound, stats ranges, signature. `index`
+/// only labels errors.
+///
+/// # Errors
+/// `WrongChainId`, `UpdateLength`, `NonFiniteUpdate`, `NormTooLarge`, `BadStats`,
+/// `NonCanonicalPseudonym`, `BadSignature`.
+pub fn check_msg(genesis: &Genesis, m: &UpdateMsg, index: usize) -> Result<(), ChainError> {
+    if m.chain_id() != genesis.chain_id() {
+        return Err(ChainError::WrongChainId {
+            index,
+            got: m.chain_id(),
+            expected: genesis.chain_id(),
+        });
+    }
+    let expected = usize::try_from(genesis.config().model.param_count).unwrap_or(usize::MAX);
+    if m.update().len() != expected {
+        return Err(ChainError::UpdateLength {
+            index,
+            got: m.update().len(),
+            expected,
+        });
+    }
+    let norm = l2_norm(m.update());
+    if !norm.is_finite() {
+        let (position, value) = m
+            .update()
+            .iter()
+            .enumerate()
+            .find(|(_, x)| !x.is_finite())
+            .map_or((0, f32::NAN), |(i, x)| (i, *x));
+        return Err(ChainError::NonFiniteUpdate {
+            index,
+            position,
+            value,
+        });
+    }
+    let max = genesis.limits().max_update_norm;
+    if norm > max {
+        return Err(ChainError::NormTooLarge {
+            index,
+            got: norm,
+            max,
+        });
+    }
+    let stats = m.stats();
+    if !stats.mean_return.is_finite() {
+        return Err(ChainError::BadStats {
+            index,
+            field: "mean_return",
+            got: stats.mean_return,
+            expected: "finite",
+        });
+    }
+    if !(0.0..=1.0).contains(&stats.success_rate) {
+        return Err(ChainError::BadStats {
+            index,
+            field: "success_rate",
+            got: stats.success_rate,
+            expected: "in [0, 1]",
+        });
+    }
+    m.verify_signature()
+}
+
+/// Accumulators of the norm: enough independent lanes for SSE2 to keep its adders busy.
+const LANES: usize = 16;
+
+/// L2 norm in f64 with a fixed summation order (see the module docs).
+#[must_use]
+#[allow(clippy::arithmetic_side_effects)] // f64 only: no overflow panics
+pub fn l2_norm(v: &[f32]) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    let (chunks, rest) = v.as_chunks::<LANES>();
+    for c in chunks {
+        for (a, &x) in acc.iter_mut().zip(c) {
+            let x = f64::from(x);
+            *a += x * x;
+        }
+    }
+    for (a, &x) in acc.iter_mut().zip(rest) {
+        let x = f64::from(x);
+        *a += x * x;
+    }
+    acc.iter().fold(0.0, |s, &a| s + a).sqrt()
+}
+
+/// The hashes an update in a child of `parent` may be based on: the parent and its
+/// `staleness` nearest ancestors.
+pub fn allowed_bases<V: ChainView + ?Sized>(
+    view: &V,
+    parent: &SealedHeader,
+    staleness: u32,
+) -> HashSet<BlockHash> {
+    let mut out = HashSet::new();
+    out.insert(parent.hash());
+    let mut cur = *parent;
+    for _ in 0..staleness {
+        if cur.height == 0 {
+            break;
+        }
+        let Some(p) = view.header(&cur.parent) else {
+            break;
+        };
+        out.insert(p.hash());
+        cur = p;
+    }
+    out
+}
+
+/// Median of the timestamps of `parent` and its up to 10 nearest ancestors.
+pub fn median_time_past<V: ChainView + ?Sized>(view: &V, parent: &SealedHeader) -> u64 {
+    let mut ts = Vec::with_capacity(MEDIAN_TIME_SPAN);
+    ts.push(parent.timestamp_ms);
+    let mut cur = *parent;
+    while ts.len() < MEDIAN_TIME_SPAN && cur.height > 0 {
+        let Some(p) = view.header(&cur.parent) else {
+            break;
+        };
+        ts.push(p.timestamp_ms);
+        cur = p;
+    }
+    ts.reverse();
+    swarm_consensus::median_time_past(&ts).unwrap_or(parent.timestamp_ms)
+}
+
+/// The target a child of `parent` must carry.
+#[must_use]
+pub fn next_target_for(genesis: &Genesis, parent: &SealedHeader) -> CompactTarget {
+    swarm_consensus::next_target(
+        &genesis.config().difficulty.asert,
+        genesis.anchor(),
+        parent.height,
+        parent.timestamp_ms,
+    )
+}
+
+#[cfg(test)]
+#[allow(clippy::arithmetic_side_effects)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn norm_is_exact_where_it_can_be_and_close_to_sequential() {
+        assert_eq!(l2_norm(&[3.0, 4.0]), 5.0);
+        assert_eq!(l2_norm(&[]), 0.0);
+        let v: Vec<f32> = (0..1001)
+            .map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.37)
+            .collect();
+        let seq = v
+            .iter()
+            .map(|&x| f64::from(x) * f64::from(x))
+            .sum::<f64>()
+            .sqrt();
+        assert!((l2_norm(&v) - seq).abs() <= 1e-12 * seq);
+        // Squares of large finite f32 do not overflow in f64.
+        assert!(l2_norm(&[f32::MAX, f32::MAX]).is_finite());
+        assert!(l2_norm(&[1.0, f32::NAN]).is_nan());
+    }
+}
