@@ -1,0 +1,168 @@
+//! MLP speed: fwd+bwd(+Adam) of the 3x128 network on a 256 minibatch, batch-1 inference,
+//! and the activation on its own.
+//!
+//! `cargo bench -p swarm-rl --bench nn -- --quick`
+#![allow(clippy::unwrap_used)] // benchmark setup: a failure is a bug to see at once
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use swarm_rl::adam::Adam;
+use swarm_rl::config::ModelConfig;
+use swarm_rl::env::{ActionSpace, EnvSpec};
+use swarm_rl::ftz::FlushDenormals;
+use swarm_rl::nn::{Activation, Mlp, MlpWorkspace, tanh_fast};
+use swarm_rl::policy::{Actions, Policy, PolicyWorkspace};
+
+fn inputs(n: usize) -> Vec<f32> {
+    (0..n).map(|i| ((i as f32) * 0.37).sin()).collect()
+}
+
+fn mlp_3x128(c: &mut Criterion) {
+    // As on a training thread (`round::Worker` holds this guard while it trains).
+    let _ftz = FlushDenormals::enable();
+    // DESIGN.md §8's reference shape: 10 -> 128 x 3 -> 4 (PyTorch 0.93-1.0 ms, 1.3 ms + Adam).
+    let mlp = Mlp::new(&[10, 128, 128, 128, 4], Activation::Tanh).unwrap();
+    let spec = EnvSpec {
+        obs_dim: 10,
+        action: ActionSpace::Discrete(vec![4]),
+    };
+    let policy = Policy::new(&spec, &ModelConfig::default()).unwrap();
+    let mut params = policy.init(0)[..mlp.param_count()].to_vec();
+    let x = inputs(256 * 10);
+    let dout = inputs(256 * 4);
+    let mut grads = vec![0.0; mlp.param_count()];
+    let mut ws = MlpWorkspace::new();
+    let mut adam = Adam::new(mlp.param_count(), 0.9, 0.999, 1e-5);
+    let mut g = c.benchmark_group("mlp_10x128x128x128x4_batch256");
+    g.measurement_time(Duration::from_secs(3))
+        .warm_up_time(Duration::from_secs(1));
+    g.bench_function("forward", |b| {
+        b.iter(|| black_box(mlp.forward(&params, &x, &mut ws)[0]));
+    });
+    g.bench_function("forward_backward", |b| {
+        b.iter(|| {
+            mlp.forward(&params, &x, &mut ws);
+            grads.fill(0.0);
+            mlp.backward(&params, &mut ws, &dout, &mut grads);
+            black_box(grads[0])
+        });
+    });
+    g.bench_function("forward_backward_adam", |b| {
+        b.iter(|| {
+            mlp.forward(&params, &x, &mut ws);
+            grads.fill(0.0);
+            mlp.backward(&params, &mut ws, &dout, &mut grads);
+            adam.step(&mut params, &grads, 1e-9);
+            black_box(params[0])
+        });
+    });
+    g.bench_function("adam_only", |b| {
+        b.iter(|| {
+            adam.step(&mut params, &grads, 1e-9);
+            black_box(params[0])
+        });
+    });
+    g.finish();
+    // Calibration: one 256x128x128 sgemm (DESIGN.md §8: 70 us on an idle machine).
+    let one = Mlp::new(&[128, 128], Activation::Tanh).unwrap();
+    let p1 = vec![0.01; one.param_count()];
+    let x1 = inputs(256 * 128);
+    c.bench_function("sgemm_256x128x128_plus_bias", |b| {
+        b.iter(|| black_box(one.forward(&p1, &x1, &mut ws)[0]));
+    });
+}
+
+fn inference(c: &mut Criterion) {
+    // The arm's shape: 15 observations, 3 heads of 3 options, 3x128 tanh.
+    let spec = EnvSpec {
+        obs_dim: 15,
+        action: ActionSpace::Discrete(vec![3, 3, 3]),
+    };
+    let policy = Policy::new(&spec, &ModelConfig::default()).unwrap();
+    let params = policy.init(0);
+    let obs = inputs(15);
+    let mut ws = PolicyWorkspace::new();
+    let mut act = Actions::zeros(&spec.action, 1);
+    let mut g = c.benchmark_group("policy_3x128_batch1");
+    g.measurement_time(Duration::from_secs(2))
+        .warm_up_time(Duration::from_millis(500));
+    g.bench_function("deterministic_action", |b| {
+        b.iter(|| {
+            policy.act_deterministic(&params, black_box(&obs), &mut ws, &mut act);
+            black_box(&act);
+        });
+    });
+    let spec_c = EnvSpec {
+        obs_dim: 15,
+        action: ActionSpace::Continuous(3),
+    };
+    let policy_c = Policy::new(&spec_c, &ModelConfig::default()).unwrap();
+    let params_c = policy_c.init(0);
+    let mut act_c = Actions::zeros(&spec_c.action, 1);
+    g.bench_function("deterministic_action_continuous", |b| {
+        b.iter(|| {
+            policy_c.act_deterministic(&params_c, black_box(&obs), &mut ws, &mut act_c);
+            black_box(&act_c);
+        });
+    });
+    let obs8 = inputs(8 * 15);
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+    let mut act8 = Actions::zeros(&spec.action, 8);
+    let (mut lp, mut v) = ([0.0; 8], [0.0; 8]);
+    g.bench_function("sample_with_value_batch8", |b| {
+        b.iter(|| {
+            policy.act(
+                &params,
+                black_box(&obs8),
+                &mut rng,
+                &mut ws,
+                &mut act8,
+                &mut lp,
+                &mut v,
+            );
+            black_box(&act8);
+        });
+    });
+    g.finish();
+}
+
+fn activation(c: &mut Criterion) {
+    let mut x = inputs(256 * 128);
+    let mut g = c.benchmark_group("tanh_256x128");
+    g.measurement_time(Duration::from_secs(2))
+        .warm_up_time(Duration::from_millis(500));
+    g.bench_function("tanh_fast", |b| {
+        b.iter(|| {
+            x.iter_mut().for_each(|v| *v = tanh_fast(*v * 1.5));
+            black_box(x[0])
+        });
+    });
+    g.bench_function("libm_tanh", |b| {
+        b.iter(|| {
+            x.iter_mut().for_each(|v| *v = (*v * 1.5).tanh());
+            black_box(x[0])
+        });
+    });
+    g.finish();
+}
+
+fn small_batches(c: &mut Criterion) {
+    let mlp = Mlp::new(&[15, 128, 128, 128, 9], Activation::Tanh).unwrap();
+    let params = vec![0.01; mlp.param_count()];
+    let mut ws = MlpWorkspace::new();
+    let mut g = c.benchmark_group("mlp_3x128_forward_small_batch");
+    g.measurement_time(Duration::from_secs(1))
+        .warm_up_time(Duration::from_millis(300));
+    for batch in [1, 4, 5, 8, 32] {
+        let x = inputs(batch * 15);
+        g.bench_function(format!("batch{batch}"), |b| {
+            b.iter(|| black_box(mlp.forward(&params, &x, &mut ws)[0]));
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, mlp_3x128, inference, activation, small_batches);
+criterion_main!(benches);

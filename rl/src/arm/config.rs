@@ -1,0 +1,517 @@
+//! `ArmConfig`: every physical and task parameter of the arm, in one serde struct.
+//!
+//! Genesis fixes the whole struct, so every node learns the same task. A node may then
+//! apply a few local `--env KEY=VALUE` overrides ([`ArmConfig::with_overrides`]) for the
+//! parameters in which similar but not identical robots differ (masses, motor gains, link
+//! lengths within a few per cent). Anything that defines the task (action and reward
+//! modes, the observation layout, the step cap, the target radius, joint limits, the
+//! integration step) is refused, because a model trained on a different task is not an
+//! update of the same model.
+
+use serde::{Deserialize, Serialize};
+
+use crate::RlError;
+
+/// Number of joints (and moving links) of the arm.
+pub const NUM_JOINTS: usize = 3;
+
+/// How the policy's action drives the joint motor targets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActionMode {
+    /// The seed paper's 3 options per joint: decrease / hold / increase the joint's target
+    /// angle by `action_step` (`ActionSpace::Discrete([3, 3, 3])`, option 0 = decrease).
+    Discrete,
+    /// One real per joint: the target increment is `clip(a, -1, 1) * action_step`
+    /// (`ActionSpace::Continuous(3)`).
+    Continuous,
+}
+
+/// How a step is rewarded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RewardMode {
+    /// The seed paper: +1 closer, -1 farther, 0 inside the dead band, `success_reward` for
+    /// the step that reaches the target; terminates when the last three rewards sum below
+    /// -1, or on success.
+    Paper,
+    /// Gymnasium Reacher: `-distance / reach - action_cost * |a|^2`; terminates on success.
+    Dense,
+}
+
+/// The arm and its task. Lengths in metres, masses in kg, angles in radians, time in
+/// seconds, torques in N·m. The motors are rapier's acceleration-based position motors:
+/// each commands the joint acceleration `stiffness * (target - q) - damping * qdot`
+/// (gains in 1/s² and 1/s, the same response for a light and a heavy link), with at most
+/// `motor_max_force` of torque; masses matter through that cap, gravity and the coupling
+/// between the links.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmConfig {
+    /// Length of each moving link, base to tip. The reach is their sum.
+    pub link_lengths: [f32; NUM_JOINTS],
+    /// Mass of each link (a uniform rod).
+    pub link_masses: [f32; NUM_JOINTS],
+    /// Rod radius, only used for the links' inertia about their long axis.
+    pub link_radius: f32,
+    /// Planar (the default): all three joint axes along +z, the arm moves in the x-y plane,
+    /// 15 observations. Spatial: joint 0 yaws a vertical first link about +y, joints 1 and
+    /// 2 pitch the other two links (a column with a two-link arm on top, moving in 3-D),
+    /// 18 observations (positions get a z).
+    pub planar: bool,
+    /// Observe the motor targets too (the default): the pending motion per joint and where
+    /// the end effector will settle, 3 + 2 (planar) or 3 + 3 (spatial) more values. Without
+    /// them the motion an action started is hidden state. `false` gives the 15 (18)-value
+    /// layout.
+    pub observe_motor_targets: bool,
+    /// `[min, max]` of each joint angle; motor targets and sampled targets stay inside.
+    pub joint_limits: [[f32; 2]; NUM_JOINTS],
+    /// Joint angles at the start of every episode (before `init_noise`). The default,
+    /// a stretched arm, lets a greedy controller reach every target; from a curled start
+    /// about 10 % of the targets behind the base need a detour, which the paper reward
+    /// punishes.
+    pub home_angles: [f32; NUM_JOINTS],
+    /// Each start angle is `home + U(-init_noise, init_noise)`, clamped to the limits.
+    pub init_noise: f32,
+    /// Position-motor stiffness (1/s²): the natural frequency is its square root.
+    pub motor_stiffness: f32,
+    /// Position-motor damping (1/s): `2 * sqrt(stiffness)` is critical.
+    pub motor_damping: f32,
+    /// Largest torque a motor applies (N·m).
+    pub motor_max_force: f32,
+    /// Gravity on or off. When on it pulls along -y: in the planar arm's plane (a vertical
+    /// arm), along the spatial arm's column. Off (the default) makes the planar arm a
+    /// horizontal one.
+    pub gravity: bool,
+    /// Physics time step.
+    pub dt: f32,
+    /// Physics steps per env step; the control period is `dt * substeps`.
+    pub substeps: u32,
+    /// Rapier solver iterations per physics step (its internal substeps).
+    pub solver_iterations: u32,
+    /// Joint speed that maps to ±1 in the observation (larger speeds are clamped).
+    pub max_joint_velocity: f32,
+    /// Success when the end effector is within this distance of the target.
+    pub target_radius: f32,
+    /// Targets nearer the base than this fraction of the reach are rejected.
+    pub min_target_fraction: f32,
+    /// Targets nearer the start end-effector position than this are rejected, so no
+    /// episode starts solved.
+    pub min_target_start_distance: f32,
+    /// Episode step cap (truncation).
+    pub max_steps: u32,
+    /// Largest change of a joint target angle per env step.
+    pub action_step: f32,
+    /// Discrete or continuous actions.
+    pub action_mode: ActionMode,
+    /// Paper or dense rewards.
+    pub reward_mode: RewardMode,
+    /// Paper reward: a distance change smaller than this (m) is rewarded 0.
+    pub dead_band: f32,
+    /// Paper reward: the reward of the step that reaches the target, in place of its +1.
+    /// The paper's plain +1 makes success the end of an income stream (a policy earns more
+    /// by approaching in small steps and drifting back than by arriving), so success must
+    /// be worth more than the +1s a policy could farm instead; 1.0 gives the paper's rule.
+    pub success_reward: f32,
+    /// Dense reward: weight of the squared normalised action.
+    pub action_cost: f32,
+}
+
+impl Default for ArmConfig {
+    /// A 1 m horizontal arm with stiff position servos: a 0.1 rad change of a joint
+    /// target is followed within about two 50 ms control periods, and a ramp of targets
+    /// with a lag of ~0.02 rad, so a greedy controller reaches 100 % of targets (500 seeds) in
+    /// a median of 12 steps (p90 17) (see the scripted-controller test). One physics step of 50 ms with 2
+    /// rapier solver substeps per env step: the cheapest setting that still tracks (each
+    /// solver substep costs ~5 us, see `benches/arm.rs`).
+    fn default() -> Self {
+        Self {
+            link_lengths: [0.4, 0.35, 0.25],
+            link_masses: [1.0, 0.7, 0.4],
+            link_radius: 0.03,
+            planar: true,
+            observe_motor_targets: true,
+            joint_limits: [[-2.5, 2.5], [-2.5, 2.5], [-2.5, 2.5]],
+            home_angles: [0.0, 0.0, 0.0],
+            init_noise: 0.1,
+            motor_stiffness: 30_000.0,
+            motor_damping: 300.0,
+            motor_max_force: 50.0,
+            gravity: false,
+            dt: 0.05,
+            substeps: 1,
+            solver_iterations: 2,
+            max_joint_velocity: 10.0,
+            target_radius: 0.05,
+            min_target_fraction: 0.2,
+            min_target_start_distance: 0.15,
+            max_steps: 150,
+            action_step: 0.1,
+            action_mode: ActionMode::Discrete,
+            reward_mode: RewardMode::Paper,
+            dead_band: 0.001,
+            success_reward: 10.0,
+            action_cost: 0.1,
+        }
+    }
+}
+
+fn config_err(field: impl Into<String>, problem: impl Into<String>) -> RlError {
+    RlError::Config {
+        field: field.into(),
+        problem: problem.into(),
+    }
+}
+
+fn positive(field: &str, v: f32) -> Result<(), RlError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(config_err(
+            field,
+            format!("must be finite and > 0, got {v}"),
+        ))
+    }
+}
+
+fn non_negative(field: &str, v: f32) -> Result<(), RlError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(config_err(
+            field,
+            format!("must be finite and >= 0, got {v}"),
+        ))
+    }
+}
+
+impl ArmConfig {
+    /// The arm's reach: the sum of the link lengths.
+    pub fn reach(&self) -> f32 {
+        self.link_lengths.iter().sum()
+    }
+
+    /// Coordinates per position: 2 for the planar arm, 3 for the spatial one.
+    pub fn position_dims(&self) -> usize {
+        if self.planar { 2 } else { 3 }
+    }
+
+    /// Length of the observation vector: planar 20 (15 without the motor targets),
+    /// spatial 24 (18).
+    pub fn obs_dim(&self) -> usize {
+        let dims = self.position_dims();
+        let base = 3 * NUM_JOINTS + 3 * dims;
+        if self.observe_motor_targets {
+            base + NUM_JOINTS + dims
+        } else {
+            base
+        }
+    }
+
+    /// The control period: simulated seconds per env step.
+    pub fn control_period(&self) -> f32 {
+        self.dt * self.substeps as f32
+    }
+
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), RlError> {
+        for i in 0..NUM_JOINTS {
+            positive(&format!("link_lengths[{i}]"), self.link_lengths[i])?;
+            positive(&format!("link_masses[{i}]"), self.link_masses[i])?;
+            let [lo, hi] = self.joint_limits[i];
+            let field = format!("joint_limits[{i}]");
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(config_err(
+                    field,
+                    format!("needs finite min < max, got [{lo}, {hi}]"),
+                ));
+            }
+            if lo < -std::f32::consts::PI || hi > std::f32::consts::PI {
+                return Err(config_err(
+                    field,
+                    format!("must lie in [-pi, pi], got [{lo}, {hi}]"),
+                ));
+            }
+            let h = self.home_angles[i];
+            if !(lo..=hi).contains(&h) {
+                return Err(config_err(
+                    format!("home_angles[{i}]"),
+                    format!("{h} is outside the joint limits [{lo}, {hi}]"),
+                ));
+            }
+        }
+        positive("link_radius", self.link_radius)?;
+        non_negative("init_noise", self.init_noise)?;
+        positive("motor_stiffness", self.motor_stiffness)?;
+        non_negative("motor_damping", self.motor_damping)?;
+        positive("motor_max_force", self.motor_max_force)?;
+        positive("dt", self.dt)?;
+        if self.dt > 0.1 {
+            return Err(config_err(
+                "dt",
+                format!("must be <= 0.1 s, got {}", self.dt),
+            ));
+        }
+        if !(1..=100).contains(&self.substeps) {
+            return Err(config_err(
+                "substeps",
+                format!("must be in 1..=100, got {}", self.substeps),
+            ));
+        }
+        if !(1..=64).contains(&self.solver_iterations) {
+            return Err(config_err(
+                "solver_iterations",
+                format!("must be in 1..=64, got {}", self.solver_iterations),
+            ));
+        }
+        positive("max_joint_velocity", self.max_joint_velocity)?;
+        positive("target_radius", self.target_radius)?;
+        let reach = self.reach();
+        if self.target_radius >= 0.5 * reach {
+            return Err(config_err(
+                "target_radius",
+                format!(
+                    "must be below half the reach ({reach}), got {}",
+                    self.target_radius
+                ),
+            ));
+        }
+        if !(self.min_target_fraction.is_finite() && (0.0..0.9).contains(&self.min_target_fraction))
+        {
+            return Err(config_err(
+                "min_target_fraction",
+                format!("must be in [0, 0.9), got {}", self.min_target_fraction),
+            ));
+        }
+        non_negative("min_target_start_distance", self.min_target_start_distance)?;
+        if self.min_target_start_distance >= reach {
+            return Err(config_err(
+                "min_target_start_distance",
+                format!(
+                    "must be below the reach ({reach}), got {}",
+                    self.min_target_start_distance
+                ),
+            ));
+        }
+        if self.max_steps == 0 {
+            return Err(config_err("max_steps", "must be >= 1"));
+        }
+        positive("action_step", self.action_step)?;
+        if self.action_step > 1.0 {
+            return Err(config_err(
+                "action_step",
+                format!("must be <= 1 rad, got {}", self.action_step),
+            ));
+        }
+        non_negative("dead_band", self.dead_band)?;
+        if !self.success_reward.is_finite() {
+            return Err(config_err(
+                "success_reward",
+                format!("must be finite, got {}", self.success_reward),
+            ));
+        }
+        non_negative("action_cost", self.action_cost)?;
+        Ok(())
+    }
+
+    /// Applies one local override, checked against the value before this call.
+    ///
+    /// Prefer [`Self::with_overrides`], which checks every override against the genesis
+    /// value, so repeating a key cannot walk a parameter out of its allowed band.
+    /// On error `self` is unchanged.
+    pub fn apply_override(&mut self, key: &str, value: &str) -> Result<(), RlError> {
+        *self = self.with_overrides(&[(key, value)])?;
+        Ok(())
+    }
+
+    /// This config (the genesis one) with the node's local overrides applied, each checked
+    /// against this config's value. See [`OVERRIDABLE`] for the keys and their bands.
+    pub fn with_overrides<K: AsRef<str>, V: AsRef<str>>(
+        &self,
+        overrides: &[(K, V)],
+    ) -> Result<ArmConfig, RlError> {
+        let mut out = self.clone();
+        for (k, v) in overrides {
+            out.override_from(self, k.as_ref(), v.as_ref())?;
+        }
+        out.validate()?;
+        Ok(out)
+    }
+
+    fn override_from(&mut self, base: &ArmConfig, key: &str, value: &str) -> Result<(), RlError> {
+        let (name, index) = split_key(key)?;
+        let Some(rule) = OVERRIDABLE.iter().find(|r| r.key == name) else {
+            let why = if TASK_FIELDS.contains(&name) {
+                "defines the task and is fixed by genesis".to_string()
+            } else {
+                format!(
+                    "is not a local override (allowed: {})",
+                    OVERRIDABLE
+                        .iter()
+                        .map(|r| r.key)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            };
+            return Err(override_err(key, why));
+        };
+        let (base_vals, vals) = match name {
+            "link_lengths" => (&base.link_lengths[..], &mut self.link_lengths[..]),
+            "link_masses" => (&base.link_masses[..], &mut self.link_masses[..]),
+            "link_radius" => (
+                std::slice::from_ref(&base.link_radius),
+                std::slice::from_mut(&mut self.link_radius),
+            ),
+            "motor_stiffness" => (
+                std::slice::from_ref(&base.motor_stiffness),
+                std::slice::from_mut(&mut self.motor_stiffness),
+            ),
+            "motor_damping" => (
+                std::slice::from_ref(&base.motor_damping),
+                std::slice::from_mut(&mut self.motor_damping),
+            ),
+            "motor_max_force" => (
+                std::slice::from_ref(&base.motor_max_force),
+                std::slice::from_mut(&mut self.motor_max_force),
+            ),
+            _ => return Err(override_err(key, "is not a local override")),
+        };
+        let parsed = parse_values(key, value)?;
+        let targets: Vec<usize> = match index {
+            Some(i) if i < vals.len() && vals.len() > 1 => vec![i],
+            Some(i) => {
+                return Err(override_err(
+                    key,
+                    format!(
+                        "index {i} out of range (the field has {} values)",
+                        vals.len()
+                    ),
+                ));
+            }
+            None => (0..vals.len()).collect(),
+        };
+        if parsed.len() != targets.len() {
+            return Err(override_err(
+                key,
+                format!("got {} values, expected {}", parsed.len(), targets.len()),
+            ));
+        }
+        // Check every value before writing any.
+        for (&i, &v) in targets.iter().zip(&parsed) {
+            let b = base_vals[i];
+            let (lo, hi) = (b * rule.min_factor, b * rule.max_factor);
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                return Err(override_err(
+                    key,
+                    format!(
+                        "{v} is outside the allowed band [{lo}, {hi}] ({}..{} x the genesis value {b})",
+                        rule.min_factor, rule.max_factor
+                    ),
+                ));
+            }
+        }
+        for (&i, &v) in targets.iter().zip(&parsed) {
+            vals[i] = v;
+        }
+        Ok(())
+    }
+}
+
+/// One overridable parameter and the band, as factors of the genesis value, it may take.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OverrideRule {
+    /// The field name (indexable fields also accept `name.I`).
+    pub key: &'static str,
+    /// Smallest allowed value as a factor of the genesis value.
+    pub min_factor: f32,
+    /// Largest allowed value as a factor of the genesis value.
+    pub max_factor: f32,
+}
+
+/// The physical parameters a node may change locally: what differs between similar robots.
+pub const OVERRIDABLE: &[OverrideRule] = &[
+    OverrideRule {
+        key: "link_lengths",
+        min_factor: 0.95,
+        max_factor: 1.05,
+    },
+    OverrideRule {
+        key: "link_masses",
+        min_factor: 0.8,
+        max_factor: 1.25,
+    },
+    OverrideRule {
+        key: "link_radius",
+        min_factor: 0.8,
+        max_factor: 1.25,
+    },
+    OverrideRule {
+        key: "motor_stiffness",
+        min_factor: 0.8,
+        max_factor: 1.25,
+    },
+    OverrideRule {
+        key: "motor_damping",
+        min_factor: 0.8,
+        max_factor: 1.25,
+    },
+    OverrideRule {
+        key: "motor_max_force",
+        min_factor: 0.8,
+        max_factor: 1.25,
+    },
+];
+
+/// Fields that define the task (or the simulation's time base): never overridable.
+const TASK_FIELDS: &[&str] = &[
+    "planar",
+    "observe_motor_targets",
+    "joint_limits",
+    "home_angles",
+    "init_noise",
+    "gravity",
+    "dt",
+    "substeps",
+    "solver_iterations",
+    "max_joint_velocity",
+    "target_radius",
+    "min_target_fraction",
+    "min_target_start_distance",
+    "max_steps",
+    "action_step",
+    "action_mode",
+    "reward_mode",
+    "dead_band",
+    "success_reward",
+    "action_cost",
+];
+
+fn override_err(key: &str, problem: impl Into<String>) -> RlError {
+    RlError::Override {
+        key: key.to_string(),
+        problem: problem.into(),
+    }
+}
+
+/// `name` or `name.I`.
+fn split_key(key: &str) -> Result<(&str, Option<usize>), RlError> {
+    match key.split_once('.') {
+        None => Ok((key, None)),
+        Some((name, idx)) => idx
+            .parse::<usize>()
+            .map(|i| (name, Some(i)))
+            .map_err(|_| override_err(key, format!("`{idx}` is not an index"))),
+    }
+}
+
+/// A number, or comma-separated numbers for a whole array field.
+fn parse_values(key: &str, value: &str) -> Result<Vec<f32>, RlError> {
+    value
+        .split(',')
+        .map(|s| {
+            s.trim()
+                .parse::<f32>()
+                .map_err(|_| override_err(key, format!("`{}` is not a number", s.trim())))
+        })
+        .collect()
+}

@@ -1,0 +1,39 @@
+//! A short PPO run on the arm (discrete actions, paper reward, default configs) must lift
+//! the deterministic success rate well above the untrained policy's.
+
+use swarm_rl::RlError;
+use swarm_rl::arm::{ArmConfig, ArmEnv};
+use swarm_rl::config::{ModelConfig, PpoConfig};
+use swarm_rl::round::{EvalStats, Worker, evaluate};
+
+const STEPS: u64 = 40_000;
+const EVAL_EPISODES: usize = 100;
+
+fn run(seed: u64) -> Result<(EvalStats, EvalStats), RlError> {
+    let ppo = PpoConfig::default();
+    let envs = (0..ppo.num_envs)
+        .map(|_| ArmEnv::new(ArmConfig::default()))
+        .collect::<Result<_, _>>()?;
+    let mut worker = Worker::new(envs, &ModelConfig::default(), &ppo, seed)?;
+    let mut params = worker.policy().init(seed);
+    let mut eval_env = ArmEnv::new(ArmConfig::default())?;
+    let before = evaluate(worker.policy(), &params, &mut eval_env, EVAL_EPISODES, 77)?;
+    while worker.env_steps() < STEPS {
+        params = worker.run_round(&params)?.params;
+    }
+    let after = evaluate(worker.policy(), &params, &mut eval_env, EVAL_EPISODES, 77)?;
+    Ok((before, after))
+}
+
+#[test]
+fn a_short_run_raises_the_success_rate_well_above_untrained() {
+    let (before, after) = run(1).unwrap();
+    eprintln!("arm: untrained {before:?}\narm: after {STEPS} steps {after:?}");
+    assert!(
+        after.success_rate >= before.success_rate + 0.3,
+        "success {:.2} -> {:.2}",
+        before.success_rate,
+        after.success_rate
+    );
+    assert!(after.mean_return > before.mean_return);
+}
