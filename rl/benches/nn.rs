@@ -1,7 +1,8 @@
-//! MLP speed: fwd+bwd(+Adam) of the 3x128 network on a 256 minibatch, batch-1 inference,
-//! and the activation on its own.
+//! MLP speed: every matrix product shape of a fwd+bwd, own kernel against
+//! `matrixmultiply` (group `gemm`); fwd+bwd(+Adam) of the 3x128 network on a 256
+//! minibatch; batch-1 inference; and the activation on its own.
 //!
-//! `cargo bench -p swarm-rl --bench nn -- --quick`
+//! `cargo bench -p swarm-rl --bench nn -- --quick` (one group: append e.g. `gemm/`)
 #![allow(clippy::unwrap_used)] // benchmark setup: a failure is a bug to see at once
 
 use std::hint::black_box;
@@ -12,6 +13,7 @@ use swarm_rl::adam::Adam;
 use swarm_rl::config::ModelConfig;
 use swarm_rl::env::{ActionSpace, EnvSpec};
 use swarm_rl::ftz::FlushDenormals;
+use swarm_rl::gemm::{fast, reference};
 use swarm_rl::nn::{Activation, Mlp, MlpWorkspace, tanh_fast};
 use swarm_rl::policy::{Actions, Policy, PolicyWorkspace};
 
@@ -164,5 +166,63 @@ fn small_batches(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, mlp_3x128, inference, activation, small_batches);
+type Product = fn(usize, usize, usize, &[f32], &[f32], f32, &mut [f32]);
+
+/// Every matrix product of one fwd+bwd, own kernel against `matrixmultiply`: the 3x128
+/// actor (10 -> 128 x 3 -> 4) and CartPole's 64x64 (4 -> 64 x 2 -> 2), batch 256, plus the
+/// batch-8 forward of the rollout. Names are `pattern_m_k_n/kernel`.
+fn gemm_shapes(c: &mut Criterion) {
+    let _ftz = FlushDenormals::enable();
+    let shapes: [(&str, usize, usize, usize); 19] = [
+        ("abt", 256, 10, 128),
+        ("abt", 256, 128, 128),
+        ("abt", 256, 128, 4),
+        ("atb", 128, 256, 10),
+        ("atb", 128, 256, 128),
+        ("atb", 4, 256, 128),
+        ("ab", 256, 128, 128),
+        ("ab", 256, 4, 128),
+        ("abt", 256, 4, 64),
+        ("abt", 256, 64, 64),
+        ("abt", 256, 64, 2),
+        ("atb", 64, 256, 4),
+        ("atb", 64, 256, 64),
+        ("atb", 2, 256, 64),
+        ("ab", 256, 64, 64),
+        ("ab", 256, 2, 64),
+        ("abt", 8, 4, 64),
+        ("abt", 8, 64, 64),
+        ("abt", 8, 128, 128),
+    ];
+    let mut g = c.benchmark_group("gemm");
+    g.measurement_time(Duration::from_millis(700))
+        .warm_up_time(Duration::from_millis(200));
+    for (pattern, m, k, n) in shapes {
+        let (own, oracle): (Product, Product) = match pattern {
+            "abt" => (fast::abt, reference::abt),
+            "atb" => (fast::atb, reference::atb),
+            _ => (fast::ab, reference::ab),
+        };
+        let (a, b) = (inputs(m * k), inputs(k * n));
+        let mut out = vec![0.0; m * n];
+        for (name, f) in [("own", own), ("matrixmultiply", oracle)] {
+            g.bench_function(format!("{pattern}_{m}_{k}_{n}/{name}"), |bench| {
+                bench.iter(|| {
+                    f(m, k, n, &a, &b, 1.0, &mut out);
+                    black_box(out[0])
+                });
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    gemm_shapes,
+    mlp_3x128,
+    inference,
+    activation,
+    small_batches
+);
 criterion_main!(benches);

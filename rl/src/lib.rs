@@ -34,7 +34,7 @@ pub mod dist;
 pub mod env;
 pub mod error;
 pub mod ftz;
-mod gemm;
+pub mod gemm;
 pub mod nn;
 pub mod policy;
 pub mod ppo;

@@ -14,7 +14,7 @@
 //! with respect to a layer's output), `dW += dZ^T X`, `db += sum_rows dZ`, and
 //! `dX = dZ W`, which times the activation's derivative (taken from the stored output:
 //! `1 - h^2` for tanh, `h > 0` for ReLU) is the `dZ` of the layer below. All three products
-//! are one `sgemm` each ([`crate::gemm`]).
+//! are one matrix product each ([`crate::gemm`]).
 //!
 //! `tanh` is a rational approximation ([`tanh_fast`]), not libm's: at these sizes the
 //! element-wise activation, not the matrix products, dominates a libm-based MLP
@@ -23,7 +23,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::RlError;
-use crate::gemm::{gemm_ab, gemm_abt, gemm_atb};
+use crate::gemm::{gemm_ab, gemm_abt_bias, gemm_atb};
 
 /// The hidden-layer non-linearity.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -195,11 +195,9 @@ impl Mlp {
             let (n_in, n_out, w, b) = self.layer(l);
             let (below, above) = ws.acts.split_at_mut(l + 1);
             let (input, out) = (&below[l], &mut above[0]);
-            out.clear();
-            for _ in 0..batch {
-                out.extend_from_slice(&params[b..b + n_out]);
-            }
-            gemm_abt(batch, n_in, n_out, input, &params[w..b], 1.0, out);
+            out.resize(batch * n_out, 0.0);
+            let bias = &params[b..b + n_out];
+            gemm_abt_bias(batch, n_in, n_out, input, &params[w..b], bias, out);
             if l + 1 < self.layers() {
                 self.activation.forward(out);
             }
