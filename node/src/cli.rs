@@ -45,6 +45,10 @@ pub struct Cli {
     /// Seed of the local environment and training randomness.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Print the `model` values genesis must carry for its arm and model sections
+    /// (obs_dim, param_count, actor_params, model_root) as JSON, and exit.
+    #[arg(long)]
+    pub print_genesis_values: bool,
 }
 
 /// Parses a multiaddr, naming the flag's expected form on failure.

@@ -87,6 +87,33 @@ pub enum NodeError {
         /// The size of an ed25519 secret.
         expected: usize,
     },
+    /// A node service (chain thread, mempool, worker, miner) has stopped, so a request to it
+    /// could not be answered.
+    #[error("the {0} service has stopped")]
+    ServiceStopped(&'static str),
+    /// An essential task ended while the node was running.
+    #[error("essential task {name} {how}")]
+    TaskDied {
+        /// The task.
+        name: &'static str,
+        /// `panicked` or `exited`.
+        how: &'static str,
+    },
+    /// A chain rule, genesis or store error.
+    #[error(transparent)]
+    Chain(#[from] swarm_chain::ChainError),
+    /// An error of the learning crate (configuration, shapes).
+    #[error(transparent)]
+    Rl(#[from] swarm_rl::RlError),
+    /// genesis.json is inconsistent with the rl crate (a section does not parse, or the
+    /// model the config describes is not the one rl builds).
+    #[error("genesis field `{field}`: {problem}")]
+    Genesis {
+        /// Path of the field, e.g. `arm.max_steps` or `model.param_count`.
+        field: String,
+        /// What is wrong with it.
+        problem: String,
+    },
     /// An I/O error outside the network (files, signals).
     #[error("{context}: {source}")]
     Io {
@@ -94,5 +121,25 @@ pub enum NodeError {
         context: String,
         /// The error.
         source: io::Error,
+    },
+    // -- sync/wire/rpc (helper H)
+    /// A sync-protocol payload is malformed (bad tag, a chain value that does not decode).
+    #[error("malformed {what}: {reason}")]
+    Wire {
+        /// Which payload.
+        what: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// A sync-protocol payload claims more items than the protocol allows (checked before
+    /// allocating).
+    #[error("{what}: {got} items, expected at most {expected}")]
+    WireLimit {
+        /// Which list.
+        what: &'static str,
+        /// The count claimed.
+        got: u64,
+        /// The protocol bound.
+        expected: u64,
     },
 }

@@ -4,20 +4,37 @@
 //! threads, clocks and files meet. Its tasks talk by messages:
 //!
 //! ```text
-//!            gossip (updates, compact blocks), sync requests
-//!  peers <==========================================> network::EventLoop (owns the Swarm)
-//!                                                        |  NetworkEvent   ^ Command
-//!                                                        v                 |
-//!            chain service / mempool / worker / miner / RPC (next step) --+
+//!  peers <== gossip (updates, compact blocks), sync ==> network::EventLoop (owns the Swarm)
+//!                                                        | NetworkEvent        ^ commands
+//!                                                        v                     |
+//!  router --updates--> mempool (task)        router --blocks--> compact --> chain_service
+//!  router --connect/requests/orphans--> sync --blocks--> chain_service (std thread, Chain)
+//!  chain_service --tip watch / ChainEvents--> mempool, miner, worker
+//!  worker (PPO std thread) --signed UpdateMsg--> mempool + updates topic
+//!  miner (task + hash thread) --template/block--> chain_service --compact--> blocks topic
+//!  rpc (axum) --queries--> chain_service, mempool, network, metrics
 //! ```
 //!
-//! This step provides the network layer ([`network`]) and the command line ([`cli`]);
-//! the chain service, mempool, worker, miner, sync and RPC plug into
-//! [`network::NetworkClient`] and [`network::NetworkEvent`].
+//! [`node::Node`] assembles and supervises them ([`supervisor`]); [`genesis`] turns
+//! genesis.json into the chain's `Genesis` plus rl's configs.
 
+pub mod chain_service;
 pub mod cli;
 mod error;
+pub mod genesis;
 pub mod identity;
+pub mod mempool;
+pub mod miner;
 pub mod network;
+pub mod node;
+pub mod router;
+pub mod supervisor;
+pub mod worker;
+// -- sync, compact blocks, RPC, metrics (helper H)
+pub mod compact;
+pub mod metrics;
+pub mod rpc;
+pub mod sync;
+pub mod wire;
 
 pub use error::NodeError;

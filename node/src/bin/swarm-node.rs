@@ -1,18 +1,16 @@
-//! The `swarm-node` daemon. This step starts only the network (listen, bootstrap peers,
-//! optional mDNS) and logs peers; the chain service, worker, miner and RPC are wired in
-//! at the integration step (see the `TODO(integration)` notes).
+//! The `swarm-node` daemon: parses the command line, starts a [`swarm_node::node::Node`]
+//! and runs it until SIGINT/SIGTERM (exit 0) or an essential task fails (exit 1). Errors
+//! at start exit non-zero with one clear line.
 
 use std::process::ExitCode;
 
 use clap::Parser;
-use sha2::{Digest, Sha256};
 use swarm_node::{
     NodeError,
     cli::Cli,
-    identity,
-    network::{self, NetworkConfig, NetworkEvent, Validation},
+    genesis,
+    node::{Node, NodeOptions},
 };
-use tracing::{info, warn};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -22,6 +20,15 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .init();
+    if cli.print_genesis_values {
+        return match print_values(&cli) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("swarm-node: {e}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -32,7 +39,7 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    match runtime.block_on(run(cli)) {
+    match runtime.block_on(run(&cli)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("swarm-node: {e}");
@@ -41,89 +48,20 @@ fn main() -> ExitCode {
     }
 }
 
-async fn run(cli: Cli) -> Result<(), NodeError> {
-    if cli.solo {
-        // TODO(integration): solo mode runs the worker with no network; it needs the rl
-        // round API wired in.
-        return Err(NodeError::Arg {
-            flag: "--solo",
-            got: "set".to_owned(),
-            expected: "a build with the worker wired in (not yet)",
-        });
-    }
-    let genesis = std::fs::read(&cli.genesis).map_err(|source| NodeError::Io {
-        context: format!("reading genesis {}", cli.genesis.display()),
-        source,
+fn print_values(cli: &Cli) -> Result<(), NodeError> {
+    let config = genesis::load_config(&cli.genesis)?;
+    let values = genesis::compute_values(&config)?;
+    let text = serde_json::to_string_pretty(&values).map_err(|e| NodeError::Genesis {
+        field: "(values)".to_owned(),
+        problem: e.to_string(),
     })?;
-    // TODO(integration): parse genesis with swarm-chain and use its block hash as the chain
-    // id, its size limits for the gossip limits, and its bootstrap peers. Until then the
-    // chain id is a provisional sha256 of the genesis file, so that nodes started from the
-    // same file share topics.
-    let chain_id = hex::encode(Sha256::digest(&genesis));
-    warn!(%chain_id, "genesis is not parsed yet; using sha256(genesis file) as a provisional chain id");
-    if cli.no_mine || cli.no_train || !cli.env.is_empty() || cli.seed.is_some() {
-        // TODO(integration): these configure the miner, the worker and the local arm.
-        info!(no_mine = cli.no_mine, no_train = cli.no_train, env = ?cli.env, seed = ?cli.seed,
-            "worker and miner flags recorded; not wired yet");
-    }
-    // TODO(integration): check that the data dir belongs to this chain, and start the RPC
-    // server on `cli.rpc`.
-    let keypair = identity::load_or_create(&cli.data_dir)?;
-    let mut config = NetworkConfig::new(keypair, chain_id);
-    config.listen = vec![cli.listen.clone()];
-    config.bootstrap.clone_from(&cli.peers);
-    config.mdns = !cli.no_mdns;
-
-    let (client, mut events, event_loop) = network::new(config)?;
-    info!(peer_id = %client.local_peer_id(), "network started");
-    let network = tokio::spawn(event_loop.run());
-    let shutdown = shutdown_signal();
-    tokio::pin!(shutdown);
-    loop {
-        tokio::select! {
-            signal = &mut shutdown => {
-                signal?;
-                info!("shutting down");
-                break;
-            }
-            event = events.recv() => match event {
-                Some(event) => log_event(&client, event).await?,
-                None => return Err(NodeError::NetworkStopped),
-            },
-        }
-    }
-    drop(client);
-    drop(events);
-    let _ = network.await;
+    println!("{text}");
     Ok(())
 }
 
-/// Logs what the network reports. Gossip is not validated yet, so it is ignored (never
-/// forwarded) rather than accepted blindly.
-async fn log_event(client: &network::NetworkClient, event: NetworkEvent) -> Result<(), NodeError> {
-    match event {
-        NetworkEvent::PeerConnected { peer, address, .. } => {
-            let peers = client.peers().await?.len();
-            info!(%peer, %address, peers, "peer up");
-        }
-        NetworkEvent::PeerDisconnected { peer } => {
-            let peers = client.peers().await?.len();
-            info!(%peer, peers, "peer down");
-        }
-        NetworkEvent::Gossip(message) => {
-            // TODO(integration): hand to the mempool / chain service for validation.
-            client
-                .report_validation(message.id, message.source, Validation::Ignore)
-                .await?;
-        }
-        NetworkEvent::InboundRequest { peer, .. } => {
-            // TODO(integration): the sync service answers; dropping fails the request.
-            info!(%peer, "sync request ignored (sync not wired yet)");
-        }
-        NetworkEvent::PeerBanned { peer, score } => warn!(%peer, score, "peer banned"),
-        NetworkEvent::Listening { .. } => {}
-    }
-    Ok(())
+async fn run(cli: &Cli) -> Result<(), NodeError> {
+    let node = Node::start(NodeOptions::from_cli(cli)).await?;
+    node.run_until(shutdown_signal()).await
 }
 
 /// Resolves on SIGINT or SIGTERM.

@@ -1,0 +1,568 @@
+//! The chain service: the one owner of [`swarm_chain::tree::Chain`] (store, fork choice,
+//! block validation), on a dedicated std thread because all of its work is CPU- and
+//! disk-bound and must never sit on tokio's async threads.
+//!
+//! Data flow: router / sync / miner / RPC -> [`ChainHandle`] (bounded mpsc + oneshot
+//! replies) -> chain thread -> `Chain::accept_block` -> the new best tip is published on a
+//! `watch` channel ([`Tip`]: header, model state and the bases an update for the next block
+//! may have) that the worker, the miner and the mempool watch; what the mempool must learn
+//! from a tip change (messages now in the chain, messages a reorg returned) goes out as
+//! [`ChainEvent`]s on a bounded channel.
+//!
+//! Requests are served one at a time, so a `Shutdown` (sent by [`ChainService::shutdown`])
+//! is processed only after the current store transaction has committed.
+
+use std::collections::HashSet;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use swarm_chain::block::{Block, Checked, Unchecked};
+use swarm_chain::genesis::Genesis;
+use swarm_chain::hash::{BlockHash, MsgId};
+use swarm_chain::header::SealedHeader;
+use swarm_chain::state::ModelState;
+use swarm_chain::template::{Template, build_template};
+use swarm_chain::tree::{Accepted, Chain, TipInfo};
+use swarm_chain::update::UpdateMsg;
+use swarm_chain::validate::{allowed_bases, median_time_past};
+use swarm_chain::{ChainError, Encode};
+use tokio::sync::{mpsc, oneshot, watch};
+use tracing::{debug, info, warn};
+
+use crate::NodeError;
+use crate::supervisor::Essential;
+
+/// Requests waiting for the chain thread; senders wait (backpressure) when it is full.
+const REQUEST_QUEUE: usize = 64;
+/// Tip-change events waiting for the mempool; when full, the event is dropped (the
+/// mempool then only misses a chance to drop included messages early or to re-admit
+/// returned ones; the miner's template filter and block validation stay correct).
+const EVENT_QUEUE: usize = 64;
+
+/// Where a submitted block came from (for logs and metrics only; every block gets the
+/// same validation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BlockOrigin {
+    /// Mined by this node.
+    Mined,
+    /// Relayed on the blocks topic.
+    Gossip,
+    /// Fetched by the sync protocol.
+    Sync,
+}
+
+/// The best tip with what the node's tasks need to start the next round from it.
+#[derive(Debug, Clone)]
+pub struct Tip {
+    /// Hash, height, work, model root.
+    pub info: TipInfo,
+    /// The tip's header.
+    pub header: SealedHeader,
+    /// The model state after the tip (the global params for the next round).
+    pub state: Arc<ModelState>,
+    /// Bases an update in a child of the tip may have (the tip and its
+    /// `staleness_blocks` nearest ancestors).
+    pub allowed_bases: Arc<HashSet<BlockHash>>,
+    /// Median time past of the tip (a child's timestamp must exceed it).
+    pub median_time_past: u64,
+}
+
+/// What the mempool must learn when the best chain moves.
+#[derive(Debug, Clone)]
+pub enum ChainEvent {
+    /// Blocks joined the best chain: their messages must not be mined again.
+    Connected {
+        /// The messages of the connected blocks with their bases (the base says how long
+        /// the message could still be mined by mistake: until it leaves the staleness
+        /// window).
+        ids: Vec<(MsgId, BlockHash)>,
+    },
+    /// A reorg disconnected blocks: their messages that the new branch lacks.
+    Returned {
+        /// The messages, in block order.
+        msgs: Vec<UpdateMsg>,
+    },
+}
+
+/// Summary of what the chain did with a submitted block.
+pub type SubmitResult = Result<Accepted, ChainError>;
+
+enum Request {
+    Submit {
+        block: Block<Unchecked>,
+        origin: BlockOrigin,
+        reply: oneshot::Sender<SubmitResult>,
+    },
+    Header(BlockHash, oneshot::Sender<Option<SealedHeader>>),
+    HeaderAt(u64, oneshot::Sender<Option<SealedHeader>>),
+    Contains(BlockHash, oneshot::Sender<bool>),
+    Block(
+        BlockHash,
+        oneshot::Sender<Result<Option<Block<Checked>>, ChainError>>,
+    ),
+    BlockBytes(
+        BlockHash,
+        oneshot::Sender<Result<Option<Vec<u8>>, ChainError>>,
+    ),
+    BlockAt(
+        u64,
+        oneshot::Sender<Result<Option<Block<Checked>>, ChainError>>,
+    ),
+    BlockRange {
+        from: u64,
+        max: usize,
+        reply: oneshot::Sender<Result<Vec<Block<Checked>>, ChainError>>,
+    },
+    Locator(oneshot::Sender<Vec<BlockHash>>),
+    HeadersAfter {
+        locator: Vec<BlockHash>,
+        max: usize,
+        reply: oneshot::Sender<Vec<SealedHeader>>,
+    },
+    StateAt(
+        BlockHash,
+        oneshot::Sender<Result<Option<ModelState>, ChainError>>,
+    ),
+    Template {
+        parent: BlockHash,
+        candidates: Vec<UpdateMsg>,
+        now_ms: u64,
+        reply: oneshot::Sender<Result<Template, ChainError>>,
+    },
+    InvalidReason(
+        BlockHash,
+        oneshot::Sender<Result<Option<String>, ChainError>>,
+    ),
+    Shutdown,
+}
+
+/// Cloneable async access to the chain thread.
+#[derive(Debug, Clone)]
+pub struct ChainHandle {
+    tx: mpsc::Sender<Request>,
+    tip: watch::Receiver<Tip>,
+    genesis: Arc<Genesis>,
+}
+
+/// The running service: its handle and the thread to join at shutdown.
+#[derive(Debug)]
+pub struct ChainService {
+    handle: ChainHandle,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for Request {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("chain request")
+    }
+}
+
+/// Milliseconds since the Unix epoch by the local clock.
+#[must_use]
+pub fn now_ms() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX))
+}
+
+impl ChainService {
+    /// Starts the chain thread over an opened chain. `essential` reports the thread's end
+    /// (a panic included) to the node's supervisor. Returns the service and the receiver
+    /// of [`ChainEvent`]s (for the mempool).
+    ///
+    /// # Errors
+    /// The thread could not be spawned, or the tip state could not be read.
+    pub fn spawn(
+        chain: Chain,
+        essential: Essential,
+    ) -> Result<(Self, mpsc::Receiver<ChainEvent>), NodeError> {
+        let genesis = Arc::new(chain.genesis().clone());
+        let tip = snapshot(&chain);
+        let (tip_tx, tip_rx) = watch::channel(tip);
+        let (tx, rx) = mpsc::channel(REQUEST_QUEUE);
+        let (ev_tx, ev_rx) = mpsc::channel(EVENT_QUEUE);
+        let thread = std::thread::Builder::new()
+            .name("chain".to_owned())
+            .spawn(move || {
+                let _essential = essential;
+                serve(chain, rx, &tip_tx, &ev_tx);
+            })
+            .map_err(|source| NodeError::Io {
+                context: "spawning the chain thread".to_owned(),
+                source,
+            })?;
+        Ok((
+            Self {
+                handle: ChainHandle {
+                    tx,
+                    tip: tip_rx,
+                    genesis,
+                },
+                thread: Some(thread),
+            },
+            ev_rx,
+        ))
+    }
+
+    /// A handle for a task.
+    #[must_use]
+    pub fn handle(&self) -> ChainHandle {
+        self.handle.clone()
+    }
+
+    /// Stops the chain thread after the request in progress (its store transaction
+    /// included) and waits for it. Requests sent later fail with `ServiceStopped`.
+    pub async fn shutdown(mut self) {
+        let _ = self.handle.tx.send(Request::Shutdown).await;
+        if let Some(thread) = self.thread.take() {
+            let _ = tokio::task::spawn_blocking(move || thread.join()).await;
+        }
+    }
+}
+
+fn snapshot(chain: &Chain) -> Tip {
+    let info = chain.tip();
+    let header = chain
+        .header(&info.hash)
+        .unwrap_or_else(|| *chain.genesis().header());
+    let staleness = chain.genesis().limits().staleness_blocks;
+    Tip {
+        info,
+        header,
+        state: Arc::new(chain.tip_state().clone()),
+        allowed_bases: Arc::new(allowed_bases(chain, &header, staleness)),
+        median_time_past: median_time_past(chain, &header),
+    }
+}
+
+fn serve(
+    mut chain: Chain,
+    mut rx: mpsc::Receiver<Request>,
+    tip_tx: &watch::Sender<Tip>,
+    ev_tx: &mpsc::Sender<ChainEvent>,
+) {
+    while let Some(req) = rx.blocking_recv() {
+        match req {
+            Request::Submit {
+                block,
+                origin,
+                reply,
+            } => {
+                let result = submit(&mut chain, block, origin, tip_tx, ev_tx);
+                let _ = reply.send(result);
+            }
+            Request::Header(h, r) => {
+                let _ = r.send(chain.header(&h));
+            }
+            Request::HeaderAt(h, r) => {
+                let _ = r.send(chain.header_at(h));
+            }
+            Request::Contains(h, r) => {
+                let _ = r.send(chain.contains(&h));
+            }
+            Request::Block(h, r) => {
+                let _ = r.send(chain.block(&h));
+            }
+            Request::BlockBytes(h, r) => {
+                let _ = r.send(chain.block_bytes(&h));
+            }
+            Request::BlockAt(h, r) => {
+                let _ = r.send(chain.block_at(h));
+            }
+            Request::BlockRange { from, max, reply } => {
+                let _ = reply.send(chain.block_range(from, max));
+            }
+            Request::Locator(r) => {
+                let _ = r.send(chain.locator());
+            }
+            Request::HeadersAfter {
+                locator,
+                max,
+                reply,
+            } => {
+                let _ = reply.send(chain.headers_after(&locator, max));
+            }
+            Request::StateAt(h, r) => {
+                let _ = r.send(chain.state_at(&h));
+            }
+            Request::Template {
+                parent,
+                candidates,
+                now_ms,
+                reply,
+            } => {
+                let _ = reply.send(template(&chain, parent, candidates, now_ms));
+            }
+            Request::InvalidReason(h, r) => {
+                let _ = r.send(chain.invalid_reason(&h));
+            }
+            Request::Shutdown => break,
+        }
+    }
+    debug!("chain thread stopped");
+}
+
+fn template(
+    chain: &Chain,
+    parent: BlockHash,
+    candidates: Vec<UpdateMsg>,
+    now_ms: u64,
+) -> Result<Template, ChainError> {
+    let header = chain
+        .header(&parent)
+        .ok_or(ChainError::UnknownParent { parent })?;
+    let state = if parent == chain.tip().hash {
+        chain.tip_state().clone()
+    } else {
+        chain
+            .state_at(&parent)?
+            .ok_or(ChainError::MissingState { block: parent })?
+    };
+    build_template(chain.genesis(), chain, &header, &state, candidates, now_ms)
+}
+
+fn submit(
+    chain: &mut Chain,
+    block: Block<Unchecked>,
+    origin: BlockOrigin,
+    tip_tx: &watch::Sender<Tip>,
+    ev_tx: &mpsc::Sender<ChainEvent>,
+) -> SubmitResult {
+    let hash = block.hash();
+    let own_ids: Vec<(MsgId, BlockHash)> =
+        block.msgs().iter().map(|m| (m.id(), m.base())).collect();
+    let height = block.header().height;
+    let bytes = block.encoded_len();
+    let accepted = chain.accept_block(block, now_ms())?;
+    if let Accepted::NewTip {
+        tip,
+        connected,
+        reorg,
+    } = &accepted
+    {
+        let mut ids = Vec::new();
+        for h in connected {
+            if *h == hash {
+                ids.extend_from_slice(&own_ids);
+            } else {
+                match chain.block(h) {
+                    Ok(Some(b)) => ids.extend(b.msgs().iter().map(|m| (m.id(), m.base()))),
+                    Ok(None) => warn!(block = %h, "connected block missing from the store"),
+                    Err(e) => warn!(block = %h, error = %e, "reading a connected block"),
+                }
+            }
+        }
+        if let Some(r) = reorg {
+            info!(fork_point = %r.fork_point, disconnected = r.disconnected.len(),
+                returned = r.returned_msgs.len(), "reorg");
+            if !r.returned_msgs.is_empty() {
+                send_event(
+                    ev_tx,
+                    ChainEvent::Returned {
+                        msgs: r.returned_msgs.clone(),
+                    },
+                );
+            }
+        }
+        send_event(ev_tx, ChainEvent::Connected { ids });
+        debug!(?origin, height = tip.height, %hash, bytes, "new tip");
+        tip_tx.send_replace(snapshot(chain));
+    } else {
+        debug!(?origin, height, %hash, ?accepted, "block not on the best chain");
+    }
+    Ok(accepted)
+}
+
+fn send_event(tx: &mpsc::Sender<ChainEvent>, ev: ChainEvent) {
+    if let Err(e) = tx.try_send(ev) {
+        debug!(error = %e, "mempool event dropped");
+    }
+}
+
+impl ChainHandle {
+    async fn ask<T>(
+        &self,
+        make: impl FnOnce(oneshot::Sender<T>) -> Request,
+    ) -> Result<T, NodeError> {
+        let (tx, rx) = oneshot::channel();
+        self.tx
+            .send(make(tx))
+            .await
+            .map_err(|_| NodeError::ServiceStopped("chain"))?;
+        rx.await.map_err(|_| NodeError::ServiceStopped("chain"))
+    }
+
+    /// The genesis of this chain (limits, config, chain id).
+    #[must_use]
+    pub fn genesis(&self) -> &Arc<Genesis> {
+        &self.genesis
+    }
+
+    /// Validates and stores a block and runs fork choice. The outer error means the chain
+    /// service has stopped; the inner one is the rule the block broke (its
+    /// `disposition()` says how to treat the sender).
+    ///
+    /// # Errors
+    /// `ServiceStopped` when the chain thread is gone.
+    pub async fn submit_block(
+        &self,
+        block: Block<Unchecked>,
+        origin: BlockOrigin,
+    ) -> Result<SubmitResult, NodeError> {
+        self.ask(|reply| Request::Submit {
+            block,
+            origin,
+            reply,
+        })
+        .await
+    }
+
+    /// The current best tip (no round trip: read from the watch channel).
+    #[must_use]
+    pub fn tip(&self) -> TipInfo {
+        self.tip.borrow().info
+    }
+
+    /// The current best tip with its state.
+    #[must_use]
+    pub fn tip_full(&self) -> Tip {
+        self.tip.borrow().clone()
+    }
+
+    /// The global params after the best tip.
+    #[must_use]
+    pub fn tip_params(&self) -> Arc<ModelState> {
+        Arc::clone(&self.tip.borrow().state)
+    }
+
+    /// A receiver that sees every tip change (the worker, miner and mempool watch it).
+    #[must_use]
+    pub fn watch_tip(&self) -> watch::Receiver<Tip> {
+        self.tip.clone()
+    }
+
+    /// Header of a valid block on any branch.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn header(&self, hash: BlockHash) -> Result<Option<SealedHeader>, NodeError> {
+        self.ask(|r| Request::Header(hash, r)).await
+    }
+
+    /// Header of the best-chain block at `height`.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn header_at(&self, height: u64) -> Result<Option<SealedHeader>, NodeError> {
+        self.ask(|r| Request::HeaderAt(height, r)).await
+    }
+
+    /// Whether `hash` is a stored valid block.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn contains(&self, hash: BlockHash) -> Result<bool, NodeError> {
+        self.ask(|r| Request::Contains(hash, r)).await
+    }
+
+    /// A stored block.
+    ///
+    /// # Errors
+    /// `ServiceStopped` or a store error.
+    pub async fn block(&self, hash: BlockHash) -> Result<Option<Block<Checked>>, NodeError> {
+        Ok(self.ask(|r| Request::Block(hash, r)).await??)
+    }
+
+    /// A stored block's canonical encoding (what sync sends).
+    ///
+    /// # Errors
+    /// `ServiceStopped` or a store error.
+    pub async fn block_bytes(&self, hash: BlockHash) -> Result<Option<Vec<u8>>, NodeError> {
+        Ok(self.ask(|r| Request::BlockBytes(hash, r)).await??)
+    }
+
+    /// The best-chain block at `height`.
+    ///
+    /// # Errors
+    /// `ServiceStopped` or a store error.
+    pub async fn block_at(&self, height: u64) -> Result<Option<Block<Checked>>, NodeError> {
+        Ok(self.ask(|r| Request::BlockAt(height, r)).await??)
+    }
+
+    /// Best-chain blocks at heights `from..from + max` (clipped to the tip).
+    ///
+    /// # Errors
+    /// `ServiceStopped` or a store error.
+    pub async fn block_range(
+        &self,
+        from: u64,
+        max: usize,
+    ) -> Result<Vec<Block<Checked>>, NodeError> {
+        Ok(self
+            .ask(|reply| Request::BlockRange { from, max, reply })
+            .await??)
+    }
+
+    /// A block locator for the best chain.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn locator(&self) -> Result<Vec<BlockHash>, NodeError> {
+        self.ask(Request::Locator).await
+    }
+
+    /// Best-chain headers after the locator's first entry on our best chain, at most `max`.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn headers_after(
+        &self,
+        locator: Vec<BlockHash>,
+        max: usize,
+    ) -> Result<Vec<SealedHeader>, NodeError> {
+        self.ask(|reply| Request::HeadersAfter {
+            locator,
+            max,
+            reply,
+        })
+        .await
+    }
+
+    /// The model state after any valid block.
+    ///
+    /// # Errors
+    /// `ServiceStopped` or a store error.
+    pub async fn state_at(&self, hash: BlockHash) -> Result<Option<ModelState>, NodeError> {
+        Ok(self.ask(|r| Request::StateAt(hash, r)).await??)
+    }
+
+    /// Why `hash` was marked invalid, if it was.
+    ///
+    /// # Errors
+    /// `ServiceStopped` or a store error.
+    pub async fn invalid_reason(&self, hash: BlockHash) -> Result<Option<String>, NodeError> {
+        Ok(self.ask(|r| Request::InvalidReason(hash, r)).await??)
+    }
+
+    /// Builds a block template on `parent` from `candidates` (chain's `build_template`:
+    /// the same per-message checks and state transition as validation).
+    ///
+    /// # Errors
+    /// `ServiceStopped`; the inner error is `TooFewUpdates`, `UnknownParent` or a state
+    /// error.
+    pub async fn template(
+        &self,
+        parent: BlockHash,
+        candidates: Vec<UpdateMsg>,
+        now_ms: u64,
+    ) -> Result<Result<Template, ChainError>, NodeError> {
+        self.ask(|reply| Request::Template {
+            parent,
+            candidates,
+            now_ms,
+            reply,
+        })
+        .await
+    }
+}

@@ -1,0 +1,437 @@
+//! Loading genesis.json into everything the node needs: the chain's [`Genesis`] (consensus)
+//! and rl's types for the sections the chain keeps opaque (`arm`, `ppo`), checked against
+//! each other.
+//!
+//! Data flow: genesis.json -> `swarm_chain::GenesisConfig` (chain's own parsing and range
+//! checks) -> `arm` into rl's [`ArmConfig`], `ppo` into [`PpoConfig`], `model` into rl's
+//! [`ModelConfig`] (unknown fields rejected; errors name the field) -> consistency: the
+//! arm's observation length and action space equal `model.obs_dim` / `model.action`, and
+//! rl's layout has `model.param_count` values with `model.actor_params` actor values ->
+//! initial params from rl's deterministic init with `model.init_seed` -> `Genesis::new`
+//! (which checks `model.model_root`). The node's `--env` overrides then apply to a local
+//! copy of the arm (never to genesis).
+
+use std::path::Path;
+
+use serde::Serialize;
+use swarm_chain::genesis::{ActionSpace as ChainAction, Activation as ChainActivation};
+use swarm_chain::genesis::{Genesis, GenesisConfig};
+use swarm_chain::state::ModelState;
+use swarm_rl::RlError;
+use swarm_rl::arm::{ArmConfig, ArmEnv};
+use swarm_rl::config::{ModelConfig, PpoConfig};
+use swarm_rl::env::{ActionSpace, Env, EnvSpec};
+use swarm_rl::nn::Activation;
+use swarm_rl::policy::Policy;
+
+use crate::NodeError;
+
+/// Genesis as the node uses it.
+#[derive(Debug, Clone)]
+pub struct NodeGenesis {
+    /// The consensus genesis (limits, rules, block 0, initial state).
+    pub genesis: Genesis,
+    /// The genesis arm (local overrides start from it).
+    pub arm: ArmConfig,
+    /// PPO hyperparameters every worker uses.
+    pub ppo: PpoConfig,
+    /// The network shape in rl's terms.
+    pub model: ModelConfig,
+    /// The environment's observation and action spaces.
+    pub spec: EnvSpec,
+}
+
+/// The values of `model` that genesis.json must carry and that follow from the rest of
+/// the file (what `swarm-node --print-genesis-values` prints).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct GenesisValues {
+    /// `model.obs_dim` the arm section implies.
+    pub obs_dim: u32,
+    /// `model.param_count`.
+    pub param_count: u32,
+    /// `model.actor_params`.
+    pub actor_params: u32,
+    /// `model.model_root` (hex).
+    pub model_root: String,
+    /// The smallest `limits.max_msg_bytes` (one message of `param_count` values).
+    pub min_msg_bytes: u64,
+}
+
+fn bad(field: impl Into<String>, problem: impl Into<String>) -> NodeError {
+    NodeError::Genesis {
+        field: field.into(),
+        problem: problem.into(),
+    }
+}
+
+/// Parses an opaque section with rl's serde types, naming the failing field.
+fn parse_section<T: serde::de::DeserializeOwned>(
+    section: &'static str,
+    value: &serde_json::Value,
+) -> Result<T, NodeError> {
+    serde_path_to_error::deserialize(value.clone()).map_err(|e| {
+        let path = e.path().to_string();
+        let field = if path == "." {
+            section.to_owned()
+        } else {
+            format!("{section}.{path}")
+        };
+        bad(field, e.into_inner().to_string())
+    })
+}
+
+/// rl's config errors name a field without (arm) or with (ppo, model) the section; the
+/// node's error always carries the full path.
+fn rl_err(section: &str, e: RlError) -> NodeError {
+    match e {
+        RlError::Config { field, problem } => {
+            let field = if field.starts_with(section) {
+                field
+            } else {
+                format!("{section}.{field}")
+            };
+            bad(field, problem)
+        }
+        other => NodeError::Rl(other),
+    }
+}
+
+/// rl's model config for the chain's model section. `init_log_std` is not in genesis
+/// (rl's default applies; it only matters for continuous actions).
+fn rl_model(config: &GenesisConfig) -> Result<ModelConfig, NodeError> {
+    let m = &config.model;
+    let hidden = m
+        .hidden
+        .iter()
+        .map(|&h| usize::try_from(h).map_err(|_| bad("model.hidden", format!("{h} too large"))))
+        .collect::<Result<_, _>>()?;
+    let activation = match m.activation {
+        ChainActivation::Tanh => Activation::Tanh,
+        ChainActivation::Relu => Activation::Relu,
+    };
+    let model = ModelConfig {
+        hidden,
+        activation,
+        ..ModelConfig::default()
+    };
+    model.validate().map_err(|e| rl_err("model", e))?;
+    Ok(model)
+}
+
+fn spec_matches(config: &GenesisConfig, spec: &EnvSpec) -> Result<(), NodeError> {
+    let m = &config.model;
+    if usize::try_from(m.obs_dim).ok() != Some(spec.obs_dim) {
+        return Err(bad(
+            "model.obs_dim",
+            format!(
+                "got {}, expected {} (the arm section's observation length)",
+                m.obs_dim, spec.obs_dim
+            ),
+        ));
+    }
+    let same = match (&m.action, &spec.action) {
+        (ChainAction::Discrete(a), ActionSpace::Discrete(b)) => {
+            a.len() == b.len()
+                && a.iter()
+                    .zip(b)
+                    .all(|(&x, &y)| usize::try_from(x).ok() == Some(y))
+        }
+        (ChainAction::Continuous(a), ActionSpace::Continuous(b)) => {
+            usize::try_from(*a).ok() == Some(*b)
+        }
+        _ => false,
+    };
+    if !same {
+        return Err(bad(
+            "model.action",
+            format!(
+                "got {:?}, expected {:?} (the arm section's action space)",
+                m.action, spec.action
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The sections rl owns, parsed and validated, and the policy they describe.
+fn rl_parts(
+    config: &GenesisConfig,
+) -> Result<(ArmConfig, PpoConfig, ModelConfig, EnvSpec, Policy), NodeError> {
+    let arm: ArmConfig = parse_section("arm", &config.arm)?;
+    arm.validate().map_err(|e| rl_err("arm", e))?;
+    let ppo: PpoConfig = parse_section("ppo", &config.ppo)?;
+    ppo.validate().map_err(|e| rl_err("ppo", e))?;
+    let model = rl_model(config)?;
+    let spec = ArmEnv::new(arm.clone())
+        .map_err(|e| rl_err("arm", e))?
+        .spec();
+    let policy = Policy::new(&spec, &model).map_err(|e| rl_err("model", e))?;
+    Ok((arm, ppo, model, spec, policy))
+}
+
+/// Computes the values `model` must carry for this file's arm and model shape (no
+/// check of the file's own `param_count`, `actor_params` or `model_root`).
+///
+/// # Errors
+/// A section that does not parse, or a model rl cannot build.
+pub fn compute_values(config: &GenesisConfig) -> Result<GenesisValues, NodeError> {
+    let (_, _, _, spec, policy) = rl_parts(config)?;
+    let params = policy.init(config.model.init_seed);
+    let state = ModelState::genesis(params, &config.server_optimizer)?;
+    let u32_of = |n: usize, f: &'static str| {
+        u32::try_from(n).map_err(|_| bad(f, format!("{n} does not fit u32")))
+    };
+    Ok(GenesisValues {
+        obs_dim: u32_of(spec.obs_dim, "model.obs_dim")?,
+        param_count: u32_of(policy.param_count(), "model.param_count")?,
+        actor_params: u32_of(policy.actor_len(), "model.actor_params")?,
+        model_root: state.model_root().to_hex(),
+        min_msg_bytes: swarm_chain::update::msg_encoded_len(policy.param_count()) as u64,
+    })
+}
+
+/// Reads genesis.json without the cross-checks that need rl (for `--print-genesis-values`
+/// on a file whose model values are still placeholders, chain's range checks apply).
+///
+/// # Errors
+/// As `GenesisConfig::load`.
+pub fn load_config(path: &Path) -> Result<GenesisConfig, NodeError> {
+    Ok(GenesisConfig::load(path)?)
+}
+
+impl NodeGenesis {
+    /// Loads and checks genesis.json (module docs).
+    ///
+    /// # Errors
+    /// `Chain(GenesisIo | GenesisParse | GenesisField | GenesisModelRoot ...)` or
+    /// `Genesis { field, .. }` naming the inconsistent field.
+    pub fn load(path: &Path) -> Result<Self, NodeError> {
+        Self::from_config(GenesisConfig::load(path)?)
+    }
+
+    /// Parses genesis JSON text (module docs).
+    ///
+    /// # Errors
+    /// As [`NodeGenesis::load`].
+    pub fn from_json(text: &str) -> Result<Self, NodeError> {
+        Self::from_config(GenesisConfig::from_json(text)?)
+    }
+
+    /// Checks a parsed config against rl and builds genesis.
+    ///
+    /// # Errors
+    /// As [`NodeGenesis::load`].
+    pub fn from_config(config: GenesisConfig) -> Result<Self, NodeError> {
+        let (arm, ppo, model, spec, policy) = rl_parts(&config)?;
+        spec_matches(&config, &spec)?;
+        let m = &config.model;
+        if usize::try_from(m.param_count).ok() != Some(policy.param_count()) {
+            return Err(bad(
+                "model.param_count",
+                format!(
+                    "got {}, expected {} (rl's layout for this arm and model)",
+                    m.param_count,
+                    policy.param_count()
+                ),
+            ));
+        }
+        if usize::try_from(m.actor_params).ok() != Some(policy.actor_len()) {
+            return Err(bad(
+                "model.actor_params",
+                format!(
+                    "got {}, expected {} (rl's actor/critic split)",
+                    m.actor_params,
+                    policy.actor_len()
+                ),
+            ));
+        }
+        let params = policy.init(m.init_seed);
+        let genesis = Genesis::new(config, params)?;
+        Ok(Self {
+            genesis,
+            arm,
+            ppo,
+            model,
+            spec,
+        })
+    }
+
+    /// The local arm: genesis's with the node's `--env KEY=VALUE` overrides (only the
+    /// keys and bands rl allows; each checked against the genesis value).
+    ///
+    /// # Errors
+    /// `Genesis { field: "--env KEY", .. }` for a key that may not be overridden or a value
+    /// out of its band.
+    pub fn local_arm(&self, overrides: &[(String, String)]) -> Result<ArmConfig, NodeError> {
+        self.arm.with_overrides(overrides).map_err(|e| match e {
+            RlError::Config { field, problem } => bad(format!("--env {field}"), problem),
+            other => NodeError::Rl(other),
+        })
+    }
+}
+
+/// The free choices of a genesis file; [`build_config`] derives the rest (the model's
+/// shape values and root, the size limits) so a generated file is consistent by
+/// construction.
+#[derive(Debug, Clone)]
+pub struct GenesisSpec {
+    /// `chain_name`.
+    pub chain_name: String,
+    /// `timestamp_ms`.
+    pub timestamp_ms: u64,
+    /// Genesis target and ASERT floor (compact).
+    pub pow_limit: swarm_consensus::CompactTarget,
+    /// ASERT block interval.
+    pub target_block_ms: u64,
+    /// ASERT half-life.
+    pub half_life_ms: u64,
+    /// Future-timestamp tolerance.
+    pub max_future_drift_ms: u64,
+    /// `limits.min_updates`.
+    pub min_updates: u32,
+    /// `limits.max_updates`.
+    pub max_updates: u32,
+    /// `limits.max_update_norm`.
+    pub max_update_norm: f64,
+    /// `limits.staleness_blocks`.
+    pub staleness_blocks: u32,
+    /// `model.hidden`.
+    pub hidden: Vec<u32>,
+    /// `model.activation`.
+    pub activation: ChainActivation,
+    /// `model.init_seed`.
+    pub init_seed: u64,
+    /// `aggregation`.
+    pub aggregation: swarm_chain::aggregate::AggregationRule,
+    /// `server_optimizer`.
+    pub server_optimizer: swarm_chain::state::ServerOptimizer,
+    /// `arm`.
+    pub arm: ArmConfig,
+    /// `ppo`.
+    pub ppo: PpoConfig,
+    /// `bootstrap_peers`.
+    pub bootstrap_peers: Vec<String>,
+}
+
+/// Builds a complete, checked genesis config from a spec: `model.obs_dim`, `action`,
+/// `param_count`, `actor_params` and `model_root` from rl; `max_msg_bytes` exactly one
+/// message; `max_block_bytes` a block of `max_updates` messages.
+///
+/// # Errors
+/// A section rl rejects, or a value chain's range checks reject.
+pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, NodeError> {
+    use swarm_chain::genesis::{DifficultyConfig, LimitsConfig, ModelConfig as ChainModel};
+    let env = ArmEnv::new(spec.arm.clone()).map_err(|e| rl_err("arm", e))?;
+    let env_spec = env.spec();
+    let action = match &env_spec.action {
+        ActionSpace::Discrete(v) => ChainAction::Discrete(
+            v.iter()
+                .map(|&n| u32::try_from(n).unwrap_or(u32::MAX))
+                .collect(),
+        ),
+        ActionSpace::Continuous(d) => {
+            ChainAction::Continuous(u32::try_from(*d).unwrap_or(u32::MAX))
+        }
+    };
+    let placeholder = ChainModel {
+        obs_dim: u32::try_from(env_spec.obs_dim).unwrap_or(u32::MAX),
+        action,
+        hidden: spec.hidden.clone(),
+        activation: spec.activation,
+        init_seed: spec.init_seed,
+        param_count: 2,
+        actor_params: 1,
+        model_root: swarm_chain::hash::ModelRoot::ZERO,
+    };
+    let asert = swarm_consensus::DifficultyParams::new(
+        spec.target_block_ms,
+        spec.half_life_ms,
+        spec.pow_limit,
+    )
+    .map_err(swarm_chain::ChainError::from)?;
+    let mut config = GenesisConfig {
+        chain_name: spec.chain_name.clone(),
+        timestamp_ms: spec.timestamp_ms,
+        difficulty: DifficultyConfig {
+            initial_target: spec.pow_limit,
+            max_future_drift_ms: spec.max_future_drift_ms,
+            asert,
+        },
+        limits: LimitsConfig {
+            min_updates: spec.min_updates,
+            max_updates: spec.max_updates,
+            max_msg_bytes: u32::MAX,
+            max_block_bytes: u32::MAX,
+            max_update_norm: spec.max_update_norm,
+            staleness_blocks: spec.staleness_blocks,
+        },
+        model: placeholder,
+        aggregation: spec.aggregation,
+        server_optimizer: spec.server_optimizer,
+        arm: to_json(&spec.arm)?,
+        ppo: to_json(&spec.ppo)?,
+        bootstrap_peers: spec.bootstrap_peers.clone(),
+    };
+    let v = compute_values(&config)?;
+    config.model.param_count = v.param_count;
+    config.model.actor_params = v.actor_params;
+    config.model.model_root = v
+        .model_root
+        .parse()
+        .map_err(|_| bad("model.model_root", "computed root does not parse"))?;
+    let msg = u32::try_from(v.min_msg_bytes)
+        .map_err(|_| bad("limits.max_msg_bytes", "model too large"))?;
+    config.limits.max_msg_bytes = msg;
+    let block = u64::from(msg)
+        .saturating_mul(u64::from(spec.max_updates))
+        .saturating_add(swarm_chain::HEADER_LEN as u64 + 4);
+    config.limits.max_block_bytes =
+        u32::try_from(block).map_err(|_| bad("limits.max_block_bytes", "blocks too large"))?;
+    config.check()?;
+    Ok(config)
+}
+
+/// A section as JSON. Through text, not `to_value`: an f32 then keeps its shortest form
+/// (`0.1`, not the f64 widening `0.10000000149011612`), which parses back to the same f32.
+fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value, NodeError> {
+    let text = serde_json::to_string(v).map_err(|e| bad("(section)", e.to_string()))?;
+    serde_json::from_str(&text).map_err(|e| bad("(section)", e.to_string()))
+}
+
+/// The devnet's genesis (what /work/main/genesis.json holds): rl's tuned arm and PPO
+/// defaults and model, FedAvg (mean + sgd lr 1), a 1 s block interval (rl's default round
+/// trains in ~0.1 s; a shorter interval would grow the store by ~1 MB per block several
+/// times a second), a 10 s ASERT half-life, 6 s future drift, a difficulty floor of 2^18
+/// expected hashes (~0.1 s of one core), min 1 update (a lone node progresses), max 8,
+/// staleness 2.
+#[must_use]
+pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
+    let model = ModelConfig::default();
+    GenesisSpec {
+        chain_name: "swarm-rl-devnet".to_owned(),
+        timestamp_ms,
+        pow_limit: swarm_consensus::CompactTarget(0x1e10_0000),
+        target_block_ms: 1_000,
+        half_life_ms: 10_000,
+        max_future_drift_ms: 6_000,
+        min_updates: 1,
+        max_updates: 8,
+        max_update_norm: 100.0,
+        staleness_blocks: 2,
+        hidden: model
+            .hidden
+            .iter()
+            .map(|&h| u32::try_from(h).unwrap_or(u32::MAX))
+            .collect(),
+        activation: match model.activation {
+            Activation::Tanh => ChainActivation::Tanh,
+            Activation::Relu => ChainActivation::Relu,
+        },
+        init_seed: 1,
+        aggregation: swarm_chain::aggregate::AggregationRule::Mean,
+        server_optimizer: swarm_chain::state::ServerOptimizer::Sgd { lr: 1.0 },
+        arm: ArmConfig::default(),
+        ppo: PpoConfig::default(),
+        bootstrap_peers: Vec::new(),
+    }
+}

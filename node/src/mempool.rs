@@ -1,0 +1,616 @@
+//! The mempool: signed updates waiting to be mined, owned by one tokio task and reached
+//! through a cloneable [`MempoolHandle`] (values over channels, no shared locks).
+//!
+//! Data flow: gossip (router) or the local worker -> [`MempoolHandle::insert`]: cheap
+//! checks first in the task (duplicate, already mined, base allowed for a child of the
+//! tip, one update per pseudonym per base), then chain's own per-message rules
+//! (`validate::check_msg`: chain id, length, finite, norm, stats, signature) on a blocking
+//! thread, then insertion (the cheap checks again: the pool may have moved meanwhile).
+//! The miner reads [`MempoolHandle::candidates`] and watches [`PoolStatus`]; compact-block
+//! reconstruction reads [`MempoolHandle::get_many`].
+//!
+//! Bounded in count and bytes; keyed by MsgId; indexed by base. The tip watch evicts
+//! messages whose base left the staleness window; [`ChainEvent`]s remove what the chain
+//! now carries (remembered until its base leaves the window, so a late gossip copy is not
+//! mined twice) and re-admit what a reorg returned.
+
+use std::collections::{HashMap, HashSet};
+use std::sync::Arc;
+
+use swarm_chain::genesis::Genesis;
+use swarm_chain::hash::{BlockHash, MsgId};
+use swarm_chain::update::{Pseudonym, UpdateMsg};
+use swarm_chain::validate::check_msg;
+use swarm_chain::{ChainError, Encode};
+use tokio::sync::{mpsc, oneshot, watch};
+use tracing::debug;
+
+use crate::NodeError;
+use crate::chain_service::{ChainEvent, Tip};
+use crate::supervisor::Essential;
+
+const REQUEST_QUEUE: usize = 256;
+
+/// Size bounds of the pool.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MempoolConfig {
+    /// Most messages held.
+    pub max_count: usize,
+    /// Most encoded bytes held.
+    pub max_bytes: usize,
+}
+
+impl MempoolConfig {
+    /// Room for four full blocks per base in the staleness window, at most 256 MiB.
+    #[must_use]
+    pub fn for_genesis(genesis: &Genesis) -> Self {
+        let l = genesis.limits();
+        let per_base = usize::try_from(l.max_updates).unwrap_or(usize::MAX);
+        let bases = usize::try_from(l.staleness_blocks)
+            .unwrap_or(0)
+            .saturating_add(1);
+        let max_count = per_base.saturating_mul(bases).saturating_mul(4).max(64);
+        let msg = usize::try_from(l.max_msg_bytes).unwrap_or(usize::MAX);
+        Self {
+            max_count,
+            max_bytes: max_count.saturating_mul(msg).min(256 << 20),
+        }
+    }
+}
+
+/// What happened to an offered update.
+#[derive(Debug)]
+pub enum Admission {
+    /// Stored (and, from gossip, worth forwarding).
+    Added,
+    /// Already held.
+    Duplicate,
+    /// Already in the best chain.
+    AlreadyMined,
+    /// Its base is not the tip or one of the ancestors a child of the tip may build on
+    /// (too old, on another branch, or not known yet).
+    NotForTip,
+    /// Another update of the same pseudonym on the same base is held.
+    PseudonymTaken,
+    /// The pool is full of updates at least as useful.
+    Full,
+    /// It breaks a per-message rule: the sender is misbehaving.
+    Invalid(ChainError),
+}
+
+impl Admission {
+    /// Whether the update broke a rule (gossip verdict Reject).
+    #[must_use]
+    pub const fn is_invalid(&self) -> bool {
+        matches!(self, Self::Invalid(_))
+    }
+
+    /// Whether it was stored (gossip verdict Accept).
+    #[must_use]
+    pub const fn is_added(&self) -> bool {
+        matches!(self, Self::Added)
+    }
+}
+
+/// A summary the miner and RPC watch; `version` changes on every insertion or removal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PoolStatus {
+    /// The tip the pool is aligned with.
+    pub tip: BlockHash,
+    /// Messages a child of `tip` may carry.
+    pub for_tip: usize,
+    /// Messages held.
+    pub count: usize,
+    /// Encoded bytes held.
+    pub bytes: usize,
+    /// Change counter.
+    pub version: u64,
+}
+
+enum Request {
+    Precheck(
+        MsgId,
+        BlockHash,
+        Pseudonym,
+        oneshot::Sender<Option<Admission>>,
+    ),
+    Insert(Box<UpdateMsg>, oneshot::Sender<Admission>),
+    Get(Vec<MsgId>, oneshot::Sender<Vec<Option<UpdateMsg>>>),
+    IdsFor(BlockHash, oneshot::Sender<Vec<MsgId>>),
+    Candidates(BlockHash, oneshot::Sender<Vec<UpdateMsg>>),
+}
+
+impl std::fmt::Debug for Request {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("mempool request")
+    }
+}
+
+/// Cloneable async access to the mempool task.
+#[derive(Debug, Clone)]
+pub struct MempoolHandle {
+    tx: mpsc::Sender<Request>,
+    status: watch::Receiver<PoolStatus>,
+    genesis: Arc<Genesis>,
+}
+
+struct Entry {
+    msg: UpdateMsg,
+    bytes: usize,
+    seq: u64,
+}
+
+struct Pool {
+    cfg: MempoolConfig,
+    entries: HashMap<MsgId, Entry>,
+    by_base: HashMap<BlockHash, HashSet<MsgId>>,
+    pseudonyms: HashSet<(BlockHash, Pseudonym)>,
+    /// Messages in the best chain whose base is still inside the window.
+    mined: HashMap<MsgId, BlockHash>,
+    tip: BlockHash,
+    allowed: Arc<HashSet<BlockHash>>,
+    bytes: usize,
+    seq: u64,
+    version: u64,
+}
+
+/// Starts the mempool task. It follows `tip` and `events` from the chain service and
+/// ends when every handle is dropped.
+#[must_use]
+pub fn spawn(
+    genesis: Arc<Genesis>,
+    cfg: MempoolConfig,
+    tip: watch::Receiver<Tip>,
+    events: mpsc::Receiver<ChainEvent>,
+    essential: Essential,
+) -> MempoolHandle {
+    let (tx, rx) = mpsc::channel(REQUEST_QUEUE);
+    let current = tip.borrow().clone();
+    let pool = Pool {
+        cfg,
+        entries: HashMap::new(),
+        by_base: HashMap::new(),
+        pseudonyms: HashSet::new(),
+        mined: HashMap::new(),
+        tip: current.info.hash,
+        allowed: current.allowed_bases,
+        bytes: 0,
+        seq: 0,
+        version: 0,
+    };
+    let (status_tx, status_rx) = watch::channel(pool.status());
+    tokio::spawn(run(pool, rx, tip, events, status_tx, essential));
+    MempoolHandle {
+        tx,
+        status: status_rx,
+        genesis,
+    }
+}
+
+async fn run(
+    mut pool: Pool,
+    mut rx: mpsc::Receiver<Request>,
+    mut tip: watch::Receiver<Tip>,
+    mut events: mpsc::Receiver<ChainEvent>,
+    status: watch::Sender<PoolStatus>,
+    _essential: Essential,
+) {
+    let mut tip_open = true;
+    let mut events_open = true;
+    loop {
+        tokio::select! {
+            req = rx.recv() => match req {
+                Some(req) => {
+                    // Follow a pending tip change first: a worker that just read the new
+                    // tip from the same watch must find its base allowed here.
+                    if tip_open && tip.has_changed().unwrap_or(false) {
+                        let t = tip.borrow_and_update().clone();
+                        pool.retip(t.info.hash, t.allowed_bases);
+                    }
+                    pool.serve(req);
+                }
+                None => break,
+            },
+            changed = tip.changed(), if tip_open => {
+                if changed.is_ok() {
+                    let t = tip.borrow_and_update().clone();
+                    pool.retip(t.info.hash, t.allowed_bases);
+                } else {
+                    tip_open = false;
+                }
+            }
+            ev = events.recv(), if events_open => match ev {
+                Some(ev) => pool.chain_event(ev),
+                None => events_open = false,
+            },
+        }
+        status.send_if_modified(|s| {
+            let new = pool.status();
+            let changed = *s != new;
+            *s = new;
+            changed
+        });
+    }
+}
+
+impl Pool {
+    fn status(&self) -> PoolStatus {
+        PoolStatus {
+            tip: self.tip,
+            for_tip: self
+                .allowed
+                .iter()
+                .filter_map(|b| self.by_base.get(b))
+                .map(HashSet::len)
+                .sum(),
+            count: self.entries.len(),
+            bytes: self.bytes,
+            version: self.version,
+        }
+    }
+
+    fn serve(&mut self, req: Request) {
+        match req {
+            Request::Precheck(id, base, pseudonym, reply) => {
+                let _ = reply.send(self.precheck(id, base, &pseudonym));
+            }
+            Request::Insert(msg, reply) => {
+                let _ = reply.send(self.insert(*msg));
+            }
+            Request::Get(ids, reply) => {
+                let out = ids
+                    .iter()
+                    .map(|id| self.entries.get(id).map(|e| e.msg.clone()))
+                    .collect();
+                let _ = reply.send(out);
+            }
+            Request::IdsFor(base, reply) => {
+                let ids = self
+                    .by_base
+                    .get(&base)
+                    .map(|s| s.iter().copied().collect())
+                    .unwrap_or_default();
+                let _ = reply.send(ids);
+            }
+            Request::Candidates(parent, reply) => {
+                let _ = reply.send(self.candidates(parent));
+            }
+        }
+    }
+
+    fn precheck(&self, id: MsgId, base: BlockHash, pseudonym: &Pseudonym) -> Option<Admission> {
+        if self.entries.contains_key(&id) {
+            Some(Admission::Duplicate)
+        } else if self.mined.contains_key(&id) {
+            Some(Admission::AlreadyMined)
+        } else if !self.allowed.contains(&base) {
+            Some(Admission::NotForTip)
+        } else if self.pseudonyms.contains(&(base, *pseudonym)) {
+            Some(Admission::PseudonymTaken)
+        } else {
+            None
+        }
+    }
+
+    /// Inserts a message that passed `check_msg`.
+    fn insert(&mut self, msg: UpdateMsg) -> Admission {
+        let (id, base) = (msg.id(), msg.base());
+        if let Some(a) = self.precheck(id, base, msg.pseudonym()) {
+            return a;
+        }
+        let bytes = msg.encoded_len();
+        while self.entries.len() >= self.cfg.max_count
+            || self.bytes.saturating_add(bytes) > self.cfg.max_bytes
+        {
+            if !self.evict_one_below(base) {
+                return Admission::Full;
+            }
+        }
+        self.seq = self.seq.wrapping_add(1);
+        self.version = self.version.wrapping_add(1);
+        self.pseudonyms.insert((base, *msg.pseudonym()));
+        self.by_base.entry(base).or_default().insert(id);
+        self.bytes = self.bytes.saturating_add(bytes);
+        self.entries.insert(
+            id,
+            Entry {
+                msg,
+                bytes,
+                seq: self.seq,
+            },
+        );
+        Admission::Added
+    }
+
+    /// Evicts the oldest message not based on the tip (or on `base` when `base` is not
+    /// the tip, the oldest of an older base). Returns false when nothing is less useful
+    /// than a message on `base`.
+    fn evict_one_below(&mut self, base: BlockHash) -> bool {
+        let victim = self
+            .entries
+            .iter()
+            .filter(|(_, e)| e.msg.base() != self.tip && (base == self.tip || e.msg.base() != base))
+            .min_by_key(|(_, e)| e.seq)
+            .map(|(id, _)| *id);
+        match victim {
+            Some(id) => {
+                self.remove(&id);
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn remove(&mut self, id: &MsgId) -> Option<UpdateMsg> {
+        let e = self.entries.remove(id)?;
+        let base = e.msg.base();
+        if let Some(set) = self.by_base.get_mut(&base) {
+            set.remove(id);
+            if set.is_empty() {
+                self.by_base.remove(&base);
+            }
+        }
+        self.pseudonyms.remove(&(base, *e.msg.pseudonym()));
+        self.bytes = self.bytes.saturating_sub(e.bytes);
+        self.version = self.version.wrapping_add(1);
+        Some(e.msg)
+    }
+
+    fn candidates(&self, parent: BlockHash) -> Vec<UpdateMsg> {
+        // Aligned with the tip: what a child of it may carry. Otherwise everything; the
+        // template filter (chain's allowed_bases) decides.
+        self.entries
+            .values()
+            .filter(|e| parent != self.tip || self.allowed.contains(&e.msg.base()))
+            .map(|e| e.msg.clone())
+            .collect()
+    }
+
+    fn retip(&mut self, tip: BlockHash, allowed: Arc<HashSet<BlockHash>>) {
+        self.tip = tip;
+        self.allowed = allowed;
+        let stale: Vec<MsgId> = self
+            .entries
+            .iter()
+            .filter(|(_, e)| !self.allowed.contains(&e.msg.base()))
+            .map(|(id, _)| *id)
+            .collect();
+        for id in &stale {
+            self.remove(id);
+        }
+        let allowed = Arc::clone(&self.allowed);
+        self.mined.retain(|_, base| allowed.contains(base));
+        self.version = self.version.wrapping_add(1);
+        debug!(%tip, evicted = stale.len(), held = self.entries.len(), "mempool follows new tip");
+    }
+
+    fn chain_event(&mut self, ev: ChainEvent) {
+        match ev {
+            ChainEvent::Connected { ids } => {
+                for (id, base) in ids {
+                    self.remove(&id);
+                    self.mined.insert(id, base);
+                }
+            }
+            ChainEvent::Returned { msgs } => {
+                for m in msgs {
+                    // These passed check_msg inside a valid block; only the pool rules
+                    // (base window, pseudonym, bounds) apply again.
+                    self.mined.remove(&m.id());
+                    let _ = self.insert(m);
+                }
+            }
+        }
+    }
+}
+
+impl MempoolHandle {
+    async fn ask<T>(
+        &self,
+        make: impl FnOnce(oneshot::Sender<T>) -> Request,
+    ) -> Result<T, NodeError> {
+        let (tx, rx) = oneshot::channel();
+        self.tx
+            .send(make(tx))
+            .await
+            .map_err(|_| NodeError::ServiceStopped("mempool"))?;
+        rx.await.map_err(|_| NodeError::ServiceStopped("mempool"))
+    }
+
+    /// Offers an update (from gossip or the local worker). The signature and the other
+    /// per-message rules run on a blocking thread, and only when the cheap pool checks pass.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn insert(&self, msg: UpdateMsg) -> Result<Admission, NodeError> {
+        let (id, base, pseudonym) = (msg.id(), msg.base(), *msg.pseudonym());
+        if let Some(a) = self
+            .ask(|r| Request::Precheck(id, base, pseudonym, r))
+            .await?
+        {
+            return Ok(a);
+        }
+        let genesis = Arc::clone(&self.genesis);
+        let (msg, checked) = tokio::task::spawn_blocking(move || {
+            let r = check_msg(&genesis, &msg, 0);
+            (msg, r)
+        })
+        .await
+        .map_err(|_| NodeError::ServiceStopped("mempool check"))?;
+        if let Err(e) = checked {
+            return Ok(Admission::Invalid(e));
+        }
+        self.ask(|r| Request::Insert(Box::new(msg), r)).await
+    }
+
+    /// The held message with this id.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn get(&self, id: MsgId) -> Result<Option<UpdateMsg>, NodeError> {
+        Ok(self.get_many(vec![id]).await?.pop().flatten())
+    }
+
+    /// The held messages with these ids, in order (`None` where missing): what
+    /// compact-block reconstruction asks for.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn get_many(&self, ids: Vec<MsgId>) -> Result<Vec<Option<UpdateMsg>>, NodeError> {
+        self.ask(|r| Request::Get(ids, r)).await
+    }
+
+    /// Ids of the held messages based on `base`.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn ids_for(&self, base: BlockHash) -> Result<Vec<MsgId>, NodeError> {
+        self.ask(|r| Request::IdsFor(base, r)).await
+    }
+
+    /// Messages a child of `parent` may carry (all held ones if `parent` is not the
+    /// pool's tip; the template filter decides).
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn candidates(&self, parent: BlockHash) -> Result<Vec<UpdateMsg>, NodeError> {
+        self.ask(|r| Request::Candidates(parent, r)).await
+    }
+
+    /// The genesis whose rules the pool applies.
+    #[must_use]
+    pub fn genesis(&self) -> &Arc<Genesis> {
+        &self.genesis
+    }
+
+    /// The current summary.
+    #[must_use]
+    pub fn status(&self) -> PoolStatus {
+        *self.status.borrow()
+    }
+
+    /// A receiver that sees every change of the summary (the miner waits on it).
+    #[must_use]
+    pub fn watch_status(&self) -> watch::Receiver<PoolStatus> {
+        self.status.clone()
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use swarm_chain::tree::TipInfo;
+    use swarm_chain::update::{UpdateParts, UpdateStats};
+    use swarm_consensus::work::Work;
+
+    use super::*;
+    use crate::genesis::{NodeGenesis, build_config, devnet_spec};
+    use crate::supervisor::Supervisor;
+
+    fn genesis() -> Arc<Genesis> {
+        let mut spec = devnet_spec(1_700_000_000_000);
+        spec.hidden = vec![4];
+        let g = NodeGenesis::from_config(build_config(&spec).unwrap()).unwrap();
+        Arc::new(g.genesis)
+    }
+
+    fn tip_on(g: &Genesis, hash: BlockHash) -> Tip {
+        Tip {
+            info: TipInfo {
+                hash,
+                height: 0,
+                work: Work::ZERO,
+                model_root: g.state().model_root(),
+            },
+            header: *g.header(),
+            state: Arc::new(g.state().clone()),
+            allowed_bases: Arc::new([hash].into_iter().collect()),
+            median_time_past: 0,
+        }
+    }
+
+    fn msg(g: &Genesis, base: BlockHash, key: &ed25519_dalek::SigningKey) -> UpdateMsg {
+        let n = usize::try_from(g.config().model.param_count).unwrap();
+        UpdateMsg::sign(
+            UpdateParts {
+                chain_id: g.chain_id(),
+                base,
+                pseudonym: [0; 32],
+                update: vec![0.01; n],
+                samples: 64,
+                stats: UpdateStats {
+                    episodes: 1,
+                    mean_return: 0.0,
+                    success_rate: 0.0,
+                },
+            },
+            key,
+        )
+    }
+
+    #[tokio::test]
+    async fn admission_follows_the_block_rules_and_the_tip() {
+        let g = genesis();
+        let base = g.header().hash();
+        let (tip_tx, tip_rx) = watch::channel(tip_on(&g, base));
+        let (ev_tx, ev_rx) = mpsc::channel(8);
+        let (sup, _exits) = Supervisor::new();
+        let cfg = MempoolConfig::for_genesis(&g);
+        let pool = spawn(Arc::clone(&g), cfg, tip_rx, ev_rx, sup.guard("mempool"));
+
+        let k1 = crate::worker::fresh_key().unwrap();
+        let m1 = msg(&g, base, &k1);
+        assert!(pool.insert(m1.clone()).await.unwrap().is_added());
+        assert!(matches!(
+            pool.insert(m1.clone()).await.unwrap(),
+            Admission::Duplicate
+        ));
+        // Same pseudonym, same base, other content.
+        let mut other = msg(&g, base, &k1);
+        other = UpdateMsg::sign(
+            UpdateParts {
+                samples: 65,
+                ..other.parts().clone()
+            },
+            &k1,
+        );
+        assert!(matches!(
+            pool.insert(other).await.unwrap(),
+            Admission::PseudonymTaken
+        ));
+        // A bad signature is invalid (the gossip verdict Reject).
+        let k2 = crate::worker::fresh_key().unwrap();
+        let forged = UpdateMsg::from_parts(msg(&g, base, &k2).parts().clone(), [7; 64]);
+        assert!(pool.insert(forged).await.unwrap().is_invalid());
+        // A base a child of the tip may not build on.
+        let unknown = msg(&g, BlockHash::from_bytes([9; 32]), &k2);
+        assert!(matches!(
+            pool.insert(unknown).await.unwrap(),
+            Admission::NotForTip
+        ));
+        assert_eq!(pool.candidates(base).await.unwrap().len(), 1);
+        assert_eq!(pool.ids_for(base).await.unwrap(), vec![m1.id()]);
+
+        // Mined: gone, and not re-admitted while its base is in the window.
+        ev_tx
+            .send(ChainEvent::Connected {
+                ids: vec![(m1.id(), base)],
+            })
+            .await
+            .unwrap();
+        let m2 = msg(&g, base, &k2);
+        assert!(pool.insert(m2.clone()).await.unwrap().is_added());
+        assert!(matches!(
+            pool.insert(m1.clone()).await.unwrap(),
+            Admission::AlreadyMined
+        ));
+        assert_eq!(pool.get(m1.id()).await.unwrap(), None);
+        assert_eq!(pool.get(m2.id()).await.unwrap(), Some(m2.clone()));
+
+        // The tip moves past the window: what was based on the old base leaves.
+        let new_tip = BlockHash::from_bytes([5; 32]);
+        tip_tx.send_replace(tip_on(&g, new_tip));
+        assert_eq!(pool.get(m2.id()).await.unwrap(), None);
+        assert!(pool.ids_for(base).await.unwrap().is_empty());
+    }
+}

@@ -1,0 +1,313 @@
+//! The miner: turns the mempool's updates for the best tip into a block.
+//!
+//! Data flow: tip watch + mempool status watch -> (enough updates, or the gather window
+//! has passed with at least one) -> `ChainHandle::template` (chain's `build_template`:
+//! the per-message checks, aggregate + apply, the parent's target and a timestamp of
+//! `max(now, median_time_past + 1)`) -> nonce search on the hash thread -> the block to
+//! the chain service -> announced as a compact block (header + MsgIds) on the blocks
+//! topic.
+//!
+//! "Enough" is a local policy, not a consensus rule: one update per connected peer plus
+//! our own (capped by genesis `max_updates`), since every worker trains one round per tip;
+//! the gather window (half the last round's training time, 0.5-10 s) bounds the wait for
+//! peers that are slow or do not train. The hash thread blocks on its job queue when there
+//! is nothing to mine (no spinning, so 8 nodes share 2 cores), and a search is cancelled
+//! the moment the tip changes or the pool grows past what the template holds.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use swarm_chain::Encode;
+use swarm_chain::block::Block;
+use swarm_chain::hash::BlockHash;
+use swarm_chain::header::HEADER_LEN;
+use swarm_chain::template::Template;
+use swarm_chain::tree::Accepted;
+use swarm_consensus::pow::SearchOutcome;
+use swarm_consensus::target::Target;
+use tokio::sync::{mpsc, oneshot, watch};
+use tracing::{debug, info, warn};
+
+use crate::NodeError;
+use crate::chain_service::{BlockOrigin, ChainHandle, now_ms};
+use crate::mempool::MempoolHandle;
+use crate::metrics::Metrics;
+use crate::network::{NetworkClient, TopicKind};
+use crate::supervisor::Essential;
+
+/// What the miner needs from the rest of the node.
+#[derive(Debug, Clone)]
+pub struct MinerLinks {
+    /// Templates and block submission.
+    pub chain: ChainHandle,
+    /// Candidates.
+    pub mempool: MempoolHandle,
+    /// Announcing blocks (none in `--solo`).
+    pub net: Option<NetworkClient>,
+    /// Hash rate, blocks mined, mining time.
+    pub metrics: Arc<Metrics>,
+    /// Becomes true at shutdown.
+    pub stop: watch::Receiver<bool>,
+}
+
+struct Job {
+    template: [u8; HEADER_LEN],
+    target: Target,
+    start: u64,
+    cancel: Arc<AtomicBool>,
+    reply: oneshot::Sender<(SearchOutcome, u64, Duration)>,
+}
+
+/// The hash thread: one search at a time, idle (blocked on the queue) between jobs.
+fn spawn_hasher(essential: Essential) -> Result<mpsc::UnboundedSender<Job>, NodeError> {
+    let (tx, mut rx) = mpsc::unbounded_channel::<Job>();
+    std::thread::Builder::new()
+        .name("hash".to_owned())
+        .spawn(move || {
+            let _essential = essential;
+            while let Some(job) = rx.blocking_recv() {
+                let t = Instant::now();
+                let out = swarm_consensus::pow::search(
+                    &job.template,
+                    job.start..u64::MAX,
+                    &job.target,
+                    &job.cancel,
+                );
+                let tried = match out {
+                    SearchOutcome::Found { nonce, .. } => {
+                        nonce.wrapping_sub(job.start).saturating_add(1)
+                    }
+                    SearchOutcome::Exhausted { tried } | SearchOutcome::Cancelled { tried } => {
+                        tried
+                    }
+                };
+                let _ = job.reply.send((out, tried, t.elapsed()));
+            }
+        })
+        .map_err(|source| NodeError::Io {
+            context: "spawning the hash thread".to_owned(),
+            source,
+        })?;
+    Ok(tx)
+}
+
+/// The gather window: half the last training time, within 0.5-10 s (2 s before the first
+/// round is measured).
+fn gather_window(metrics: &Metrics) -> Duration {
+    let train = metrics.round_train_seconds.get();
+    if train > 0.0 {
+        Duration::from_secs_f64((train * 0.5).clamp(0.5, 10.0))
+    } else {
+        Duration::from_secs(2)
+    }
+}
+
+/// Runs the miner until shutdown. Spawns the hash thread (guarded by `hash_essential`).
+///
+/// # Errors
+/// The hash thread cannot be spawned, or a service it needs has stopped.
+pub async fn run(
+    links: MinerLinks,
+    essential: Essential,
+    hash_essential: Essential,
+) -> Result<(), NodeError> {
+    let _essential = essential;
+    let hasher = spawn_hasher(hash_essential)?;
+    let limits = links.chain.genesis().limits().clone();
+    let mut tip_rx = links.chain.watch_tip();
+    let mut pool_rx = links.mempool.watch_status();
+    let mut stop = links.stop.clone();
+    let mut first_seen: Option<(BlockHash, Instant)> = None;
+    let max = usize::try_from(limits.max_updates).unwrap_or(usize::MAX);
+    let min = usize::try_from(limits.min_updates).unwrap_or(usize::MAX);
+    loop {
+        if *stop.borrow() {
+            return Ok(());
+        }
+        let tip = tip_rx.borrow_and_update().clone();
+        let pool = *pool_rx.borrow_and_update();
+        let tip_hash = tip.info.hash;
+        if pool.tip != tip_hash || pool.for_tip < min.max(1) {
+            wait_change(&mut tip_rx, &mut pool_rx, &mut stop, None).await;
+            continue;
+        }
+        let first = match first_seen {
+            Some((h, t)) if h == tip_hash => t,
+            _ => {
+                let t = Instant::now();
+                first_seen = Some((tip_hash, t));
+                t
+            }
+        };
+        if pool.for_tip < max {
+            let peers = match &links.net {
+                Some(net) => net.peers().await?.len(),
+                None => 0,
+            };
+            let want = peers.saturating_add(1).clamp(min, max);
+            let window = gather_window(&links.metrics);
+            let waited = first.elapsed();
+            if pool.for_tip < want && waited < window {
+                wait_change(
+                    &mut tip_rx,
+                    &mut pool_rx,
+                    &mut stop,
+                    Some(window.saturating_sub(waited)),
+                )
+                .await;
+                continue;
+            }
+        }
+        let candidates = links.mempool.candidates(tip_hash).await?;
+        let template = match links.chain.template(tip_hash, candidates, now_ms()).await? {
+            Ok(t) => t,
+            Err(e) => {
+                debug!(error = %e, "no template");
+                wait_change(&mut tip_rx, &mut pool_rx, &mut stop, None).await;
+                continue;
+            }
+        };
+        let held = template.msgs.len();
+        match mine(
+            &links,
+            &hasher,
+            template,
+            &mut tip_rx,
+            &mut pool_rx,
+            &mut stop,
+        )
+        .await?
+        {
+            MineEnd::Stop => return Ok(()),
+            MineEnd::Found | MineEnd::Restart => {}
+        }
+        debug!(held, "mining round ended");
+    }
+}
+
+enum MineEnd {
+    Found,
+    Restart,
+    Stop,
+}
+
+async fn mine(
+    links: &MinerLinks,
+    hasher: &mpsc::UnboundedSender<Job>,
+    template: Template,
+    tip_rx: &mut watch::Receiver<crate::chain_service::Tip>,
+    pool_rx: &mut watch::Receiver<crate::mempool::PoolStatus>,
+    stop: &mut watch::Receiver<bool>,
+) -> Result<MineEnd, NodeError> {
+    let target =
+        Target::from_compact(template.header.target).map_err(swarm_chain::ChainError::from)?;
+    let cancel = Arc::new(AtomicBool::new(false));
+    let (reply_tx, mut reply) = oneshot::channel();
+    let start = crate::worker::random_seed()? >> 1;
+    hasher
+        .send(Job {
+            template: template.header.to_bytes(),
+            target,
+            start,
+            cancel: Arc::clone(&cancel),
+            reply: reply_tx,
+        })
+        .map_err(|_| NodeError::ServiceStopped("hash thread"))?;
+    let held = template.msgs.len();
+    let max = usize::try_from(links.chain.genesis().limits().max_updates).unwrap_or(usize::MAX);
+    let started = Instant::now();
+    let end = loop {
+        tokio::select! {
+            r = &mut reply => {
+                let (outcome, tried, took) = r.map_err(|_| NodeError::ServiceStopped("hash thread"))?;
+                record_rate(&links.metrics, tried, took);
+                break found(links, template, outcome, took).await?;
+            }
+            r = tip_rx.changed() => {
+                if r.is_err() { break MineEnd::Stop; }
+                break MineEnd::Restart;
+            }
+            r = pool_rx.changed() => {
+                if r.is_err() { break MineEnd::Stop; }
+                let s = *pool_rx.borrow();
+                if s.for_tip > held && held < max { break MineEnd::Restart; }
+            }
+            () = crate::supervisor::stopped(stop) => break MineEnd::Stop,
+        }
+    };
+    if !matches!(end, MineEnd::Found) {
+        cancel.store(true, Ordering::Relaxed);
+        if let Ok((_, tried, took)) = reply.await {
+            record_rate(&links.metrics, tried, took);
+        }
+        debug!(
+            elapsed_ms = started.elapsed().as_millis(),
+            "search cancelled"
+        );
+    }
+    Ok(end)
+}
+
+/// Hash rate of one search, when it ran long enough to measure.
+fn record_rate(metrics: &Metrics, tried: u64, took: Duration) {
+    let secs = took.as_secs_f64();
+    if secs > 0.01 {
+        #[allow(clippy::cast_precision_loss)]
+        metrics.hash_rate.set(tried as f64 / secs);
+    }
+}
+
+async fn found(
+    links: &MinerLinks,
+    template: Template,
+    outcome: SearchOutcome,
+    took: Duration,
+) -> Result<MineEnd, NodeError> {
+    let SearchOutcome::Found { nonce, .. } = outcome else {
+        // The whole nonce space without a hit: rebuild (a new timestamp changes the header).
+        return Ok(MineEnd::Restart);
+    };
+    let mut header = template.header;
+    header.nonce = nonce;
+    let block = Block::new(header.seal(), template.msgs);
+    let compact = block.to_compact().encode();
+    let (height, hash, count) = (header.height, block.hash(), block.msgs().len());
+    links.metrics.round_mine_seconds.set(took.as_secs_f64());
+    match links.chain.submit_block(block, BlockOrigin::Mined).await? {
+        Ok(Accepted::NewTip { .. }) => {
+            links.metrics.blocks_mined.inc();
+            links.metrics.blocks_accepted.inc();
+            info!(height, %hash, updates = count, mine_ms = took.as_millis(), "mined");
+            if let Some(net) = &links.net
+                && let Err(e) = net.publish(TopicKind::Blocks, compact).await
+            {
+                debug!(error = %e, "block not published");
+            }
+        }
+        Ok(other) => debug!(height, ?other, "mined block did not become the tip"),
+        Err(e) => warn!(height, error = %e, "own block rejected"),
+    }
+    Ok(MineEnd::Found)
+}
+
+/// Waits until the tip or the pool changes, shutdown, or `timeout`.
+async fn wait_change(
+    tip_rx: &mut watch::Receiver<crate::chain_service::Tip>,
+    pool_rx: &mut watch::Receiver<crate::mempool::PoolStatus>,
+    stop: &mut watch::Receiver<bool>,
+    timeout: Option<Duration>,
+) {
+    let sleep = async {
+        match timeout {
+            Some(t) => tokio::time::sleep(t).await,
+            None => std::future::pending().await,
+        }
+    };
+    tokio::select! {
+        _ = tip_rx.changed() => {}
+        _ = pool_rx.changed() => {}
+        () = crate::supervisor::stopped(stop) => {}
+        () = sleep => {}
+    }
+}

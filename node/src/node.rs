@@ -1,0 +1,350 @@
+//! Assembly: builds every service of a node from its options, runs them, and stops them.
+//!
+//! Start order (each step only needs the ones before it): genesis (chain + rl checks) ->
+//! local arm (`--env`) -> data dir -> chain (the store refuses another genesis) -> chain
+//! service thread -> mempool task -> network (gossip and frame limits from genesis; skipped
+//! in `--solo`) -> sync -> router -> RPC -> miner -> worker. Every essential part holds a
+//! supervisor guard: if one ends while the node runs (a panic included) the node stops
+//! with an error.
+//!
+//! Shutdown (SIGINT/SIGTERM or [`Node::shutdown`]): the stop flag ends the worker (after
+//! its current round), the miner (its search is cancelled) and the router; then the chain
+//! thread finishes the request in progress (its store transaction) and is joined. A
+//! restart on the same data dir resumes at the stored tip.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use libp2p::Multiaddr;
+use swarm_chain::tree::Chain;
+use tokio::sync::{mpsc, watch};
+use tracing::{error, info, warn};
+
+use crate::NodeError;
+use crate::chain_service::{ChainHandle, ChainService};
+use crate::cli::Cli;
+use crate::compact::CompactCtx;
+use crate::genesis::NodeGenesis;
+use crate::mempool::{self, MempoolConfig, MempoolHandle};
+use crate::metrics::Metrics;
+use crate::network::{self, FrameLimits, GossipLimits, NetworkClient, NetworkConfig};
+use crate::router::Router;
+use crate::supervisor::{Exit, Supervisor};
+use crate::worker::{self, WorkerConfig, WorkerLinks};
+use crate::{identity, miner, sync};
+
+/// Everything that configures one node (the command line, or a test).
+#[derive(Debug, Clone)]
+pub struct NodeOptions {
+    /// genesis.json.
+    pub genesis: PathBuf,
+    /// Block store and node key.
+    pub data_dir: PathBuf,
+    /// Listen addresses.
+    pub listen: Vec<Multiaddr>,
+    /// Bootstrap peers (genesis's are added).
+    pub peers: Vec<Multiaddr>,
+    /// RPC address (`None`: no RPC server).
+    pub rpc: Option<SocketAddr>,
+    /// Mine blocks.
+    pub mine: bool,
+    /// Train and publish updates.
+    pub train: bool,
+    /// No network at all.
+    pub solo: bool,
+    /// mDNS discovery.
+    pub mdns: bool,
+    /// Local arm overrides.
+    pub env: Vec<(String, String)>,
+    /// Seed of the local envs (random when `None`).
+    pub seed: Option<u64>,
+}
+
+impl NodeOptions {
+    /// The options a command line asks for.
+    #[must_use]
+    pub fn from_cli(cli: &Cli) -> Self {
+        Self {
+            genesis: cli.genesis.clone(),
+            data_dir: cli.data_dir.clone(),
+            listen: vec![cli.listen.clone()],
+            peers: cli.peers.clone(),
+            rpc: Some(cli.rpc),
+            mine: !cli.no_mine,
+            train: !cli.no_train,
+            solo: cli.solo,
+            mdns: !cli.no_mdns,
+            env: cli.env.clone(),
+            seed: cli.seed,
+        }
+    }
+}
+
+/// A running node.
+#[derive(Debug)]
+pub struct Node {
+    chain_service: ChainService,
+    chain: ChainHandle,
+    mempool: MempoolHandle,
+    net: Option<NetworkClient>,
+    metrics: Arc<Metrics>,
+    stop: watch::Sender<bool>,
+    exits: mpsc::UnboundedReceiver<Exit>,
+    rpc_addr: Option<SocketAddr>,
+    rpc_task: Option<tokio::task::JoinHandle<()>>,
+    network_task: Option<tokio::task::JoinHandle<()>>,
+}
+
+fn network_config(opts: &NodeOptions, genesis: &NodeGenesis) -> Result<NetworkConfig, NodeError> {
+    let keypair = identity::load_or_create(&opts.data_dir)?;
+    let g = &genesis.genesis;
+    let mut cfg = NetworkConfig::new(keypair, g.chain_id().to_hex());
+    cfg.listen.clone_from(&opts.listen);
+    cfg.bootstrap.clone_from(&opts.peers);
+    for p in &g.config().bootstrap_peers {
+        let addr = crate::cli::parse_multiaddr(p).map_err(|_| NodeError::Genesis {
+            field: "bootstrap_peers".to_owned(),
+            problem: format!("{p:?} is not a multiaddr"),
+        })?;
+        if !cfg.bootstrap.contains(&addr) {
+            cfg.bootstrap.push(addr);
+        }
+    }
+    cfg.mdns = opts.mdns;
+    let l = g.limits();
+    let max_updates = usize::try_from(l.max_updates).unwrap_or(usize::MAX);
+    let max_block = usize::try_from(l.max_block_bytes).unwrap_or(usize::MAX);
+    cfg.gossip_limits = GossipLimits {
+        max_update_bytes: usize::try_from(l.max_msg_bytes).unwrap_or(usize::MAX),
+        // Blocks are gossiped compactly: header, count, ids.
+        max_block_bytes: swarm_chain::HEADER_LEN
+            .saturating_add(4)
+            .saturating_add(max_updates.saturating_mul(32)),
+    };
+    let defaults = FrameLimits::default();
+    cfg.frame_limits = FrameLimits {
+        max_request_bytes: defaults.max_request_bytes,
+        // A page of blocks plus one block that overflows it, plus framing.
+        max_response_bytes: defaults.max_response_bytes.max(
+            crate::wire::BLOCK_PAGE_BYTES
+                .saturating_add(max_block)
+                .saturating_add(64 * 1024),
+        ),
+    };
+    Ok(cfg)
+}
+
+impl Node {
+    /// Builds and starts every service (module docs).
+    ///
+    /// # Errors
+    /// A bad genesis, a bad `--env`, a data dir of another chain, a busy port, ...: the
+    /// error says which.
+    pub async fn start(opts: NodeOptions) -> Result<Self, NodeError> {
+        let genesis = NodeGenesis::load(&opts.genesis)?;
+        let arm = genesis.local_arm(&opts.env)?;
+        std::fs::create_dir_all(&opts.data_dir).map_err(|source| NodeError::Io {
+            context: format!("creating data dir {}", opts.data_dir.display()),
+            source,
+        })?;
+        let (supervisor, exits) = Supervisor::new();
+        let metrics = Arc::new(Metrics::default());
+        let chain = {
+            let dir = opts.data_dir.clone();
+            let g = genesis.genesis.clone();
+            tokio::task::spawn_blocking(move || Chain::open(&dir, g))
+                .await
+                .map_err(|_| NodeError::ServiceStopped("chain open"))??
+        };
+        let (chain_service, events) = ChainService::spawn(chain, supervisor.guard("chain"))?;
+        let chain = chain_service.handle();
+        let g = Arc::clone(chain.genesis());
+        let mempool = mempool::spawn(
+            Arc::clone(&g),
+            MempoolConfig::for_genesis(&g),
+            chain.watch_tip(),
+            events,
+            supervisor.guard("mempool"),
+        );
+        let (stop, stop_rx) = watch::channel(false);
+
+        let (net, network_task) = if opts.solo {
+            (None, None)
+        } else {
+            let cfg = network_config(&opts, &genesis)?;
+            let (client, net_events, event_loop) = network::new(cfg)?;
+            let task = tokio::spawn(event_loop.run());
+            let sync = sync::spawn(
+                chain.clone(),
+                mempool.clone(),
+                client.clone(),
+                Arc::clone(&metrics),
+                supervisor.guard("sync"),
+            );
+            let router = Router {
+                ctx: CompactCtx {
+                    chain: chain.clone(),
+                    mempool: mempool.clone(),
+                    net: client.clone(),
+                    metrics: Arc::clone(&metrics),
+                },
+                sync,
+            };
+            tokio::spawn(router.run(net_events, stop_rx.clone(), supervisor.guard("router")));
+            info!(peer_id = %client.local_peer_id(), "network started");
+            (Some(client), Some(task))
+        };
+
+        let (rpc_addr, rpc_task) = match opts.rpc {
+            Some(addr) => {
+                let (bound, task) = crate::rpc::serve(
+                    addr,
+                    crate::rpc::RpcCtx {
+                        chain: chain.clone(),
+                        mempool: mempool.clone(),
+                        net: net.clone(),
+                        metrics: Arc::clone(&metrics),
+                    },
+                )
+                .await?;
+                info!(rpc = %bound, "rpc listening");
+                (Some(bound), Some(task))
+            }
+            None => (None, None),
+        };
+
+        if opts.mine {
+            let links = miner::MinerLinks {
+                chain: chain.clone(),
+                mempool: mempool.clone(),
+                net: net.clone(),
+                metrics: Arc::clone(&metrics),
+                stop: stop_rx.clone(),
+            };
+            let (e1, e2) = (supervisor.guard("miner"), supervisor.guard("hash"));
+            tokio::spawn(async move {
+                if let Err(e) = miner::run(links, e1, e2).await {
+                    warn!(error = %e, "miner stopped");
+                }
+            });
+        }
+        if opts.train {
+            let seed = match opts.seed {
+                Some(s) => s,
+                None => worker::random_seed()?,
+            };
+            let cfg = WorkerConfig {
+                arm,
+                ppo: genesis.ppo.clone(),
+                model: genesis.model.clone(),
+                seed,
+            };
+            worker::spawn(
+                &cfg,
+                WorkerLinks {
+                    chain: chain.clone(),
+                    mempool: mempool.clone(),
+                    net: net.clone(),
+                    metrics: Arc::clone(&metrics),
+                    stop: stop_rx,
+                },
+                tokio::runtime::Handle::current(),
+                supervisor.guard("worker"),
+            )?;
+        }
+        let tip = chain.tip();
+        info!(chain = %g.config().chain_name, genesis = %g.header().hash(), height = tip.height,
+            tip = %tip.hash, solo = opts.solo, mine = opts.mine, train = opts.train, "node started");
+        Ok(Self {
+            chain_service,
+            chain,
+            mempool,
+            net,
+            metrics,
+            stop,
+            exits,
+            rpc_addr,
+            rpc_task,
+            network_task,
+        })
+    }
+
+    /// The chain service.
+    #[must_use]
+    pub fn chain(&self) -> &ChainHandle {
+        &self.chain
+    }
+
+    /// The mempool.
+    #[must_use]
+    pub fn mempool(&self) -> &MempoolHandle {
+        &self.mempool
+    }
+
+    /// The network client (none in `--solo`).
+    #[must_use]
+    pub fn net(&self) -> Option<&NetworkClient> {
+        self.net.as_ref()
+    }
+
+    /// The counters.
+    #[must_use]
+    pub fn metrics(&self) -> &Arc<Metrics> {
+        &self.metrics
+    }
+
+    /// Where the RPC server listens.
+    #[must_use]
+    pub const fn rpc_addr(&self) -> Option<SocketAddr> {
+        self.rpc_addr
+    }
+
+    /// Runs until `shutdown` resolves (then stops cleanly) or an essential task ends
+    /// (then stops and returns the error).
+    ///
+    /// # Errors
+    /// `TaskDied`, or the error `shutdown` resolved with.
+    pub async fn run_until(
+        mut self,
+        shutdown: impl Future<Output = Result<(), NodeError>>,
+    ) -> Result<(), NodeError> {
+        let result = tokio::select! {
+            r = shutdown => r,
+            exit = self.exits.recv() => match exit {
+                Some(Exit { name, panicked }) => {
+                    let how = if panicked { "panicked" } else { "exited" };
+                    error!(task = name, how, "essential task ended; stopping");
+                    Err(NodeError::TaskDied { name, how })
+                }
+                None => Ok(()),
+            },
+        };
+        self.shutdown().await;
+        result
+    }
+
+    /// Stops everything (module docs) and waits for the chain thread.
+    pub async fn shutdown(self) {
+        info!("shutting down");
+        self.stop.send_replace(true);
+        let Self {
+            chain_service,
+            chain,
+            mempool,
+            net,
+            network_task,
+            rpc_task,
+            ..
+        } = self;
+        if let Some(t) = rpc_task {
+            t.abort();
+        }
+        drop((chain, mempool));
+        chain_service.shutdown().await;
+        drop(net);
+        if let Some(t) = network_task {
+            t.abort();
+        }
+    }
+}

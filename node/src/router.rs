@@ -1,0 +1,155 @@
+//! The router: dispatches what the network reports to the service that handles it, and
+//! reports every gossip verdict back (Accept: valid, forwarded; Reject: invalid, the
+//! relayer is penalised; Ignore: stale, duplicate, or not checkable yet).
+//!
+//! Data flow: `network::EventLoop` -> `NetworkEvent` -> here ->
+//! - updates topic: chain codec (genesis limits) -> `MempoolHandle::insert` (its signature
+//!   check runs on a blocking thread) -> verdict;
+//! - blocks topic: `compact::process_gossip` (rebuild from the mempool, fetch missing
+//!   updates, submit to the chain service) -> verdict; an orphan's missing parent goes to
+//!   sync;
+//! - peer connected / sync requests -> `sync::SyncHandle`.
+//!
+//! Each gossip message is handled in its own task (at most [`MAX_IN_FLIGHT`] at once), so
+//! a block being validated never delays the verdicts on updates.
+
+use std::sync::Arc;
+
+use swarm_chain::Decode;
+use swarm_chain::update::UpdateMsg;
+use tokio::sync::{Semaphore, mpsc, watch};
+use tracing::debug;
+
+use crate::compact::{self, CompactCtx};
+use crate::mempool::{Admission, MempoolHandle};
+use crate::metrics::Metrics;
+use crate::network::{GossipMessage, NetworkClient, NetworkEvent, TopicKind, Validation};
+use crate::supervisor::Essential;
+use crate::sync::SyncHandle;
+
+/// Gossip messages processed concurrently; more wait (the network's event queue then
+/// fills, and it answers Ignore for what it cannot queue).
+pub const MAX_IN_FLIGHT: usize = 32;
+
+/// Everything the router hands work to.
+#[derive(Debug, Clone)]
+pub struct Router {
+    /// Chain service, mempool, network and metrics for compact blocks.
+    pub ctx: CompactCtx,
+    /// The sync manager.
+    pub sync: SyncHandle,
+}
+
+/// The verdict on a gossiped update.
+#[must_use]
+pub fn update_verdict(a: &Admission) -> Validation {
+    match a {
+        Admission::Added => Validation::Accept,
+        Admission::Invalid(_) => Validation::Reject,
+        Admission::Duplicate
+        | Admission::AlreadyMined
+        | Admission::NotForTip
+        | Admission::PseudonymTaken
+        | Admission::Full => Validation::Ignore,
+    }
+}
+
+/// Decodes and offers one gossiped update; returns the verdict.
+pub async fn handle_update(mempool: &MempoolHandle, metrics: &Metrics, data: &[u8]) -> Validation {
+    let limits = mempool_limits(mempool);
+    let msg = match UpdateMsg::decode(data, &limits) {
+        Ok(m) => m,
+        Err(e) => {
+            debug!(error = %e, "undecodable update");
+            metrics.updates_rejected.inc();
+            return Validation::Reject;
+        }
+    };
+    let v = match mempool.insert(msg).await {
+        Ok(a) => {
+            if let Admission::Invalid(e) = &a {
+                debug!(error = %e, "invalid update");
+            }
+            update_verdict(&a)
+        }
+        Err(_) => Validation::Ignore,
+    };
+    match v {
+        Validation::Accept => metrics.updates_accepted.inc(),
+        Validation::Reject => metrics.updates_rejected.inc(),
+        Validation::Ignore => metrics.updates_ignored.inc(),
+    }
+    v
+}
+
+fn mempool_limits(m: &MempoolHandle) -> swarm_chain::DecodeLimits {
+    m.genesis().decode_limits()
+}
+
+impl Router {
+    /// Runs until the network's event stream ends or shutdown.
+    pub async fn run(
+        self,
+        mut events: mpsc::Receiver<NetworkEvent>,
+        mut stop: watch::Receiver<bool>,
+        essential: Essential,
+    ) {
+        let _essential = essential;
+        let permits = Arc::new(Semaphore::new(MAX_IN_FLIGHT));
+        loop {
+            let event = tokio::select! {
+                e = events.recv() => match e {
+                    Some(e) => e,
+                    None => break,
+                },
+                () = crate::supervisor::stopped(&mut stop) => break,
+            };
+            match event {
+                NetworkEvent::Gossip(msg) => {
+                    let Ok(permit) = Arc::clone(&permits).acquire_owned().await else {
+                        break;
+                    };
+                    let this = self.clone();
+                    tokio::spawn(async move {
+                        this.gossip(msg).await;
+                        drop(permit);
+                    });
+                }
+                NetworkEvent::PeerConnected { peer, outbound, .. } => {
+                    self.sync.peer_connected(peer, outbound);
+                }
+                NetworkEvent::PeerDisconnected { peer } => self.sync.peer_disconnected(peer),
+                NetworkEvent::InboundRequest { peer, id, data } => {
+                    self.sync.inbound_request(peer, id, data);
+                }
+                NetworkEvent::PeerBanned { peer, score } => {
+                    tracing::warn!(%peer, score, "peer banned");
+                }
+                NetworkEvent::Listening { address } => {
+                    tracing::info!(%address, "listening");
+                }
+            }
+        }
+    }
+
+    async fn gossip(&self, msg: GossipMessage) {
+        let GossipMessage {
+            topic,
+            id,
+            source,
+            data,
+        } = msg;
+        let net: &NetworkClient = &self.ctx.net;
+        let verdict = match topic {
+            TopicKind::Updates => handle_update(&self.ctx.mempool, &self.ctx.metrics, &data).await,
+            TopicKind::Blocks => {
+                let out = compact::process_gossip(&self.ctx, &data, source).await;
+                if let Some(parent) = out.missing_parent {
+                    self.sync.fetch_ancestors(source, parent);
+                }
+                out.validation
+            }
+        };
+        let _ = net.report_validation(id, source, verdict).await;
+    }
+}

@@ -1,0 +1,295 @@
+//! The route table and handlers (see the table in the module above).
+
+use axum::Json;
+use axum::Router;
+use axum::extract::{Path, Query, State};
+use axum::http::header::CONTENT_TYPE;
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use serde::Deserialize;
+use serde_json::{Value, json};
+use swarm_chain::block::Block;
+use swarm_chain::{BlockHash, Checked, MsgId, UpdateMsg};
+
+use super::{ApiError, RpcCtx, views};
+use crate::metrics::LiveGauges;
+use crate::wire::MAX_HEADERS;
+
+/// How many best-chain blocks `/msg/{id}` searches after the mempool.
+const MSG_SEARCH_BLOCKS: u64 = 64;
+/// Default `count` of `/headers`.
+const DEFAULT_HEADERS: u64 = 100;
+
+type ApiResult<T> = Result<T, ApiError>;
+
+/// Every route, over `ctx`.
+pub fn router(ctx: RpcCtx) -> Router {
+    Router::new()
+        .route("/status", get(status))
+        .route("/blocks/{id}", get(block))
+        .route("/headers", get(headers))
+        .route("/msg/{id}", get(msg))
+        .route("/model/{id}", get(model))
+        .route("/model/{id}/summary", get(model_summary))
+        .route("/mempool", get(mempool))
+        .route("/peers", get(peers))
+        .route("/metrics", get(metrics))
+        .with_state(ctx)
+}
+
+/// A block named by height (decimal) or hash (64 hex characters).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BlockRef {
+    /// Best-chain height.
+    Height(u64),
+    /// Block hash (any branch).
+    Hash(BlockHash),
+}
+
+impl BlockRef {
+    /// Parses a path segment.
+    ///
+    /// # Errors
+    /// 400 naming the segment when it is neither form.
+    pub fn parse(s: &str) -> ApiResult<Self> {
+        if s.len() == 64 {
+            return s
+                .parse()
+                .map(Self::Hash)
+                .map_err(|e| ApiError::bad_request(format!("block id {s:?}: {e}")));
+        }
+        s.parse().map(Self::Height).map_err(|_| {
+            ApiError::bad_request(format!(
+                "block id {s:?}: expected a height or a 64-hex-character block hash"
+            ))
+        })
+    }
+
+    fn describe(self) -> String {
+        match self {
+            Self::Height(h) => format!("block at height {h}"),
+            Self::Hash(h) => format!("block {h}"),
+        }
+    }
+}
+
+async fn find_block(ctx: &RpcCtx, r: BlockRef) -> ApiResult<Block<Checked>> {
+    let found = match r {
+        BlockRef::Height(h) => ctx.chain.block_at(h).await?,
+        BlockRef::Hash(h) => ctx.chain.block(h).await?,
+    };
+    found.ok_or_else(|| ApiError::not_found(r.describe()))
+}
+
+async fn status(State(ctx): State<RpcCtx>) -> ApiResult<Json<Value>> {
+    let tip = ctx.chain.tip();
+    let genesis = ctx.chain.genesis();
+    let pool = ctx.mempool.status();
+    let peers = match &ctx.net {
+        Some(net) => net.peers().await.map(|p| p.len()).unwrap_or(0),
+        None => 0,
+    };
+    let m = &ctx.metrics;
+    Ok(Json(json!({
+        "chain_id": genesis.chain_id().to_hex(),
+        "chain_name": genesis.config().chain_name,
+        "genesis": genesis.header().hash().to_hex(),
+        "tip": tip.hash.to_hex(),
+        "height": tip.height,
+        "total_work": tip.work.to_string(),
+        "model_root": tip.model_root.to_hex(),
+        "peers": peers,
+        "mempool": { "count": pool.count, "bytes": pool.bytes, "for_tip": pool.for_tip },
+        "rounds": m.rounds.get(),
+        "hash_rate": m.hash_rate.get(),
+        "last_round": {
+            "mean_return": m.mean_return.get(),
+            "success_rate": m.success_rate.get(),
+            "train_seconds": m.round_train_seconds.get(),
+            "wait_seconds": m.round_wait_seconds.get(),
+            "mine_seconds": m.round_mine_seconds.get(),
+            "validate_seconds": m.round_validate_seconds.get(),
+        },
+    })))
+}
+
+async fn block(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+    let b = find_block(&ctx, BlockRef::parse(&id)?).await?;
+    let hash = b.hash();
+    let best = ctx
+        .chain
+        .header_at(b.header().height)
+        .await?
+        .map(|h| h.hash())
+        == Some(hash);
+    let msgs: Vec<Value> = b.msgs().iter().map(views::msg).collect();
+    Ok(Json(json!({
+        "header": views::header(b.header()),
+        "best_chain": best,
+        "msgs": msgs,
+    })))
+}
+
+#[derive(Debug, Deserialize)]
+struct HeadersQuery {
+    from: Option<u64>,
+    count: Option<u64>,
+}
+
+async fn headers(
+    State(ctx): State<RpcCtx>,
+    Query(q): Query<HeadersQuery>,
+) -> ApiResult<Json<Value>> {
+    let from = q.from.unwrap_or(0);
+    let count = q.count.unwrap_or(DEFAULT_HEADERS);
+    if count > u64::from(MAX_HEADERS) {
+        return Err(ApiError::bad_request(format!(
+            "count {count} is more than {MAX_HEADERS}"
+        )));
+    }
+    let tip = ctx.chain.tip().height;
+    if from > tip {
+        return Err(ApiError::not_found(format!(
+            "height {from} (the tip is at {tip})"
+        )));
+    }
+    let mut out = Vec::new();
+    for h in from..from.saturating_add(count).min(tip.saturating_add(1)) {
+        match ctx.chain.header_at(h).await? {
+            Some(hd) => out.push(views::header(&hd)),
+            None => break, // the best chain moved under us
+        }
+    }
+    Ok(Json(Value::Array(out)))
+}
+
+async fn find_msg(ctx: &RpcCtx, id: MsgId) -> ApiResult<Option<(UpdateMsg, Option<BlockHash>)>> {
+    if let Some(m) = ctx.mempool.get(id).await? {
+        return Ok(Some((m, None)));
+    }
+    let tip = ctx.chain.tip().height;
+    let from = tip.saturating_sub(MSG_SEARCH_BLOCKS - 1);
+    let n = usize::try_from(MSG_SEARCH_BLOCKS).unwrap_or(64);
+    for b in ctx.chain.block_range(from, n).await?.iter().rev() {
+        if let Some(m) = b.msgs().iter().find(|m| m.id() == id) {
+            return Ok(Some((m.clone(), Some(b.hash()))));
+        }
+    }
+    Ok(None)
+}
+
+async fn msg(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+    let id: MsgId = id
+        .parse()
+        .map_err(|e| ApiError::bad_request(format!("message id {id:?}: {e}")))?;
+    let (m, block) = find_msg(&ctx, id).await?.ok_or_else(|| {
+        ApiError::not_found(format!(
+            "message {id} (searched the mempool and the last {MSG_SEARCH_BLOCKS} blocks)"
+        ))
+    })?;
+    let mut v = views::msg(&m);
+    if let Some(obj) = v.as_object_mut() {
+        obj.insert("block".into(), json!(block.map(|b| b.to_hex())));
+    }
+    Ok(Json(v))
+}
+
+async fn model_state(
+    ctx: &RpcCtx,
+    id: &str,
+) -> ApiResult<(BlockHash, swarm_chain::state::ModelState)> {
+    let r = BlockRef::parse(id)?;
+    let hash = match r {
+        BlockRef::Hash(h) => h,
+        BlockRef::Height(h) => ctx
+            .chain
+            .header_at(h)
+            .await?
+            .map(|hd| hd.hash())
+            .ok_or_else(|| ApiError::not_found(r.describe()))?,
+    };
+    let state = ctx
+        .chain
+        .state_at(hash)
+        .await?
+        .ok_or_else(|| ApiError::not_found(r.describe()))?;
+    Ok((hash, state))
+}
+
+async fn model(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Response> {
+    let (_, state) = model_state(&ctx, &id).await?;
+    let mut bytes = Vec::with_capacity(state.params().len() * 4);
+    swarm_chain::encode::put_f32_slice(&mut bytes, state.params());
+    Ok(([(CONTENT_TYPE, "application/octet-stream")], bytes).into_response())
+}
+
+async fn model_summary(
+    State(ctx): State<RpcCtx>,
+    Path(id): Path<String>,
+) -> ApiResult<Json<Value>> {
+    let (hash, state) = model_state(&ctx, &id).await?;
+    let mut v = views::param_summary(state.params());
+    if let Some(obj) = v.as_object_mut() {
+        obj.insert("block".into(), json!(hash.to_hex()));
+        obj.insert("model_root".into(), json!(state.model_root().to_hex()));
+    }
+    Ok(Json(v))
+}
+
+async fn mempool(State(ctx): State<RpcCtx>) -> ApiResult<Json<Value>> {
+    let s = ctx.mempool.status();
+    let ids: Vec<String> = ctx
+        .mempool
+        .ids_for(s.tip)
+        .await?
+        .iter()
+        .map(MsgId::to_hex)
+        .collect();
+    Ok(Json(json!({
+        "tip": s.tip.to_hex(),
+        "count": s.count,
+        "bytes": s.bytes,
+        "for_tip": s.for_tip,
+        "ids_on_tip": ids,
+    })))
+}
+
+async fn peers(State(ctx): State<RpcCtx>) -> ApiResult<Json<Value>> {
+    let Some(net) = &ctx.net else {
+        return Ok(Json(json!([])));
+    };
+    let list: Vec<Value> = net
+        .peers()
+        .await?
+        .iter()
+        .map(|p| {
+            json!({
+                "peer": p.peer.to_string(),
+                "addresses": p.addresses.iter().map(ToString::to_string).collect::<Vec<_>>(),
+                "outbound": p.outbound,
+                "score": p.score,
+            })
+        })
+        .collect();
+    Ok(Json(Value::Array(list)))
+}
+
+async fn metrics(State(ctx): State<RpcCtx>) -> ApiResult<Response> {
+    let pool = ctx.mempool.status();
+    let peers = match &ctx.net {
+        Some(net) => net.peers().await.map(|p| p.len()).unwrap_or(0),
+        None => 0,
+    };
+    let live = LiveGauges {
+        height: ctx.chain.tip().height,
+        peers,
+        mempool_count: pool.count,
+        mempool_bytes: pool.bytes,
+    };
+    let text = ctx.metrics.render(&live);
+    Ok((
+        [(CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")],
+        text,
+    )
+        .into_response())
+}

@@ -1,0 +1,204 @@
+//! The worker: one PPO thread (a std thread, so training never blocks tokio's async
+//! threads; rl's `run_round` sets flush-to-zero on it for the round).
+//!
+//! Data flow, once per round (DESIGN.md §2): the best tip's global params (chain watch)
+//! -> `Worker::run_round` on the local arm -> a fresh ed25519 pseudonym from the OS RNG
+//! -> `UpdateMsg::sign` on that tip -> own mempool (the same checks as gossip) -> the
+//! updates topic. Then it waits for the tip to move (one update per worker per round, as
+//! the paper's Algorithm 1) and logs one progress line. The round's key is dropped
+//! (zeroized) right after signing; no key outlives its round.
+
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use ed25519_dalek::SigningKey;
+use swarm_chain::Encode;
+use swarm_chain::update::{UpdateMsg, UpdateParts, UpdateStats};
+use swarm_rl::arm::{ArmConfig, ArmEnv};
+use swarm_rl::config::{ModelConfig, PpoConfig};
+use swarm_rl::round::Worker;
+use tokio::runtime::Handle;
+use tokio::sync::watch;
+use tracing::{info, warn};
+
+use crate::NodeError;
+use crate::chain_service::ChainHandle;
+use crate::mempool::MempoolHandle;
+use crate::metrics::Metrics;
+use crate::network::{NetworkClient, TopicKind};
+use crate::supervisor::Essential;
+
+/// What the worker trains and with which seed.
+#[derive(Debug, Clone)]
+pub struct WorkerConfig {
+    /// The local arm (genesis arm + `--env` overrides).
+    pub arm: ArmConfig,
+    /// PPO hyperparameters (genesis).
+    pub ppo: PpoConfig,
+    /// Network shape (genesis).
+    pub model: ModelConfig,
+    /// Seed of the local envs and action sampling.
+    pub seed: u64,
+}
+
+/// What the worker needs from the rest of the node.
+#[derive(Debug, Clone)]
+pub struct WorkerLinks {
+    /// Tip and params.
+    pub chain: ChainHandle,
+    /// Where its updates go first.
+    pub mempool: MempoolHandle,
+    /// Gossip (none in `--solo`).
+    pub net: Option<NetworkClient>,
+    /// Counters and the round-time split.
+    pub metrics: Arc<Metrics>,
+    /// Becomes true at shutdown.
+    pub stop: watch::Receiver<bool>,
+}
+
+/// A fresh signing key from the OS RNG (one per round: DESIGN.md §3).
+///
+/// # Errors
+/// `Io` when the OS RNG fails.
+pub fn fresh_key() -> Result<SigningKey, NodeError> {
+    let mut seed = [0u8; 32];
+    getrandom::fill(&mut seed).map_err(|e| NodeError::Io {
+        context: "reading the OS random number generator".to_owned(),
+        source: std::io::Error::other(e.to_string()),
+    })?;
+    let key = SigningKey::from_bytes(&seed);
+    seed.fill(0);
+    Ok(key)
+}
+
+/// A random u64 from the OS (the default `--seed`).
+///
+/// # Errors
+/// `Io` when the OS RNG fails.
+pub fn random_seed() -> Result<u64, NodeError> {
+    let mut b = [0u8; 8];
+    getrandom::fill(&mut b).map_err(|e| NodeError::Io {
+        context: "reading the OS random number generator".to_owned(),
+        source: std::io::Error::other(e.to_string()),
+    })?;
+    Ok(u64::from_le_bytes(b))
+}
+
+/// Starts the PPO thread. It builds its envs first (errors end the thread, which the
+/// supervisor reports).
+///
+/// # Errors
+/// The arm or the worker cannot be built, or the thread cannot be spawned.
+pub fn spawn(
+    cfg: &WorkerConfig,
+    links: WorkerLinks,
+    rt: Handle,
+    essential: Essential,
+) -> Result<JoinHandle<()>, NodeError> {
+    let envs = (0..cfg.ppo.num_envs)
+        .map(|_| ArmEnv::new(cfg.arm.clone()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let worker = Worker::new(envs, &cfg.model, &cfg.ppo, cfg.seed)?;
+    std::thread::Builder::new()
+        .name("ppo".to_owned())
+        .spawn(move || {
+            let _essential = essential;
+            if let Err(e) = run(worker, &links, &rt)
+                && !*links.stop.borrow()
+            {
+                warn!(error = %e, "worker stopped");
+            }
+        })
+        .map_err(|source| NodeError::Io {
+            context: "spawning the PPO thread".to_owned(),
+            source,
+        })
+}
+
+fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(), NodeError> {
+    let chain = &links.chain;
+    let genesis = Arc::clone(chain.genesis());
+    let chain_id = genesis.chain_id();
+    let mut tip_rx = chain.watch_tip();
+    let mut stop = links.stop.clone();
+    let mut round = 0u64;
+    while !*stop.borrow() {
+        let tip = tip_rx.borrow_and_update().clone();
+        let started = Instant::now();
+        let out = worker.run_round(tip.state.params())?;
+        let train = started.elapsed();
+        round = round.saturating_add(1);
+
+        let key = fresh_key()?;
+        let stats = UpdateStats {
+            episodes: u32::try_from(out.episodes.episodes).unwrap_or(u32::MAX),
+            mean_return: out.episodes.mean_return,
+            success_rate: out.episodes.success_rate,
+        };
+        let msg = UpdateMsg::sign(
+            UpdateParts {
+                chain_id,
+                base: tip.info.hash,
+                pseudonym: [0; 32],
+                update: out.update,
+                samples: out.env_steps,
+                stats,
+            },
+            &key,
+        );
+        drop(key);
+        let bytes = msg.encode();
+        let admission = rt.block_on(links.mempool.insert(msg))?;
+        if !admission.is_added() {
+            // The tip moved while training (a stale base) or the pool is full.
+            info!(?admission, "own update not admitted");
+        } else if let Some(net) = &links.net
+            && let Err(e) = rt.block_on(net.publish(TopicKind::Updates, bytes))
+        {
+            // No peers yet: our miner still has it.
+            info!(error = %e, "update not published");
+        }
+
+        let wait_started = Instant::now();
+        // Wait for the next tip (or shutdown). A tip that moved during training already
+        // counts: `changed` is then ready at once.
+        let moved = rt.block_on(async {
+            tokio::select! {
+                r = tip_rx.changed() => r.is_ok(),
+                () = crate::supervisor::stopped(&mut stop) => false,
+            }
+        });
+        if !moved {
+            break;
+        }
+        let wait = wait_started.elapsed();
+        let new_tip = tip_rx.borrow().clone();
+        let m = &links.metrics;
+        let mine = Duration::from_secs_f64(m.round_mine_seconds.get().max(0.0));
+        m.rounds.inc();
+        m.round_train_seconds.set(train.as_secs_f64());
+        m.round_wait_seconds.set(wait.as_secs_f64());
+        m.mean_return.set(f64::from(stats.mean_return));
+        m.success_rate.set(f64::from(stats.success_rate));
+        let peers = match &links.net {
+            Some(net) => rt.block_on(net.peers()).map_or(0, |p| p.len()),
+            None => 0,
+        };
+        info!(
+            height = new_tip.info.height,
+            round,
+            env_steps = worker.env_steps(),
+            mean_return = format_args!("{:.3}", stats.mean_return),
+            success = format_args!("{:.2}", stats.success_rate),
+            episodes = stats.episodes,
+            peers,
+            updates = new_tip.header.update_count,
+            train_s = format_args!("{:.2}", train.as_secs_f64()),
+            wait_s = format_args!("{:.2}", wait.as_secs_f64()),
+            mine_s = format_args!("{:.2}", mine.as_secs_f64()),
+            "round"
+        );
+    }
+    Ok(())
+}
