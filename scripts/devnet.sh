@@ -1,0 +1,88 @@
+#!/usr/bin/env bash
+# A local devnet of N swarm-node processes on 127.0.0.1, each bootstrapped to every other.
+#
+#   scripts/devnet.sh up [N]     build once (release), start N nodes (3..8, default 3)
+#   scripts/devnet.sh status     height, tip, peers, mean return, success rate per node
+#   scripts/devnet.sh logs I     follow node I's log
+#   scripts/devnet.sh rpc I      print node I's RPC URL
+#   scripts/devnet.sh down       stop the nodes this script started (by recorded pid)
+#
+# State lives in .devnet/ (ignored by git): node-I/ data dirs, node-I.log, node-I.pid.
+set -euo pipefail
+
+root="$(cd "$(dirname "$0")/.." && pwd)"
+dir="$root/.devnet"
+bin="${CARGO_TARGET_DIR:-$root/target}/release/swarm-node"
+p2p_base=47100
+rpc_base=47200
+
+die() { echo "devnet: $*" >&2; exit 1; }
+
+running() {
+  local f pid
+  for f in "$dir"/node-*.pid; do
+    [ -e "$f" ] || continue
+    pid=$(cat "$f")
+    kill -0 "$pid" 2>/dev/null && return 0
+  done
+  return 1
+}
+
+nodes() { ls "$dir"/node-*.pid 2>/dev/null | sed -E 's/.*node-([0-9]+)\.pid/\1/' | sort -n; }
+
+rpc_url() { echo "http://127.0.0.1:$((rpc_base + $1))"; }
+
+up() {
+  local n="${1:-3}"
+  [[ "$n" =~ ^[0-9]+$ ]] && [ "$n" -ge 3 ] && [ "$n" -le 8 ] || die "N must be 3 to 8, got '$n'"
+  running && die "a devnet is already running (scripts/devnet.sh status; scripts/devnet.sh down)"
+  (cd "$root" && cargo build --release -p swarm-node --bin swarm-node) || die "build failed"
+  rm -rf "$dir" && mkdir -p "$dir"
+  local i j peers
+  for ((i = 0; i < n; i++)); do
+    peers=()
+    for ((j = 0; j < n; j++)); do
+      [ "$j" -ne "$i" ] && peers+=(--peer "/ip4/127.0.0.1/tcp/$((p2p_base + j))")
+    done
+    RUST_LOG="${RUST_LOG:-info}" "$bin" --genesis "$root/genesis.json" \
+      --data-dir "$dir/node-$i" --listen "/ip4/127.0.0.1/tcp/$((p2p_base + i))" \
+      --rpc "127.0.0.1:$((rpc_base + i))" --no-mdns --seed "$((i + 1))" "${peers[@]}" \
+      >"$dir/node-$i.log" 2>&1 &
+    echo $! >"$dir/node-$i.pid"
+    echo "node $i: pid $!, p2p 127.0.0.1:$((p2p_base + i)), rpc $(rpc_url "$i"), log $dir/node-$i.log"
+  done
+}
+
+status() {
+  running || die "no devnet is running (scripts/devnet.sh up)"
+  printf '%-5s %-7s %-18s %-6s %-12s %-8s\n' node height tip peers mean_return success
+  local i s
+  for i in $(nodes); do
+    if s=$(curl -fsS --max-time 2 "$(rpc_url "$i")/status" 2>/dev/null); then
+      python3 -c 'import json,sys
+s=json.loads(sys.argv[2]); r=s["last_round"]
+print("%-5s %-7s %-18s %-6s %-12.2f %-8.2f" % (sys.argv[1], s["height"], s["tip"][:16], s["peers"], r["mean_return"], r["success_rate"]))' "$i" "$s"
+    else
+      printf '%-5s %s\n' "$i" "(no answer on $(rpc_url "$i"))"
+    fi
+  done
+}
+
+down() {
+  local f pid
+  for f in "$dir"/node-*.pid; do
+    [ -e "$f" ] || continue
+    pid=$(cat "$f")
+    kill "$pid" 2>/dev/null && echo "stopped pid $pid" || true
+    rm -f "$f"
+  done
+}
+
+case "${1:-}" in
+  up) up "${2:-3}" ;;
+  status) status ;;
+  logs) [ -n "${2:-}" ] || die "usage: devnet.sh logs I"; exec tail -F "$dir/node-$2.log" ;;
+  rpc) [ -n "${2:-}" ] || die "usage: devnet.sh rpc I"; rpc_url "$2" ;;
+  down) down ;;
+  *) die "usage: devnet.sh up [N] | status | logs I | rpc I | down" ;;
+esac
