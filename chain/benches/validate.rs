@@ -11,11 +11,11 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use ed25519_dalek::SigningKey;
 use swarm_chain::encode::{Decode, Encode};
 use swarm_chain::state::{ModelState, ServerOptimizer};
-use swarm_chain::update::payload_hash;
+use swarm_chain::update::{Pseudonym, payload_hash};
 use swarm_chain::validate::{ChainView, check_block, l2_norm};
 use swarm_chain::{
-    Block, BlockHash, ChainError, Genesis, GenesisConfig, SealedHeader, Unchecked, UpdateMsg,
-    UpdateParts, UpdateStats, apply_updates, build_template,
+    Block, BlockHash, ChainError, Genesis, GenesisConfig, MsgId, SealedHeader, Unchecked,
+    UpdateMsg, UpdateParts, UpdateStats, apply_updates, build_template,
 };
 use swarm_consensus::Target;
 
@@ -31,6 +31,10 @@ impl ChainView for View {
     }
     fn state(&self, h: &BlockHash) -> Result<Option<ModelState>, ChainError> {
         Ok(self.0.get(h).map(|(_, s)| s.clone()))
+    }
+    // Only genesis (empty body) is in the bench view, so no window body is ever read.
+    fn body_keys(&self, h: &BlockHash) -> Result<Option<Vec<(MsgId, Pseudonym)>>, ChainError> {
+        Ok(self.0.get(h).map(|_| Vec::new()))
     }
 }
 

@@ -185,6 +185,31 @@ pub enum ChainError {
         /// The repeated pseudonym, hex.
         pseudonym: String,
     },
+    /// Rule 6b: the message is already in a block after its base, up to the parent.
+    #[error(
+        "update {index} ({id}) is already in block {block} after its base, expected a new message"
+    )]
+    MsgAlreadyInChain {
+        /// Position in block order.
+        index: usize,
+        /// The replayed message.
+        id: crate::hash::MsgId,
+        /// The block on the path that holds it.
+        block: crate::hash::BlockHash,
+    },
+    /// Rule 6b: the pseudonym already signed a message in a block after this message's
+    /// base, up to the parent (pseudonyms are single use).
+    #[error(
+        "update {index} reuses pseudonym {pseudonym} from block {block}, expected a new pseudonym"
+    )]
+    PseudonymAlreadyInChain {
+        /// Position in block order.
+        index: usize,
+        /// The reused pseudonym, hex.
+        pseudonym: String,
+        /// The block on the path that used it.
+        block: crate::hash::BlockHash,
+    },
     /// A message is for another chain.
     #[error("update {index} is for chain {got}, expected {expected}")]
     WrongChainId {
@@ -259,6 +284,13 @@ pub enum ChainError {
     /// Another rule of `swarm-consensus` failed (an invalid compact target, for one).
     #[error(transparent)]
     Consensus(#[from] swarm_consensus::ConsensusError),
+    /// A block in the staleness window is known but its body is not (a local store
+    /// problem: rule 6b cannot be checked).
+    #[error("no body stored for block {block}")]
+    MissingBody {
+        /// The block whose body is missing.
+        block: crate::hash::BlockHash,
+    },
     /// The parent's header is known but its model state is not (a local store problem).
     #[error("no model state stored for block {block}")]
     MissingState {
@@ -459,6 +491,8 @@ impl ChainError {
             | Self::TooManyUpdates { .. }
             | Self::DuplicateMsg { .. }
             | Self::DuplicatePseudonym { .. }
+            | Self::MsgAlreadyInChain { .. }
+            | Self::PseudonymAlreadyInChain { .. }
             | Self::WrongChainId { .. }
             | Self::StaleBase { .. }
             | Self::BadSignature { .. }

@@ -3,8 +3,8 @@
 //!
 //! [`apply_updates`] is `apply(parent_state, aggregate(updates))` with the genesis rule and
 //! optimizer; validation rule 7 calls exactly it. [`build_template`] picks the candidates
-//! that pass every per-message rule (the same `validate::check_msg` and base check that
-//! validation applies), in a canonical order (ascending MsgId, first message per pseudonym
+//! that pass every per-message rule (the same `validate::check_msg` and
+//! `validate::BaseWindow` base and no-replay checks that validation applies), in a canonical order (ascending MsgId, first message per pseudonym
 //! kept, up to `max_updates` and the block size limit), and returns a header (nonce 0)
 //! with the target the difficulty rule demands and a timestamp the time rule accepts.
 
@@ -25,7 +25,7 @@ use crate::header::{HEADER_LEN, HEADER_VERSION, Header, SealedHeader};
 use crate::merkle::msgs_root;
 use crate::state::ModelState;
 use crate::update::UpdateMsg;
-use crate::validate::{ChainView, allowed_bases, check_msg, median_time_past, next_target_for};
+use crate::validate::{BaseWindow, ChainView, check_msg, median_time_past, next_target_for};
 
 /// The aggregate of `msgs` (block order) applied to `parent_state`: the state after a block.
 ///
@@ -64,11 +64,13 @@ pub struct Template {
 ///
 /// `now_ms` is the miner's clock; the header gets `max(now_ms, median_time_past + 1)`, the
 /// earliest timestamp the time rule accepts if the clock lags. Candidates that fail any
-/// per-message rule (wrong chain, stale base, bad signature, ...) are skipped, not errors.
+/// per-message rule (wrong chain, stale base, already on the chain since its base, bad
+/// signature, ...) are skipped, not errors.
 ///
 /// # Errors
 /// `TooFewUpdates` when fewer than `min_updates` valid
-/// candidates remain, or a state error from applying them.
+/// candidates remain, a state error from applying them, or a `BaseWindow::new` error
+/// (a body in the window not stored, a store failure).
 pub fn build_template<V: ChainView + ?Sized>(
     genesis: &Genesis,
     view: &V,
@@ -78,7 +80,7 @@ pub fn build_template<V: ChainView + ?Sized>(
     now_ms: u64,
 ) -> Result<Template, ChainError> {
     let limits = genesis.limits();
-    let bases = allowed_bases(view, parent, limits.staleness_blocks);
+    let window = BaseWindow::new(view, parent, limits.staleness_blocks)?;
     let mut pool: Vec<UpdateMsg> = candidates.into_iter().collect();
     pool.sort_by_key(UpdateMsg::id);
     pool.dedup_by_key(|m| m.id());
@@ -96,7 +98,7 @@ pub fn build_template<V: ChainView + ?Sized>(
         }
         let next_len = body_len.saturating_add(m.encoded_len());
         if next_len > max_body
-            || !bases.contains(&m.base())
+            || window.check(&m, index).is_err()
             || seen.contains(m.pseudonym())
             || check_msg(genesis, &m, index).is_err()
         {

@@ -43,13 +43,13 @@ use crate::block::{Block, Checked, Unchecked};
 use crate::encode::Encode;
 use crate::error::Disposition;
 use crate::genesis::Genesis;
-use crate::hash::{BlockHash, ModelRoot};
+use crate::hash::{BlockHash, ModelRoot, MsgId};
 use crate::header::SealedHeader;
 use crate::orphans::{DEFAULT_MAX_ORPHAN_BYTES, DEFAULT_MAX_ORPHANS, OrphanPool};
 use crate::state::ModelState;
 use crate::store::{BestChange, Commit, GenesisInit, IndexRecord, Store};
 use crate::template::apply_updates;
-use crate::update::UpdateMsg;
+use crate::update::{Pseudonym, UpdateMsg};
 use crate::validate::{self, ChainView};
 
 /// Tunables of the chain service that are not consensus rules.
@@ -136,6 +136,12 @@ pub struct Chain {
     side_state: Option<(BlockHash, ModelState)>,
     next_seen: u64,
     orphans: OrphanPool<Block<Unchecked>>,
+    /// (MsgId, pseudonym) of recently connected blocks, for the replay rule (rule 6b): it
+    /// reads the bodies of the staleness window on every validation and template, and
+    /// decoding whole stored blocks for that would re-hash megabytes of payload. Entries
+    /// older than the window are pruned; a miss (after a restart, or a deep side branch)
+    /// falls back to the store.
+    recent_keys: HashMap<BlockHash, (u64, Vec<(MsgId, Pseudonym)>)>,
     /// Test hook: the next block write is dropped without commit (a crash mid-write).
     crash_next_commit: bool,
 }
@@ -208,6 +214,7 @@ impl Chain {
             side_state: None,
             next_seen,
             orphans: OrphanPool::new(opts.max_orphans, opts.max_orphan_bytes),
+            recent_keys: HashMap::new(),
             crash_next_commit: false,
         })
     }
@@ -434,7 +441,22 @@ impl Chain {
         }
         self.index.insert(hash, record);
         self.next_seen = self.next_seen.saturating_add(1);
+        self.remember_keys(hash, &checked);
         Ok(())
+    }
+
+    /// Caches a connected block's keys and forgets those below the replay window.
+    fn remember_keys(&mut self, hash: BlockHash, block: &Block<Checked>) {
+        let keys = block
+            .msgs()
+            .iter()
+            .map(|m| (m.id(), *m.pseudonym()))
+            .collect();
+        let height = block.header().height;
+        self.recent_keys.insert(hash, (height, keys));
+        let window = u64::from(self.genesis.limits().staleness_blocks).saturating_add(2);
+        let floor = self.tip_record().header.height.saturating_sub(window);
+        self.recent_keys.retain(|_, (h, _)| *h >= floor);
     }
 
     fn write(&mut self, commit: &Commit<'_>) -> Result<(), ChainError> {
@@ -728,6 +750,15 @@ impl ChainView for Chain {
 
     fn state(&self, hash: &BlockHash) -> Result<Option<ModelState>, ChainError> {
         self.state_at(hash)
+    }
+
+    fn body_keys(&self, hash: &BlockHash) -> Result<Option<Vec<(MsgId, Pseudonym)>>, ChainError> {
+        if let Some((_, keys)) = self.recent_keys.get(hash) {
+            return Ok(Some(keys.clone()));
+        }
+        Ok(self
+            .block(hash)?
+            .map(|b| b.msgs().iter().map(|m| (m.id(), *m.pseudonym())).collect()))
     }
 }
 

@@ -14,6 +14,10 @@
 //! 6. per message ([`check_msg`] plus the base rule): chain id, base is the parent or one
 //!    of its `staleness_blocks` nearest ancestors, length, every value finite, L2 norm
 //!    `<= max_update_norm`, stats in range, then the signature (`verify_strict`);
+//!
+//!    6b. no replay ([`BaseWindow`]): a message's MsgId, and its pseudonym (single use),
+//!    must not appear in any block on the path from the message's base (exclusive) to
+//!    the block's parent (inclusive). Older blocks cannot matter: an older base is stale.
 //! 7. `model_root == apply(parent_state, aggregate(updates)).model_root()`, through
 //!    `template::apply_updates`, the same code the miner runs.
 //!
@@ -29,19 +33,19 @@
     clippy::arithmetic_side_effects
 )]
 
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 
 use swarm_consensus::{CompactTarget, MEDIAN_TIME_SPAN, Target};
 
 use crate::block::{Block, Checked, Unchecked, body_encoded_len};
 use crate::error::ChainError;
 use crate::genesis::Genesis;
-use crate::hash::BlockHash;
+use crate::hash::{BlockHash, MsgId};
 use crate::header::{HEADER_LEN, HEADER_VERSION, SealedHeader};
 use crate::merkle::msgs_root;
 use crate::state::ModelState;
 use crate::template::apply_updates;
-use crate::update::UpdateMsg;
+use crate::update::{Pseudonym, UpdateMsg};
 
 /// What validation needs to know about already accepted blocks.
 pub trait ChainView {
@@ -51,6 +55,10 @@ pub trait ChainView {
     /// The model state after a known block. `Ok(None)` when the block is unknown or its
     /// state is not kept; `Err` for a store failure.
     fn state(&self, hash: &BlockHash) -> Result<Option<ModelState>, ChainError>;
+
+    /// The `(MsgId, pseudonym)` of every message in a known block's body, in block order
+    /// (rule 6b). `Ok(None)` when the body is not kept; `Err` for a store failure.
+    fn body_keys(&self, hash: &BlockHash) -> Result<Option<Vec<(MsgId, Pseudonym)>>, ChainError>;
 }
 
 /// A block that passed every rule, with the state it implies.
@@ -236,11 +244,11 @@ pub fn check_body_matches_header<S>(block: &Block<S>) -> Result<(), ChainError> 
     Ok(())
 }
 
-/// Rules 5 and 6 on a body whose parent is `parent`.
+/// Rules 5, 6 and 6b on a body whose parent is `parent`.
 ///
 /// # Errors
-/// `TooFewUpdates`, `TooManyUpdates`, `DuplicateMsg`, `DuplicatePseudonym`, `StaleBase`,
-/// or any error of [`check_msg`].
+/// `TooFewUpdates`, `TooManyUpdates`, `DuplicateMsg`, `DuplicatePseudonym`, any error of
+/// [`BaseWindow::new`] and [`BaseWindow::check`], or any error of [`check_msg`].
 pub fn check_body<V: ChainView + ?Sized>(
     genesis: &Genesis,
     view: &V,
@@ -273,19 +281,104 @@ pub fn check_body<V: ChainView + ?Sized>(
             });
         }
     }
-    let bases = allowed_bases(view, parent, limits.staleness_blocks);
+    let window = BaseWindow::new(view, parent, limits.staleness_blocks)?;
     for (index, m) in msgs.iter().enumerate() {
-        if !bases.contains(&m.base()) {
-            return Err(ChainError::StaleBase {
-                index,
-                got: m.base(),
-                parent: parent.hash(),
-                staleness: limits.staleness_blocks,
-            });
-        }
+        window.check(m, index)?;
         check_msg(genesis, m, index)?;
     }
     Ok(())
+}
+
+/// Rules 6 (base) and 6b (no replay) for the messages of a child of one parent: the
+/// allowed bases and the messages already on the chain since each of them. Built once
+/// per block (validation) or per template (miner), so both apply the same rule.
+#[derive(Debug)]
+pub struct BaseWindow {
+    parent: BlockHash,
+    staleness: u32,
+    /// Allowed base -> its distance from the parent (0 = the parent).
+    bases: HashMap<BlockHash, usize>,
+    /// MsgId -> (distance, hash) of the nearest block in the window that holds it.
+    ids: HashMap<MsgId, (usize, BlockHash)>,
+    /// Pseudonym -> (distance, hash) of the nearest block in the window that uses it.
+    pseudonyms: HashMap<Pseudonym, (usize, BlockHash)>,
+}
+
+impl BaseWindow {
+    /// Reads the parent and its `staleness` nearest ancestors and the bodies of all but
+    /// the oldest of them (no message can be based before the oldest, so its body and
+    /// anything older never matter).
+    ///
+    /// # Errors
+    /// `MissingBody` if a body in the window is not kept, or a store error.
+    pub fn new<V: ChainView + ?Sized>(
+        view: &V,
+        parent: &SealedHeader,
+        staleness: u32,
+    ) -> Result<Self, ChainError> {
+        let chain = base_chain(view, parent, staleness);
+        let bases = chain
+            .iter()
+            .enumerate()
+            .map(|(d, h)| (h.hash(), d))
+            .collect();
+        let mut ids = HashMap::new();
+        let mut pseudonyms = HashMap::new();
+        let with_body = chain.len().saturating_sub(1);
+        // Nearest first, so `or_insert` keeps the smallest distance of each key.
+        for (d, h) in chain.iter().enumerate().take(with_body) {
+            let block = h.hash();
+            let keys = view
+                .body_keys(&block)?
+                .ok_or(ChainError::MissingBody { block })?;
+            for (id, pseudonym) in keys {
+                ids.entry(id).or_insert((d, block));
+                pseudonyms.entry(pseudonym).or_insert((d, block));
+            }
+        }
+        Ok(Self {
+            parent: parent.hash(),
+            staleness,
+            bases,
+            ids,
+            pseudonyms,
+        })
+    }
+
+    /// Rule 6 then 6b for `m`; `index` only labels errors. A key is a replay when the
+    /// block holding it is nearer the parent than `m`'s base, i.e. strictly after it.
+    ///
+    /// # Errors
+    /// `StaleBase`, `MsgAlreadyInChain`, `PseudonymAlreadyInChain`.
+    pub fn check(&self, m: &UpdateMsg, index: usize) -> Result<(), ChainError> {
+        let Some(&base) = self.bases.get(&m.base()) else {
+            return Err(ChainError::StaleBase {
+                index,
+                got: m.base(),
+                parent: self.parent,
+                staleness: self.staleness,
+            });
+        };
+        if let Some(&(at, block)) = self.ids.get(&m.id())
+            && at < base
+        {
+            return Err(ChainError::MsgAlreadyInChain {
+                index,
+                id: m.id(),
+                block,
+            });
+        }
+        if let Some(&(at, block)) = self.pseudonyms.get(m.pseudonym())
+            && at < base
+        {
+            return Err(ChainError::PseudonymAlreadyInChain {
+                index,
+                pseudonym: hex::encode(m.pseudonym()),
+                block,
+            });
+        }
+        Ok(())
+    }
 }
 
 /// The per-message rules that need no chain context (the mempool runs them on gossip):
@@ -382,8 +475,20 @@ pub fn allowed_bases<V: ChainView + ?Sized>(
     parent: &SealedHeader,
     staleness: u32,
 ) -> HashSet<BlockHash> {
-    let mut out = HashSet::new();
-    out.insert(parent.hash());
+    base_chain(view, parent, staleness)
+        .iter()
+        .map(SealedHeader::hash)
+        .collect()
+}
+
+/// `parent` and its up to `staleness` nearest ancestors, parent first: the allowed bases
+/// in order of distance.
+fn base_chain<V: ChainView + ?Sized>(
+    view: &V,
+    parent: &SealedHeader,
+    staleness: u32,
+) -> Vec<SealedHeader> {
+    let mut out = vec![*parent];
     let mut cur = *parent;
     for _ in 0..staleness {
         if cur.height == 0 {
@@ -392,7 +497,7 @@ pub fn allowed_bases<V: ChainView + ?Sized>(
         let Some(p) = view.header(&cur.parent) else {
             break;
         };
-        out.insert(p.hash());
+        out.push(p);
         cur = p;
     }
     out

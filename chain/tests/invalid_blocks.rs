@@ -734,3 +734,140 @@ fn template_picks_valid_candidates_in_canonical_order() {
         .unwrap();
     assert_eq!(v.state.model_root(), t.state.model_root());
 }
+
+// ---- rule 6b: no replay of a message or a pseudonym after its base
+
+/// Genesis, h1, and h2 on h1 carrying one message based on h1 signed by `key(1)` (also
+/// returned). The tiny genesis has staleness_blocks = 1, so a child of h2 may still be
+/// based on h1.
+fn setup_replay() -> (Genesis, MemView, SealedHeader, SealedHeader, UpdateMsg) {
+    let (g, mut view, h1) = setup();
+    let in_h2 = msg(&g, h1.hash(), 1);
+    let b2 = block_on(&g, &view, &h1, vec![in_h2.clone()]);
+    let h2 = accept(&g, &mut view, b2);
+    (g, view, h1, h2, in_h2)
+}
+
+/// A block on `parent` with `fresh` (valid) and then `extra`, committing to the state
+/// they imply, so only the rule under test can fail.
+fn block_plus(
+    g: &Genesis,
+    view: &MemView,
+    parent: &SealedHeader,
+    fresh: UpdateMsg,
+    extra: UpdateMsg,
+) -> Block<Unchecked> {
+    let t = block_on(g, view, parent, vec![fresh.clone()]);
+    commit_body_and_state(
+        g,
+        &view.state_of(&parent.hash()),
+        t.header().unseal(),
+        vec![fresh, extra],
+    )
+}
+
+#[test]
+fn message_already_in_the_parent_is_rejected() {
+    let (g, view, h1, h2, replayed) = setup_replay();
+    // Its base h1 is an allowed base of a child of h2: only the replay is wrong.
+    assert_eq!(replayed.base(), h1.hash());
+    let b = block_plus(&g, &view, &h2, msg(&g, h2.hash(), 2), replayed.clone());
+    let e = reject(&g, &view, b.clone());
+    assert!(
+        matches!(e, ChainError::MsgAlreadyInChain { index: 1, id, block } if id == replayed.id() && block == h2.hash()),
+        "{e}"
+    );
+    assert_disposition(&e, Disposition::Invalid);
+
+    // Through the store-backed chain (bodies read from the store): rejected, marked,
+    // nothing changes. The builders are deterministic, so these are h1 and h2 again.
+    let (_dir, mut chain) = open_chain(&g);
+    let b1 = block_on(
+        &g,
+        &MemView::new(&g),
+        g.header(),
+        msgs(&g, g.chain_id().into(), 2),
+    );
+    let b2 = block_on(&g, &view, &h1, vec![replayed]);
+    assert_eq!((b1.hash(), b2.hash()), (h1.hash(), h2.hash()));
+    chain.accept_block(b1, NOW).unwrap();
+    chain.accept_block(b2, NOW).unwrap();
+    let tip = chain.tip();
+    assert_eq!(tip.hash, h2.hash());
+    let e = chain.accept_block(b.clone(), NOW).unwrap_err();
+    assert!(matches!(e, ChainError::MsgAlreadyInChain { .. }), "{e}");
+    assert_eq!(chain.tip(), tip);
+    assert!(!chain.contains(&b.hash()));
+    assert!(chain.block(&b.hash()).unwrap().is_none());
+    assert!(chain.invalid_reason(&b.hash()).unwrap().is_some());
+}
+
+#[test]
+fn pseudonym_already_used_after_the_base_is_rejected() {
+    let (g, view, h1, h2, first) = setup_replay();
+    // A different message (another vector) under the same key, also based on h1.
+    let again = UpdateMsg::sign(parts(&g, h1.hash(), 1, update_vec(5)), &key(1));
+    assert_ne!(again.id(), first.id());
+    assert_eq!(again.pseudonym(), first.pseudonym());
+    let b = block_plus(&g, &view, &h2, msg(&g, h2.hash(), 2), again);
+    let e = reject(&g, &view, b);
+    assert!(
+        matches!(&e, ChainError::PseudonymAlreadyInChain { index: 1, pseudonym, block }
+            if *pseudonym == hex::encode(first.pseudonym()) && *block == h2.hash()),
+        "{e}"
+    );
+    assert_disposition(&e, Disposition::Invalid);
+    // The path starts after the base: the same key on a message based on h2 itself does
+    // not overlap h2, so this rule does not reject it.
+    let on_h2 = UpdateMsg::sign(parts(&g, h2.hash(), 1, update_vec(6)), &key(1));
+    let b = block_plus(&g, &view, &h2, msg(&g, h2.hash(), 2), on_h2);
+    assert!(validate_block(&g, &view, b, NOW).is_ok());
+}
+
+#[test]
+fn message_on_the_grandparent_not_yet_included_is_accepted() {
+    let (g, view, h1, h2, _) = setup_replay();
+    let late = msg(&g, h1.hash(), 3);
+    let b = block_plus(&g, &view, &h2, msg(&g, h2.hash(), 2), late);
+    assert!(validate_block(&g, &view, b, NOW).is_ok());
+}
+
+#[test]
+fn replay_check_walks_the_whole_staleness_window() {
+    // staleness 2: a child of h2 may be based on genesis, so h1 and h2 are both checked.
+    let g = tiny_with(|c| c.limits.staleness_blocks = 2);
+    let mut view = MemView::new(&g);
+    let in_h1 = msg(&g, g.header().hash(), 1);
+    let b1 = block_on(&g, &view, g.header(), vec![in_h1.clone()]);
+    let h1 = accept(&g, &mut view, b1);
+    let b2 = block_on(&g, &view, &h1, vec![msg(&g, h1.hash(), 2)]);
+    let h2 = accept(&g, &mut view, b2);
+    let b = block_plus(&g, &view, &h2, msg(&g, h2.hash(), 3), in_h1);
+    let e = reject(&g, &view, b);
+    assert!(
+        matches!(e, ChainError::MsgAlreadyInChain { index: 1, block, .. } if block == h1.hash()),
+        "{e}"
+    );
+    // h1's key on a message based on h1: h1 is not after that base, so it is allowed.
+    let on_h1 = UpdateMsg::sign(parts(&g, h1.hash(), 1, update_vec(7)), &key(1));
+    let b = block_plus(&g, &view, &h2, msg(&g, h2.hash(), 3), on_h1);
+    assert!(validate_block(&g, &view, b, NOW).is_ok());
+}
+
+#[test]
+fn template_skips_candidates_already_in_the_parent() {
+    let (g, view, h1, h2, replayed) = setup_replay();
+    let same_key = UpdateMsg::sign(parts(&g, h1.hash(), 1, update_vec(5)), &key(1));
+    let late = msg(&g, h1.hash(), 3);
+    let fresh = msg(&g, h2.hash(), 4);
+    let pool = vec![replayed, same_key, late.clone(), fresh.clone()];
+    let t =
+        swarm_chain::build_template(&g, &view, &h2, &view.state_of(&h2.hash()), pool, NOW).unwrap();
+    let mut ids: Vec<_> = t.msgs.iter().map(UpdateMsg::id).collect();
+    ids.sort();
+    let mut want = vec![late.id(), fresh.id()];
+    want.sort();
+    assert_eq!(ids, want);
+    let b = Block::new(mine(t.header), t.msgs);
+    assert!(validate_block(&g, &view, b, NOW).is_ok());
+}

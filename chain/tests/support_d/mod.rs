@@ -10,9 +10,10 @@ use std::collections::HashMap;
 use ed25519_dalek::SigningKey;
 use swarm_chain::state::ModelState;
 use swarm_chain::template::build_template;
+use swarm_chain::update::Pseudonym;
 use swarm_chain::validate::{ChainView, Validated, validate_block};
 use swarm_chain::{
-    Block, BlockHash, ChainError, Genesis, GenesisConfig, Header, SealedHeader, Unchecked,
+    Block, BlockHash, ChainError, Genesis, GenesisConfig, Header, MsgId, SealedHeader, Unchecked,
     UpdateMsg, UpdateParts, UpdateStats,
 };
 use swarm_consensus::Target;
@@ -46,10 +47,11 @@ pub fn tiny_with(edit: impl FnOnce(&mut GenesisConfig)) -> Genesis {
     Genesis::new(c, initial_params()).unwrap()
 }
 
-/// Known blocks and their states.
+/// Known blocks, their states and the keys of their bodies (rule 6b).
 #[derive(Debug, Default)]
 pub struct MemView {
     pub blocks: HashMap<BlockHash, (SealedHeader, ModelState)>,
+    pub bodies: HashMap<BlockHash, Vec<(MsgId, Pseudonym)>>,
 }
 
 impl MemView {
@@ -57,11 +59,19 @@ impl MemView {
         let mut v = Self::default();
         v.blocks
             .insert(g.header().hash(), (*g.header(), g.state().clone()));
+        v.bodies.insert(g.header().hash(), Vec::new());
         v
     }
 
     pub fn insert(&mut self, v: Validated) -> SealedHeader {
         let h = *v.block.header();
+        let keys = v
+            .block
+            .msgs()
+            .iter()
+            .map(|m| (m.id(), *m.pseudonym()))
+            .collect();
+        self.bodies.insert(h.hash(), keys);
         self.blocks.insert(h.hash(), (h, v.state));
         h
     }
@@ -78,6 +88,10 @@ impl ChainView for MemView {
 
     fn state(&self, hash: &BlockHash) -> Result<Option<ModelState>, ChainError> {
         Ok(self.blocks.get(hash).map(|(_, s)| s.clone()))
+    }
+
+    fn body_keys(&self, hash: &BlockHash) -> Result<Option<Vec<(MsgId, Pseudonym)>>, ChainError> {
+        Ok(self.bodies.get(hash).cloned())
     }
 }
 
