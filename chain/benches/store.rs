@@ -5,13 +5,10 @@
 
 #![allow(clippy::unwrap_used, unreachable_pub)]
 
-#[path = "../tests/support_e/mod.rs"]
-mod support_e;
-
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
-use support_e::{NOW, adam, genesis_dim, mine_with};
 use swarm_chain::aggregate::AggregationRule;
 use swarm_chain::store::{BestChange, Commit, GenesisInit, IndexRecord, Store};
+use swarm_chain::testkit::{NOW, adam, genesis_dim, mine_with};
 use swarm_chain::tree::Chain;
 use swarm_chain::{Block, Genesis, validate_block};
 

@@ -18,6 +18,8 @@ pub mod orphans;
 pub mod state;
 pub mod store;
 pub mod template;
+#[cfg(feature = "testkit")]
+pub mod testkit;
 pub mod tree;
 pub mod update;
 pub mod validate;

@@ -5,13 +5,13 @@
 
 #![allow(clippy::unwrap_used)]
 
-mod support_e;
+use swarm_chain::testkit as kit;
 
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use support_e::{NOW, adam, genesis, genesis_with, mine_on};
+use kit::{NOW, adam, genesis, genesis_with, mine_on};
 use swarm_chain::aggregate::AggregationRule;
 use swarm_chain::state::ModelState;
 use swarm_chain::store::DB_FILE;

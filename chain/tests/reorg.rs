@@ -5,11 +5,11 @@
 
 #![allow(clippy::unwrap_used)]
 
-mod support_e;
+use swarm_chain::testkit as kit;
 
 use std::collections::HashSet;
 
-use support_e::{BLOCK_MS, NOW, genesis, mine_on, replay, seal_with_pow};
+use kit::{BLOCK_MS, NOW, genesis, mine_on, replay, seal_with_pow};
 use swarm_chain::tree::{Accepted, Chain, ChainOptions};
 use swarm_chain::{Block, BlockHash, ChainError, Disposition, Header, MsgId};
 
@@ -246,7 +246,7 @@ fn invalid_blocks_are_marked_mutated_copies_are_not() {
     assert!(c.invalid_reason(&child.hash()).unwrap().is_some());
 
     // A future timestamp marks nothing, and the block is accepted once the clock catches up.
-    let early = good.header().timestamp_ms - support_e::BLOCK_MS * 7;
+    let early = good.header().timestamp_ms - kit::BLOCK_MS * 7;
     let err = c.accept_block(good.clone(), early).unwrap_err();
     assert_eq!(err.disposition(), Disposition::Transient, "{err}");
     assert!(matches!(

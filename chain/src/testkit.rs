@@ -1,45 +1,49 @@
-//! Test support for the store, reorg and crash tests: a tiny genesis (64 parameters, the
+//! Builders for tests of this crate and of the node: a tiny genesis (64 parameters, the
 //! easiest target) and a miner that builds real blocks (signed updates, the template, a
-//! nonce search) on any known block.
+//! nonce search) on any known block. Compiled only with the `testkit` feature, which
+//! only dev-dependencies enable, so none of it reaches a node binary.
 
-#![allow(dead_code, clippy::unwrap_used)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::indexing_slicing,
+    clippy::arithmetic_side_effects,
+    clippy::missing_panics_doc,
+    missing_docs,
+    reason = "test-only builders: a failure here is a broken test, and panicking says so"
+)]
 
 use std::sync::atomic::AtomicBool;
 
-use ed25519_dalek::SigningKey;
-use swarm_chain::aggregate::AggregationRule;
-use swarm_chain::state::{ModelState, ServerOptimizer};
-use swarm_chain::tree::Chain;
-use swarm_chain::{
+use crate::aggregate::AggregationRule;
+use crate::state::{ModelState, ServerOptimizer};
+use crate::tree::Chain;
+use crate::{
     Block, BlockHash, Genesis, GenesisConfig, Unchecked, UpdateMsg, UpdateParts, UpdateStats,
     build_template,
 };
+use ed25519_dalek::SigningKey;
 use swarm_consensus::pow::{SearchOutcome, search};
 
-pub(crate) const DIM: usize = 64;
-pub(crate) const GENESIS_MS: u64 = 1_700_000_000_000;
-pub(crate) const BLOCK_MS: u64 = 10_000;
+pub const DIM: usize = 64;
+pub const GENESIS_MS: u64 = 1_700_000_000_000;
+pub const BLOCK_MS: u64 = 10_000;
 /// A clock far enough ahead that no test block is "in the future".
-pub(crate) const NOW: u64 = GENESIS_MS + 1_000_000_000;
+pub const NOW: u64 = GENESIS_MS + 1_000_000_000;
 
-pub(crate) fn genesis_params(dim: usize) -> Vec<f32> {
+pub fn genesis_params(dim: usize) -> Vec<f32> {
     (0..dim)
         .map(|j| ((j * 37 % 101) as f32 - 50.0) / 200.0)
         .collect()
 }
 
 /// A genesis with `rule` and `opt`; `name` varies the chain id.
-pub(crate) fn genesis_with(name: &str, rule: AggregationRule, opt: ServerOptimizer) -> Genesis {
+pub fn genesis_with(name: &str, rule: AggregationRule, opt: ServerOptimizer) -> Genesis {
     genesis_dim(name, rule, opt, DIM)
 }
 
 /// As [`genesis_with`], with `dim` parameters (blocks of up to 8 updates).
-pub(crate) fn genesis_dim(
-    name: &str,
-    rule: AggregationRule,
-    opt: ServerOptimizer,
-    dim: usize,
-) -> Genesis {
+pub fn genesis_dim(name: &str, rule: AggregationRule, opt: ServerOptimizer, dim: usize) -> Genesis {
     let params = genesis_params(dim);
     let root = ModelState::genesis(params.clone(), &opt)
         .unwrap()
@@ -71,7 +75,7 @@ pub(crate) fn genesis_dim(
     Genesis::new(config, params).unwrap()
 }
 
-pub(crate) fn adam() -> ServerOptimizer {
+pub fn adam() -> ServerOptimizer {
     ServerOptimizer::Adam {
         lr: 0.01,
         beta1: 0.9,
@@ -80,12 +84,12 @@ pub(crate) fn adam() -> ServerOptimizer {
     }
 }
 
-pub(crate) fn genesis() -> Genesis {
+pub fn genesis() -> Genesis {
     genesis_with("swarm-test", AggregationRule::TrimmedMean { k: 1 }, adam())
 }
 
 /// `n` signed updates on `base`, distinct for every `seed`.
-pub(crate) fn updates(g: &Genesis, base: BlockHash, seed: u64, n: usize) -> Vec<UpdateMsg> {
+pub fn updates(g: &Genesis, base: BlockHash, seed: u64, n: usize) -> Vec<UpdateMsg> {
     let dim = g.config().model.param_count as usize;
     (0..n as u64)
         .map(|i| {
@@ -118,11 +122,11 @@ pub(crate) fn updates(g: &Genesis, base: BlockHash, seed: u64, n: usize) -> Vec<
 }
 
 /// A valid block on `parent` (any known block of `chain`) carrying 3 updates from `seed`.
-pub(crate) fn mine_on(chain: &Chain, parent: BlockHash, seed: u64) -> Block<Unchecked> {
+pub fn mine_on(chain: &Chain, parent: BlockHash, seed: u64) -> Block<Unchecked> {
     mine_with(chain, parent, seed, 3)
 }
 
-pub(crate) fn mine_with(chain: &Chain, parent: BlockHash, seed: u64, n: usize) -> Block<Unchecked> {
+pub fn mine_with(chain: &Chain, parent: BlockHash, seed: u64, n: usize) -> Block<Unchecked> {
     let g = chain.genesis();
     let ph = chain.header(&parent).unwrap();
     let ps = chain.state_at(&parent).unwrap().unwrap();
@@ -133,7 +137,7 @@ pub(crate) fn mine_with(chain: &Chain, parent: BlockHash, seed: u64, n: usize) -
 }
 
 /// Searches nonces until the header meets its target.
-pub(crate) fn seal_with_pow(header: swarm_chain::Header) -> swarm_chain::SealedHeader {
+pub fn seal_with_pow(header: crate::Header) -> crate::SealedHeader {
     let target = swarm_consensus::Target::from_compact(header.target).unwrap();
     match search(
         &header.to_bytes(),
@@ -141,17 +145,17 @@ pub(crate) fn seal_with_pow(header: swarm_chain::Header) -> swarm_chain::SealedH
         &target,
         &AtomicBool::new(false),
     ) {
-        SearchOutcome::Found { nonce, .. } => swarm_chain::Header { nonce, ..header }.seal(),
+        SearchOutcome::Found { nonce, .. } => crate::Header { nonce, ..header }.seal(),
         other => panic!("no nonce: {other:?}"),
     }
 }
 
 /// The state after `blocks` (in order from genesis), computed from scratch: what the chain's
 /// tip state must equal.
-pub(crate) fn replay(g: &Genesis, blocks: &[Block<Unchecked>]) -> ModelState {
+pub fn replay(g: &Genesis, blocks: &[Block<Unchecked>]) -> ModelState {
     let mut s = g.state().clone();
     for b in blocks {
-        s = swarm_chain::apply_updates(g, &s, b.msgs()).unwrap();
+        s = crate::apply_updates(g, &s, b.msgs()).unwrap();
     }
     s
 }
