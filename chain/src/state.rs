@@ -37,6 +37,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::ChainError;
+use crate::encode::Reader;
 use crate::hash::ModelRoot;
 
 /// The server optimizer chosen by genesis (`server_optimizer`). A consensus rule.
@@ -254,14 +255,14 @@ impl ModelState {
     /// # Errors
     /// `StateEncoding` describing the first problem.
     pub fn decode(bytes: &[u8], n_params: usize) -> Result<Self, ChainError> {
-        let mut r = Reader { rest: bytes };
-        let params = r.f32s(n_params, "params")?;
-        let optimizer = match r.take::<1>()? {
+        let mut r = Reader::new(bytes);
+        let params = read_f32s(&mut r, n_params, "params")?;
+        let optimizer = match r.array::<1>().map_err(state_err)? {
             [0] => OptimizerState::None,
             [1] => {
-                let step = u64::from_le_bytes(r.take()?);
-                let beta1_pow = f32::from_bits(u32::from_le_bytes(r.take()?));
-                let beta2_pow = f32::from_bits(u32::from_le_bytes(r.take()?));
+                let step = r.u64().map_err(state_err)?;
+                let beta1_pow = r.f32().map_err(state_err)?;
+                let beta2_pow = r.f32().map_err(state_err)?;
                 for p in [beta1_pow, beta2_pow] {
                     if !(0.0..=1.0).contains(&p) {
                         return Err(ChainError::StateEncoding(format!(
@@ -269,8 +270,8 @@ impl ModelState {
                         )));
                     }
                 }
-                let m = r.f32s(n_params, "adam.m")?;
-                let v = r.f32s(n_params, "adam.v")?;
+                let m = read_f32s(&mut r, n_params, "adam.m")?;
+                let v = read_f32s(&mut r, n_params, "adam.v")?;
                 OptimizerState::Adam(AdamState {
                     m,
                     v,
@@ -285,12 +286,7 @@ impl ModelState {
                 )));
             }
         };
-        if !r.rest.is_empty() {
-            return Err(ChainError::StateEncoding(format!(
-                "{} trailing bytes",
-                r.rest.len()
-            )));
-        }
+        r.finish().map_err(state_err)?;
         Ok(Self { params, optimizer })
     }
 
@@ -432,46 +428,34 @@ fn write_f32s(sink: &mut dyn FnMut(&[u8]), xs: &[f32]) {
     }
 }
 
-struct Reader<'a> {
-    rest: &'a [u8],
+/// Reports a codec failure inside a stored state as a state-encoding error.
+#[allow(clippy::needless_pass_by_value, reason = "the shape `map_err` passes")]
+fn state_err(e: ChainError) -> ChainError {
+    ChainError::StateEncoding(e.to_string())
 }
 
-impl Reader<'_> {
-    fn take<const N: usize>(&mut self) -> Result<[u8; N], ChainError> {
-        let Some((head, rest)) = self.rest.split_first_chunk::<N>() else {
-            return Err(ChainError::StateEncoding(format!(
-                "truncated: need {N} bytes, {} left",
-                self.rest.len()
-            )));
-        };
-        self.rest = rest;
-        Ok(*head)
+/// A `u32`-prefixed vector of exactly `expected` finite f32 values; the length is checked
+/// before anything is allocated.
+fn read_f32s(
+    r: &mut Reader<'_>,
+    expected: usize,
+    what: &'static str,
+) -> Result<Vec<f32>, ChainError> {
+    let n = r.u32().map_err(state_err)?;
+    if usize::try_from(n).ok() != Some(expected) {
+        return Err(ChainError::StateEncoding(format!(
+            "{what}: length {n}, expected {expected}"
+        )));
     }
-
-    fn f32s(&mut self, expected: usize, what: &'static str) -> Result<Vec<f32>, ChainError> {
-        let n = u32::from_le_bytes(self.take()?);
-        if usize::try_from(n).ok() != Some(expected) {
-            return Err(ChainError::StateEncoding(format!(
-                "{what}: length {n}, expected {expected}"
-            )));
-        }
-        let bytes = expected.saturating_mul(4);
-        let Some((head, rest)) = self.rest.split_at_checked(bytes) else {
-            return Err(ChainError::StateEncoding(format!(
-                "{what}: truncated, need {bytes} bytes, {} left",
-                self.rest.len()
-            )));
-        };
-        self.rest = rest;
-        let xs: Vec<f32> = head
-            .chunks_exact(4)
-            .map(|c| {
-                <[u8; 4]>::try_from(c).map_or(f32::NAN, |b| f32::from_bits(u32::from_le_bytes(b)))
-            })
-            .collect();
-        check_finite(what, &xs).map_err(|e| ChainError::StateEncoding(e.to_string()))?;
-        Ok(xs)
-    }
+    let bytes = r
+        .take(expected.saturating_mul(4))
+        .map_err(|e| ChainError::StateEncoding(format!("{what}: {e}")))?;
+    let xs: Vec<f32> = bytes
+        .chunks_exact(4)
+        .map(|c| <[u8; 4]>::try_from(c).map_or(f32::NAN, |b| f32::from_bits(u32::from_le_bytes(b))))
+        .collect();
+    check_finite(what, &xs).map_err(state_err)?;
+    Ok(xs)
 }
 
 #[cfg(test)]
