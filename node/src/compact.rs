@@ -302,7 +302,10 @@ pub async fn process_gossip(ctx: &CompactCtx, data: &[u8], source: PeerId) -> Go
             return GossipOutcome::verdict(Validation::Ignore);
         }
     };
-    let Ok(result) = ctx.chain.submit_block(block, BlockOrigin::Gossip).await else {
+    let started = std::time::Instant::now();
+    let submitted = ctx.chain.submit_block(block, BlockOrigin::Gossip).await;
+    ctx.metrics.validate_seconds.add(started.elapsed());
+    let Ok(result) = submitted else {
         return GossipOutcome::verdict(Validation::Ignore);
     };
     outcome_of(&ctx.metrics, result)

@@ -3,11 +3,16 @@
 //! Where it sits: every task that does something worth counting (the chain submitters in
 //! [`crate::compact`] and [`crate::sync`], the mempool's gossip path, the miner, the
 //! worker) holds an `Arc<Metrics>` and bumps plain atomics; the RPC server renders them
-//! on scrape, together with gauges it reads live (height, peers, mempool size). No
-//! registry, no locks, no allocation on the hot path.
+//! on scrape, together with gauges it reads live (height, peers, mempool size), and
+//! appends libp2p's bandwidth registry (bytes on the wire by protocol and direction). No
+//! locks and no allocation on the node's hot paths.
 
 use std::fmt::Write as _;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, OnceLock};
+use std::time::Duration;
+
+use libp2p::metrics::Registry;
 
 use swarm_chain::{ChainError, Disposition};
 
@@ -44,6 +49,29 @@ impl Gauge {
     }
 
     /// The current value.
+    #[must_use]
+    pub fn get(&self) -> f64 {
+        f64::from_bits(self.0.load(Ordering::Relaxed))
+    }
+}
+
+/// Accumulated seconds (an f64 bit pattern updated by compare-and-swap), so averages
+/// per round come from two scrapes instead of racing a last-value gauge.
+#[derive(Debug, Default)]
+pub struct Seconds(AtomicU64);
+
+impl Seconds {
+    /// Adds a duration.
+    pub fn add(&self, d: Duration) {
+        let add = d.as_secs_f64();
+        let _ = self
+            .0
+            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |bits| {
+                Some((f64::from_bits(bits) + add).to_bits())
+            });
+    }
+
+    /// The total so far.
     #[must_use]
     pub fn get(&self) -> f64 {
         f64::from_bits(self.0.load(Ordering::Relaxed))
@@ -119,6 +147,18 @@ pub struct Metrics {
     pub round_validate_seconds: Gauge,
     /// Rounds completed by the local worker.
     pub rounds: Counter,
+    /// Seconds the worker trained, over all rounds.
+    pub train_seconds: Seconds,
+    /// Seconds the worker waited for the next tip after publishing, over all rounds
+    /// (peers still training, then mining, relay and validation).
+    pub wait_seconds: Seconds,
+    /// Seconds the hash thread searched, cancelled searches included.
+    pub mine_seconds: Seconds,
+    /// Seconds the chain service took to validate and store relayed or mined blocks.
+    pub validate_seconds: Seconds,
+    /// Bytes on the wire by protocol and direction (libp2p's bandwidth transport), set
+    /// once the network starts; absent in `--solo`.
+    pub wire: OnceLock<Arc<Registry>>,
     /// Mean episode return of the local worker's last round.
     pub mean_return: Gauge,
     /// Success rate of the local worker's last round.
@@ -291,6 +331,18 @@ impl Metrics {
         ] {
             let _ = writeln!(out, "swarm_round_seconds{{phase=\"{phase}\"}} {v}");
         }
+        let _ = writeln!(
+            out,
+            "# HELP swarm_phase_seconds_total Seconds spent by phase, over all rounds.\n# TYPE swarm_phase_seconds_total counter"
+        );
+        for (phase, v) in [
+            ("train", self.train_seconds.get()),
+            ("wait", self.wait_seconds.get()),
+            ("mine", self.mine_seconds.get()),
+            ("validate", self.validate_seconds.get()),
+        ] {
+            let _ = writeln!(out, "swarm_phase_seconds_total{{phase=\"{phase}\"}} {v}");
+        }
         g(
             &mut out,
             "mean_return",
@@ -303,7 +355,41 @@ impl Metrics {
             "Success rate of the last round.",
             self.success_rate.get(),
         );
+        if let Some(wire) = self.wire.get() {
+            let _ = prometheus_client::encoding::text::encode_registry(&mut out, wire);
+        }
         out
+    }
+
+    /// Total bytes sent and received on all connections, from the bandwidth registry:
+    /// `(outbound, inbound)`; zero without a network.
+    #[must_use]
+    pub fn wire_bytes(&self) -> (u64, u64) {
+        let Some(wire) = self.wire.get() else {
+            return (0, 0);
+        };
+        let mut text = String::new();
+        if prometheus_client::encoding::text::encode_registry(&mut text, wire).is_err() {
+            return (0, 0);
+        }
+        let (mut out, mut inb) = (0u64, 0u64);
+        for line in text
+            .lines()
+            .filter(|l| l.starts_with("libp2p_bandwidth_bytes_total"))
+        {
+            let Some((labels, value)) = line.rsplit_once(' ') else {
+                continue;
+            };
+            let Ok(v) = value.parse::<u64>() else {
+                continue;
+            };
+            if labels.contains("direction=\"Outbound\"") {
+                out = out.saturating_add(v);
+            } else if labels.contains("direction=\"Inbound\"") {
+                inb = inb.saturating_add(v);
+            }
+        }
+        (out, inb)
     }
 }
 
@@ -317,6 +403,8 @@ mod tests {
         m.blocks_accepted.add(3);
         m.blocks_rejected.mutated.inc();
         m.hash_rate.set(1.5e6);
+        m.train_seconds.add(Duration::from_millis(1500));
+        m.train_seconds.add(Duration::from_millis(250));
         let text = m.render(&LiveGauges {
             height: 7,
             peers: 2,
@@ -328,6 +416,8 @@ mod tests {
         assert!(text.contains("swarm_blocks_rejected_total{reason=\"mutated\"} 1\n"));
         assert!(text.contains("swarm_blocks_rejected_total{reason=\"invalid\"} 0\n"));
         assert!(text.contains("swarm_hash_rate 1500000\n"));
+        assert!(text.contains("swarm_phase_seconds_total{phase=\"train\"} 1.75\n"));
+        assert_eq!(m.wire_bytes(), (0, 0), "no network, no wire registry");
         // Every sample line is `name[{labels}] value`.
         for line in text.lines().filter(|l| !l.starts_with('#')) {
             let (name, value) = line.rsplit_once(' ').unwrap();

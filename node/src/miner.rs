@@ -251,6 +251,7 @@ async fn mine(
 
 /// Hash rate of one search, when it ran long enough to measure.
 fn record_rate(metrics: &Metrics, tried: u64, took: Duration) {
+    metrics.mine_seconds.add(took);
     let secs = took.as_secs_f64();
     if secs > 0.01 {
         #[allow(clippy::cast_precision_loss)]
@@ -274,7 +275,10 @@ async fn found(
     let compact = block.to_compact().encode();
     let (height, hash, count) = (header.height, block.hash(), block.msgs().len());
     links.metrics.round_mine_seconds.set(took.as_secs_f64());
-    match links.chain.submit_block(block, BlockOrigin::Mined).await? {
+    let started = Instant::now();
+    let submitted = links.chain.submit_block(block, BlockOrigin::Mined).await?;
+    links.metrics.validate_seconds.add(started.elapsed());
+    match submitted {
         Ok(Accepted::NewTip { .. }) => {
             links.metrics.blocks_mined.inc();
             links.metrics.blocks_accepted.inc();

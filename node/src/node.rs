@@ -174,6 +174,7 @@ impl Node {
         } else {
             let cfg = network_config(&opts, &genesis)?;
             let (client, net_events, event_loop) = network::new(cfg)?;
+            let _ = metrics.wire.set(client.wire_registry());
             let task = tokio::spawn(event_loop.run());
             let sync = sync::spawn(
                 chain.clone(),

@@ -125,6 +125,7 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
     let mut round = 0u64;
     while !*stop.borrow() {
         let tip = tip_rx.borrow_and_update().clone();
+        let validated_before = links.metrics.validate_seconds.get();
         let started = Instant::now();
         let out = worker.run_round(tip.state.params())?;
         let train = started.elapsed();
@@ -177,8 +178,12 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
         let m = &links.metrics;
         let mine = Duration::from_secs_f64(m.round_mine_seconds.get().max(0.0));
         m.rounds.inc();
+        m.train_seconds.add(train);
+        m.wait_seconds.add(wait);
         m.round_train_seconds.set(train.as_secs_f64());
         m.round_wait_seconds.set(wait.as_secs_f64());
+        m.round_validate_seconds
+            .set((m.validate_seconds.get() - validated_before).max(0.0));
         m.mean_return.set(f64::from(stats.mean_return));
         m.success_rate.set(f64::from(stats.success_rate));
         let peers = match &links.net {

@@ -1,11 +1,30 @@
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
 //! Three networked nodes in one process on 127.0.0.1: they agree on the same tip and
-//! model_root after at least 10 blocks, and the blocks carry updates of several workers.
+//! model_root after 30 blocks, the blocks carry updates of several workers, and the mean
+//! return the chain records rises.
 
 mod support;
 
 use std::time::Duration;
 
 use swarm_node::node::Node;
+
+/// Blocks the nodes must agree on; the learning check compares its first and last third.
+const AGREE_HEIGHT: u64 = 30;
+
+/// Episode-weighted mean return of the updates in blocks `from..=to` of the best chain.
+async fn mean_return(node: &Node, from: u64, to: u64) -> f64 {
+    let (mut sum, mut episodes) = (0.0, 0.0);
+    for h in from..=to {
+        let block = node.chain().block_at(h).await.unwrap().unwrap();
+        for m in block.msgs() {
+            let s = m.stats();
+            sum += f64::from(s.mean_return) * f64::from(s.episodes);
+            episodes += f64::from(s.episodes);
+        }
+    }
+    sum / episodes.max(1.0)
+}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn three_nodes_agree_and_aggregate_each_others_updates() {
@@ -44,14 +63,14 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
     let agreed = tokio::time::timeout(Duration::from_secs(150), async {
         loop {
             let tips: Vec<_> = nodes.iter().map(|n| n.chain().tip()).collect();
-            if tips[0].height >= 10 && tips.iter().all(|t| *t == tips[0]) {
+            if tips[0].height >= AGREE_HEIGHT && tips.iter().all(|t| *t == tips[0]) {
                 break tips[0];
             }
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
     })
     .await
-    .expect("three nodes agree on a tip at height >= 10 within 150 s");
+    .expect("three nodes agree on a tip within 150 s");
     assert_ne!(
         agreed.model_root,
         nodes[0].chain().genesis().state().model_root()
@@ -69,6 +88,17 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
     assert!(
         multi >= 5,
         "only {multi} of blocks 1..=10 aggregate two or more updates"
+    );
+
+    // The learning curve the chain records: the episode-weighted mean return of the
+    // updates in the first and the last third of the chain.
+    let third = AGREE_HEIGHT / 3;
+    let early = mean_return(&nodes[0], 1, third).await;
+    let late = mean_return(&nodes[0], AGREE_HEIGHT - third + 1, AGREE_HEIGHT).await;
+    eprintln!("chain mean return: blocks 1..={third}: {early:.3}, last {third} blocks: {late:.3}");
+    assert!(
+        late > early + 0.5,
+        "mean return recorded in the chain did not rise: {early:.3} -> {late:.3}"
     );
     for n in nodes {
         n.shutdown().await;

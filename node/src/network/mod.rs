@@ -21,6 +21,7 @@ mod redial;
 mod requests;
 mod topics;
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use libp2p::{SwarmBuilder, noise, tcp, yamux};
@@ -46,6 +47,7 @@ pub fn new(
     let names = ChainNames::new(&config.chain_id)?;
     let behaviour = behaviour::Behaviour::new(&config, &names)?;
     let idle = config.idle_timeout;
+    let mut wire = libp2p::metrics::Registry::default();
     let mut swarm = SwarmBuilder::with_existing_identity(config.keypair)
         .with_tokio()
         .with_tcp(
@@ -54,6 +56,7 @@ pub fn new(
             yamux::Config::default,
         )
         .map_err(|e| NodeError::Transport(e.to_string()))?
+        .with_bandwidth_metrics(&mut wire)
         .with_behaviour(|_| behaviour)
         .map_err(|e| NodeError::Behaviour(e.to_string()))?
         .with_swarm_config(|c| c.with_idle_connection_timeout(idle))
@@ -70,7 +73,7 @@ pub fn new(
     let capacity = config.channel_capacity.max(1);
     let (command_tx, command_rx) = mpsc::channel(capacity);
     let (event_tx, event_rx) = mpsc::channel(capacity);
-    let client = NetworkClient::new(*swarm.local_peer_id(), command_tx);
+    let client = NetworkClient::new(*swarm.local_peer_id(), command_tx, Arc::new(wire));
     let redial = redial::Redialer::new(
         &config.bootstrap,
         config.redial_initial,
