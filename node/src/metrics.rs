@@ -147,6 +147,8 @@ pub struct Metrics {
     pub round_validate_seconds: Gauge,
     /// Rounds completed by the local worker.
     pub rounds: Counter,
+    /// The local worker's updates found in best-chain blocks (its rounds the chain took).
+    pub own_updates_included: Counter,
     /// Seconds the worker trained, over all rounds.
     pub train_seconds: Seconds,
     /// Seconds the worker waited for the next tip after publishing, over all rounds
@@ -312,6 +314,12 @@ impl Metrics {
             "rounds",
             "Training rounds completed.",
             self.rounds.get(),
+        );
+        c(
+            &mut out,
+            "own_updates_included",
+            "The local worker's updates found in best-chain blocks.",
+            self.own_updates_included.get(),
         );
         g(
             &mut out,

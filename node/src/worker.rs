@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 
 use ed25519_dalek::SigningKey;
 use swarm_chain::Encode;
+use swarm_chain::hash::{BlockHash, MsgId};
 use swarm_chain::update::{UpdateMsg, UpdateParts, UpdateStats};
 use swarm_rl::arm::{ArmConfig, ArmEnv};
 use swarm_rl::config::{ModelConfig, PpoConfig};
@@ -23,7 +24,7 @@ use tokio::sync::watch;
 use tracing::{info, warn};
 
 use crate::NodeError;
-use crate::chain_service::ChainHandle;
+use crate::chain_service::{ChainHandle, Tip};
 use crate::mempool::MempoolHandle;
 use crate::metrics::Metrics;
 use crate::network::{NetworkClient, TopicKind};
@@ -55,6 +56,46 @@ pub struct WorkerLinks {
     pub metrics: Arc<Metrics>,
     /// Becomes true at shutdown.
     pub stop: watch::Receiver<bool>,
+}
+
+/// The worker's published updates that may still enter a block, so the node can count
+/// how many of its rounds the chain took (`own_updates_included`).
+#[derive(Debug, Default)]
+struct OwnUpdates(Vec<(MsgId, BlockHash)>);
+
+impl OwnUpdates {
+    fn push(&mut self, id: MsgId, base: BlockHash) {
+        self.0.push((id, base));
+    }
+
+    /// Walks the best chain from `new` back to `old` (at most the staleness window),
+    /// removes the updates found in those blocks and the ones whose base the new tip no
+    /// longer allows; returns how many were found.
+    async fn settle(
+        &mut self,
+        chain: &ChainHandle,
+        old: &Tip,
+        new: &Tip,
+    ) -> Result<u64, NodeError> {
+        let window = chain.genesis().limits().staleness_blocks.saturating_add(1);
+        let mut found = 0u64;
+        let mut hash = new.info.hash;
+        for _ in 0..window {
+            if hash == old.info.hash || self.0.is_empty() {
+                break;
+            }
+            let Some(block) = chain.block(hash).await? else {
+                break;
+            };
+            let before = self.0.len();
+            self.0
+                .retain(|(id, _)| !block.msgs().iter().any(|m| m.id() == *id));
+            found = found.saturating_add((before - self.0.len()) as u64);
+            hash = block.header().parent;
+        }
+        self.0.retain(|(_, base)| new.allowed_bases.contains(base));
+        Ok(found)
+    }
 }
 
 /// A fresh signing key from the OS RNG (one per round: DESIGN.md §3).
@@ -123,6 +164,7 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
     let mut tip_rx = chain.watch_tip();
     let mut stop = links.stop.clone();
     let mut round = 0u64;
+    let mut pending = OwnUpdates::default();
     while !*stop.borrow() {
         let tip = tip_rx.borrow_and_update().clone();
         let validated_before = links.metrics.validate_seconds.get();
@@ -149,16 +191,20 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
             &key,
         );
         drop(key);
+        let (own_id, own_base) = (msg.id(), tip.info.hash);
         let bytes = msg.encode();
         let admission = rt.block_on(links.mempool.insert(msg))?;
-        if !admission.is_added() {
+        if admission.is_added() {
+            pending.push(own_id, own_base);
+            if let Some(net) = &links.net
+                && let Err(e) = rt.block_on(net.publish(TopicKind::Updates, bytes))
+            {
+                // No peers yet: our miner still has it.
+                info!(error = %e, "update not published");
+            }
+        } else {
             // The tip moved while training (a stale base) or the pool is full.
             info!(?admission, "own update not admitted");
-        } else if let Some(net) = &links.net
-            && let Err(e) = rt.block_on(net.publish(TopicKind::Updates, bytes))
-        {
-            // No peers yet: our miner still has it.
-            info!(error = %e, "update not published");
         }
 
         let wait_started = Instant::now();
@@ -176,6 +222,8 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
         let wait = wait_started.elapsed();
         let new_tip = tip_rx.borrow().clone();
         let m = &links.metrics;
+        let included = rt.block_on(pending.settle(chain, &tip, &new_tip))?;
+        m.own_updates_included.add(included);
         let mine = Duration::from_secs_f64(m.round_mine_seconds.get().max(0.0));
         m.rounds.inc();
         m.train_seconds.add(train);
