@@ -8,13 +8,23 @@
 #   scripts/devnet.sh down       stop the nodes this script started (by recorded pid)
 #
 # State lives in .devnet/ (ignored by git): node-I/ data dirs, node-I.log, node-I.pid.
+# Inspect a node with swarm-cli: `swarm-cli --rpc "$(scripts/devnet.sh rpc 0)" blocks`, or
+# after `down`, `swarm-cli --data-dir .devnet/node-0 verify`.
+#
+# Environment (for tests and for running a second devnet beside the first):
+#   DEVNET_DIR        state directory (default: .devnet in the repository)
+#   DEVNET_PORT_BASE  node I listens on p2p port BASE+I and RPC port BASE+100+I (default 47100)
+#   SWARM_BIN_DIR     directory holding prebuilt swarm-node and swarm-cli: skips the build
 set -euo pipefail
 
 root="$(cd "$(dirname "$0")/.." && pwd)"
-dir="$root/.devnet"
-bin="${CARGO_TARGET_DIR:-$root/target}/release/swarm-node"
-p2p_base=47100
-rpc_base=47200
+dir="${DEVNET_DIR:-$root/.devnet}"
+bin_dir="${SWARM_BIN_DIR:-${CARGO_TARGET_DIR:-$root/target}/release}"
+bin="$bin_dir/swarm-node"
+p2p_base="${DEVNET_PORT_BASE:-47100}"
+[[ "$p2p_base" =~ ^[0-9]+$ ]] && [ "$p2p_base" -ge 1024 ] && [ "$p2p_base" -le 65400 ] ||
+  { echo "devnet: DEVNET_PORT_BASE must be 1024 to 65400, got '$p2p_base'" >&2; exit 1; }
+rpc_base=$((p2p_base + 100))
 
 die() { echo "devnet: $*" >&2; exit 1; }
 
@@ -35,9 +45,12 @@ rpc_url() { echo "http://127.0.0.1:$((rpc_base + $1))"; }
 up() {
   local n="${1:-3}"
   [[ "$n" =~ ^[0-9]+$ ]] && [ "$n" -ge 3 ] && [ "$n" -le 8 ] || die "N must be 3 to 8, got '$n'"
-  running && die "a devnet is already running (scripts/devnet.sh status; scripts/devnet.sh down)"
-  (cd "$root" && cargo build --release -p swarm-node --bin swarm-node) || die "build failed"
-  rm -rf "$dir" && mkdir -p "$dir"
+  running && die "a devnet is already running in $dir (scripts/devnet.sh status; scripts/devnet.sh down)"
+  if [ -z "${SWARM_BIN_DIR:-}" ]; then
+    (cd "$root" && cargo build --release -p swarm-node --bins) || die "build failed"
+  fi
+  [ -x "$bin" ] || die "no swarm-node binary at $bin"
+  mkdir -p "$dir" && rm -rf "$dir"/node-*
   local i j peers
   for ((i = 0; i < n; i++)); do
     peers=()
@@ -51,6 +64,7 @@ up() {
     echo $! >"$dir/node-$i.pid"
     echo "node $i: pid $!, p2p 127.0.0.1:$((p2p_base + i)), rpc $(rpc_url "$i"), log $dir/node-$i.log"
   done
+  echo "inspect: $bin_dir/swarm-cli --rpc $(rpc_url 0) status"
 }
 
 status() {
@@ -61,20 +75,38 @@ status() {
     if s=$(curl -fsS --max-time 2 "$(rpc_url "$i")/status" 2>/dev/null); then
       python3 -c 'import json,sys
 s=json.loads(sys.argv[2]); r=s["last_round"]
-print("%-5s %-7s %-18s %-6s %-12.2f %-8.2f" % (sys.argv[1], s["height"], s["tip"][:16], s["peers"], r["mean_return"], r["success_rate"]))' "$i" "$s"
+f=lambda v: "-" if v is None else "%.2f" % v
+print("%-5s %-7s %-18s %-6s %-12s %-8s" % (sys.argv[1], s["height"], s["tip"][:16], s["peers"], f(r["mean_return"]), f(r["success_rate"])))' "$i" "$s"
     else
       printf '%-5s %s\n' "$i" "(no answer on $(rpc_url "$i"))"
     fi
   done
 }
 
+# Alive and not a zombie (an exited node whose parent has not reaped it yet holds no lock).
+alive() {
+  kill -0 "$1" 2>/dev/null || return 1
+  [ "$(awk '{print $3}' "/proc/$1/stat" 2>/dev/null)" != Z ]
+}
+
+# Stops the recorded pids and waits (up to 20 s, then SIGKILL) until they have exited, so
+# their data dirs are unlocked when `down` returns.
 down() {
-  local f pid
+  local f pid waited pids=()
   for f in "$dir"/node-*.pid; do
     [ -e "$f" ] || continue
     pid=$(cat "$f")
-    kill "$pid" 2>/dev/null && echo "stopped pid $pid" || true
+    kill "$pid" 2>/dev/null && pids+=("$pid")
     rm -f "$f"
+  done
+  for pid in "${pids[@]}"; do
+    waited=0
+    while alive "$pid" && [ "$waited" -lt 200 ]; do
+      sleep 0.1
+      waited=$((waited + 1))
+    done
+    alive "$pid" && kill -9 "$pid" 2>/dev/null
+    echo "stopped pid $pid"
   done
 }
 

@@ -3,6 +3,7 @@
 //! error types.
 
 use std::io;
+use std::path::PathBuf;
 
 /// Everything that can go wrong in the node.
 #[derive(Debug, thiserror::Error)]
@@ -142,4 +143,65 @@ pub enum NodeError {
         /// The protocol bound.
         expected: u64,
     },
+    // -- inspection (swarm-cli)
+    /// `swarm-cli` was given neither `--rpc` nor `--data-dir`.
+    #[error(
+        "name the chain to inspect: --rpc URL (a running node) or --data-dir DIR (a stopped node)"
+    )]
+    NoSource,
+    /// The thing asked for does not exist (a block, a message, a height).
+    #[error("{0} not found")]
+    NotFound(String),
+    /// The data directory holds no chain store.
+    #[error("no chain store in {dir} ({file} does not exist)")]
+    NoStore {
+        /// The data dir.
+        dir: PathBuf,
+        /// The store file looked for.
+        file: PathBuf,
+    },
+    /// Another process (a running node) holds the store open.
+    #[error(
+        "data dir {dir} is in use by a running node (its store is locked); inspect it through the node with --rpc URL"
+    )]
+    StoreInUse {
+        /// The data dir.
+        dir: PathBuf,
+    },
+    /// The genesis file given does not describe the data dir's chain.
+    #[error(
+        "data dir {dir} belongs to the chain with genesis {got}, but {genesis} is genesis {expected}; pass the chain's genesis with --genesis FILE"
+    )]
+    StoreOfAnotherChain {
+        /// The data dir.
+        dir: PathBuf,
+        /// The genesis file given.
+        genesis: PathBuf,
+        /// The store's genesis hash.
+        got: String,
+        /// The file's genesis hash.
+        expected: String,
+    },
+    /// A node's RPC could not be reached or answered with an error.
+    #[error("RPC {url}: {reason}")]
+    Rpc {
+        /// The URL asked.
+        url: String,
+        /// What happened.
+        reason: String,
+    },
+    /// A malformed argument combination (e.g. `--from` above `--to`).
+    #[error("{0}")]
+    Usage(String),
+    /// Drawing an SVG failed.
+    #[error("drawing {file}: {reason}")]
+    Plot {
+        /// The SVG file.
+        file: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// A bug: a value that should always serialise did not.
+    #[error("internal error: {0}")]
+    Internal(String),
 }

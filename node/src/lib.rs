@@ -23,6 +23,7 @@ pub mod cli;
 mod error;
 pub mod genesis;
 pub mod identity;
+pub mod inspect;
 pub mod mempool;
 pub mod miner;
 pub mod network;

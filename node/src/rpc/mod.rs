@@ -10,6 +10,9 @@
 //! | `GET /status` | chain id, genesis, tip, height, total work, model root, peers, mempool, round stats |
 //! | `GET /blocks/{height_or_hash}` | header, hash, best-chain flag, total work, messages (no vectors) |
 //! | `GET /headers?from=H&count=N` | best-chain headers `H..H+N` (N <= 2000, default 100) |
+//! | `GET /blocks/{height_or_hash}/raw` | the block's canonical encoding, as stored |
+//! | `GET /summaries?from=H&count=N` | per-block learning-curve summaries `H..H+N` (N <= 500, default 100) |
+//! | `GET /genesis` | the genesis config (genesis.json's content) |
 //! | `GET /msg/{id}` | a message (mempool, or the last 64 best-chain blocks), without its vector |
 //! | `GET /model/{height_or_hash}` | the model parameters after the block, f32 little-endian |
 //! | `GET /model/{height_or_hash}/summary` | parameter count, norm, mean, min, max, model root |

@@ -12,6 +12,7 @@ use swarm_chain::block::Block;
 use swarm_chain::{BlockHash, Checked, MsgId, UpdateMsg};
 
 use super::{ApiError, RpcCtx, views};
+use crate::inspect::view::BlockSummary;
 use crate::metrics::LiveGauges;
 use crate::wire::MAX_HEADERS;
 
@@ -19,6 +20,9 @@ use crate::wire::MAX_HEADERS;
 const MSG_SEARCH_BLOCKS: u64 = 64;
 /// Default `count` of `/headers`.
 const DEFAULT_HEADERS: u64 = 100;
+/// Default and largest `count` of `/summaries` (each summary reads a whole block).
+const DEFAULT_SUMMARIES: u64 = 100;
+const MAX_SUMMARIES: u64 = 500;
 
 type ApiResult<T> = Result<T, ApiError>;
 
@@ -27,6 +31,9 @@ pub fn router(ctx: RpcCtx) -> Router {
     Router::new()
         .route("/status", get(status))
         .route("/blocks/{id}", get(block))
+        .route("/blocks/{id}/raw", get(block_raw))
+        .route("/summaries", get(summaries))
+        .route("/genesis", get(genesis))
         .route("/headers", get(headers))
         .route("/msg/{id}", get(msg))
         .route("/model/{id}", get(model))
@@ -128,6 +135,67 @@ async fn block(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<J
         "best_chain": best,
         "msgs": msgs,
     })))
+}
+
+/// The block's canonical encoding, as stored (what `swarm-cli verify` replays).
+async fn block_raw(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Response> {
+    let r = BlockRef::parse(&id)?;
+    let hash = match r {
+        BlockRef::Hash(h) => h,
+        BlockRef::Height(h) => ctx
+            .chain
+            .header_at(h)
+            .await?
+            .map(|hd| hd.hash())
+            .ok_or_else(|| ApiError::not_found(r.describe()))?,
+    };
+    let bytes = ctx
+        .chain
+        .block_bytes(hash)
+        .await?
+        .ok_or_else(|| ApiError::not_found(r.describe()))?;
+    Ok(([(CONTENT_TYPE, "application/octet-stream")], bytes).into_response())
+}
+
+/// Per-block learning-curve summaries of best-chain heights `from..from+count` (see
+/// `inspect::view::BlockSummary`).
+async fn summaries(
+    State(ctx): State<RpcCtx>,
+    Query(q): Query<HeadersQuery>,
+) -> ApiResult<Json<Value>> {
+    let from = q.from.unwrap_or(0);
+    let count = q.count.unwrap_or(DEFAULT_SUMMARIES);
+    if count > MAX_SUMMARIES {
+        return Err(ApiError::bad_request(format!(
+            "count {count} is more than {MAX_SUMMARIES}"
+        )));
+    }
+    let tip = ctx.chain.tip().height;
+    if from > tip {
+        return Err(ApiError::not_found(format!(
+            "height {from} (the tip is at {tip})"
+        )));
+    }
+    let mut out = Vec::new();
+    // One block per request to the chain service, so other requests interleave.
+    for h in from..from.saturating_add(count).min(tip.saturating_add(1)) {
+        match ctx.chain.block_at(h).await? {
+            Some(b) => out.push(BlockSummary::from_block(&b)),
+            None => break, // the best chain moved under us
+        }
+    }
+    Ok(Json(json!(out)))
+}
+
+/// The genesis config (genesis.json's content), so a client can rebuild the task.
+async fn genesis(State(ctx): State<RpcCtx>) -> ApiResult<Json<Value>> {
+    let config = serde_json::to_value(ctx.chain.genesis().config()).map_err(|e| {
+        ApiError::from(crate::NodeError::Genesis {
+            field: "(config)".to_owned(),
+            problem: format!("does not serialise: {e}"),
+        })
+    })?;
+    Ok(Json(config))
 }
 
 #[derive(Debug, Deserialize)]

@@ -37,6 +37,7 @@ pub fn msg(m: &UpdateMsg) -> Value {
         "episodes": s.episodes,
         "mean_return": s.mean_return,
         "success_rate": s.success_rate,
+        "update_norm": swarm_chain::validate::l2_norm(m.update()),
     })
 }
 

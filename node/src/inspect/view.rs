@@ -1,0 +1,350 @@
+//! The values `swarm-cli` shows, as plain serialisable structs. Both sources fill them: the
+//! store source from chain types (the `from_*` constructors here), the RPC source by
+//! deserialising the node's JSON, whose field names are the same. Hashes are lowercase hex,
+//! work a decimal string, vectors left out.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+use swarm_chain::validate::l2_norm;
+use swarm_chain::{Block, BlockHash, ChainId, Checked, ModelRoot, MsgId, SealedHeader, UpdateMsg};
+
+/// Serialises an f32 as the shortest decimal that reads back as it (`0.66`, not the f64
+/// widening `0.6600000262260437`), so JSON output shows what the chain holds.
+///
+/// # Errors
+/// The serializer's.
+pub fn f32_short<S: serde::Serializer>(v: &f32, s: S) -> Result<S::Ok, S::Error> {
+    let shortest = v
+        .to_string()
+        .parse::<f64>()
+        .unwrap_or_else(|_| f64::from(*v));
+    s.serialize_f64(shortest)
+}
+
+/// A block named by best-chain height (decimal) or by hash (64 hex characters).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BlockId {
+    /// Best-chain height.
+    Height(u64),
+    /// Block hash (any branch).
+    Hash(BlockHash),
+}
+
+impl FromStr for BlockId {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.len() == 64 {
+            return s
+                .parse()
+                .map(Self::Hash)
+                .map_err(|e| format!("block id {s:?}: {e}"));
+        }
+        s.parse().map(Self::Height).map_err(|_| {
+            format!("block id {s:?}: expected a height or a 64-hex-character block hash")
+        })
+    }
+}
+
+impl fmt::Display for BlockId {
+    /// What an error says was not found ("block at height 7", "block 00ab...").
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Height(h) => write!(f, "block at height {h}"),
+            Self::Hash(h) => write!(f, "block {h}"),
+        }
+    }
+}
+
+impl BlockId {
+    /// The path segment the RPC routes take.
+    #[must_use]
+    pub fn segment(&self) -> String {
+        match self {
+            Self::Height(h) => h.to_string(),
+            Self::Hash(h) => h.to_hex(),
+        }
+    }
+}
+
+/// A block header with its hash (the RPC's header JSON).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HeaderView {
+    /// The block hash.
+    pub hash: BlockHash,
+    /// Header version.
+    pub version: u32,
+    /// Height (genesis 0).
+    pub height: u64,
+    /// Parent hash.
+    pub parent: BlockHash,
+    /// Timestamp, ms since the Unix epoch.
+    pub timestamp_ms: u64,
+    /// Compact target, 8 hex digits.
+    pub target: String,
+    /// Merkle root of the message ids.
+    pub msgs_root: String,
+    /// Root of the model state after the block.
+    pub model_root: ModelRoot,
+    /// Updates in the body.
+    pub update_count: u32,
+    /// Encoded body length.
+    pub body_bytes: u32,
+    /// Proof-of-work nonce.
+    pub nonce: u64,
+}
+
+impl HeaderView {
+    /// The view of a header.
+    #[must_use]
+    pub fn from_header(h: &SealedHeader) -> Self {
+        Self {
+            hash: h.hash(),
+            version: h.version,
+            height: h.height,
+            parent: h.parent,
+            timestamp_ms: h.timestamp_ms,
+            target: format!("{:08x}", h.target.0),
+            msgs_root: h.msgs_root.to_hex(),
+            model_root: h.model_root,
+            update_count: h.update_count,
+            body_bytes: h.body_bytes,
+            nonce: h.nonce,
+        }
+    }
+}
+
+/// An update message without its vector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MsgView {
+    /// Message id.
+    pub id: MsgId,
+    /// Chain the update is for.
+    pub chain_id: ChainId,
+    /// Block whose model it was computed on.
+    pub base: BlockHash,
+    /// The round's pseudonym (ed25519 public key, hex).
+    pub pseudonym: String,
+    /// Length of the update vector.
+    pub params: usize,
+    /// sha256 of the update payload.
+    pub payload_hash: String,
+    /// Environment steps the update used.
+    pub samples: u64,
+    /// Episodes finished in the round.
+    pub episodes: u32,
+    /// Their mean return.
+    #[serde(serialize_with = "f32_short")]
+    pub mean_return: f32,
+    /// Their success rate.
+    #[serde(serialize_with = "f32_short")]
+    pub success_rate: f32,
+    /// L2 norm of the update (f64, as the norm rule computes it).
+    pub update_norm: f64,
+}
+
+impl MsgView {
+    /// The view of a message.
+    #[must_use]
+    pub fn from_msg(m: &UpdateMsg) -> Self {
+        let s = m.stats();
+        Self {
+            id: m.id(),
+            chain_id: m.chain_id(),
+            base: m.base(),
+            pseudonym: hex::encode(m.pseudonym()),
+            params: m.update().len(),
+            payload_hash: m.payload_hash().to_hex(),
+            samples: m.samples(),
+            episodes: s.episodes,
+            mean_return: s.mean_return,
+            success_rate: s.success_rate,
+            update_norm: l2_norm(m.update()),
+        }
+    }
+}
+
+/// A message and where it was found.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FoundMsg {
+    /// The message.
+    #[serde(flatten)]
+    pub msg: MsgView,
+    /// The block carrying it (`None`: the node's mempool).
+    pub block: Option<BlockHash>,
+}
+
+/// A block: header, best-chain flag, messages.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BlockView {
+    /// The header.
+    pub header: HeaderView,
+    /// Whether the block is on the best chain.
+    pub best_chain: bool,
+    /// Its messages, in block order.
+    pub msgs: Vec<MsgView>,
+}
+
+impl BlockView {
+    /// The view of a block.
+    #[must_use]
+    pub fn from_block(b: &Block<Checked>, best_chain: bool) -> Self {
+        Self {
+            header: HeaderView::from_header(b.header()),
+            best_chain,
+            msgs: b.msgs().iter().map(MsgView::from_msg).collect(),
+        }
+    }
+}
+
+/// One block's line of the learning curve the chain records: what its updates report
+/// about the rounds that produced them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BlockSummary {
+    /// Height.
+    pub height: u64,
+    /// Hash.
+    pub hash: BlockHash,
+    /// Timestamp, ms since the Unix epoch.
+    pub timestamp_ms: u64,
+    /// Updates in the block.
+    pub updates: u32,
+    /// Environment steps of those updates.
+    pub env_steps: u64,
+    /// Episodes those rounds finished.
+    pub episodes: u64,
+    /// Mean return over those episodes (each update weighted by its episode count, so a
+    /// round that finished more episodes counts more); `None` if no episode finished.
+    pub mean_return: Option<f64>,
+    /// Success rate over those episodes (weighted the same way).
+    pub success_rate: Option<f64>,
+}
+
+impl BlockSummary {
+    /// The summary of a block.
+    #[must_use]
+    pub fn from_block(b: &Block<Checked>) -> Self {
+        let h = b.header();
+        let (mut steps, mut episodes) = (0u64, 0u64);
+        let (mut ret, mut succ) = (0.0f64, 0.0f64);
+        for m in b.msgs() {
+            let s = m.stats();
+            steps = steps.saturating_add(m.samples());
+            episodes = episodes.saturating_add(u64::from(s.episodes));
+            ret += f64::from(s.mean_return) * f64::from(s.episodes);
+            succ += f64::from(s.success_rate) * f64::from(s.episodes);
+        }
+        #[allow(
+            clippy::cast_precision_loss,
+            reason = "episode counts are far below 2^52"
+        )]
+        let n = episodes as f64;
+        let per_episode = |x: f64| (episodes > 0).then(|| x / n);
+        Self {
+            height: h.height,
+            hash: h.hash(),
+            timestamp_ms: h.timestamp_ms,
+            updates: h.update_count,
+            env_steps: steps,
+            episodes,
+            mean_return: per_episode(ret),
+            success_rate: per_episode(succ),
+        }
+    }
+}
+
+/// Mempool counts of a running node.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MempoolView {
+    /// Messages held.
+    pub count: u64,
+    /// Their bytes.
+    pub bytes: u64,
+    /// How many a child of the tip may carry.
+    pub for_tip: u64,
+}
+
+/// The node's last round (gauges; `None` before the first round reports).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LastRound {
+    /// Mean return of the round's episodes.
+    pub mean_return: Option<f64>,
+    /// Their success rate.
+    pub success_rate: Option<f64>,
+    /// Seconds training.
+    pub train_seconds: Option<f64>,
+    /// Seconds waiting for updates.
+    pub wait_seconds: Option<f64>,
+    /// Seconds mining.
+    pub mine_seconds: Option<f64>,
+    /// Seconds validating.
+    pub validate_seconds: Option<f64>,
+}
+
+/// What only a running node knows (absent when reading a data dir).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Live {
+    /// Connected peers.
+    pub peers: u64,
+    /// Mempool counts.
+    pub mempool: MempoolView,
+    /// Rounds trained.
+    pub rounds: u64,
+    /// Hashes per second.
+    pub hash_rate: Option<f64>,
+    /// The last round.
+    pub last_round: LastRound,
+}
+
+/// Chain status.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    /// The chain id (genesis hash).
+    pub chain_id: ChainId,
+    /// Genesis' chain name.
+    pub chain_name: String,
+    /// The genesis block hash.
+    pub genesis: BlockHash,
+    /// Best tip.
+    pub tip: BlockHash,
+    /// Its height.
+    pub height: u64,
+    /// Cumulative work through it (decimal).
+    pub total_work: String,
+    /// Model root after it.
+    pub model_root: ModelRoot,
+    /// A running node's live figures (`None` from a data dir).
+    pub live: Option<Live>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Serialize)]
+    struct W(#[serde(serialize_with = "f32_short")] f32);
+
+    #[test]
+    fn f32_prints_shortest_and_reads_back() {
+        for v in [0.66f32, 1.0 / 3.0, -2.5e-7, 26.368] {
+            let text = serde_json::to_string(&W(v)).unwrap();
+            assert_eq!(serde_json::from_str::<f32>(&text).unwrap(), v);
+        }
+        assert_eq!(serde_json::to_string(&W(0.66)).unwrap(), "0.66");
+    }
+
+    #[test]
+    fn block_ids() {
+        assert_eq!("17".parse::<BlockId>().unwrap(), BlockId::Height(17));
+        let h = "0f".repeat(32);
+        assert_eq!(
+            h.parse::<BlockId>().unwrap(),
+            BlockId::Hash(h.parse().unwrap())
+        );
+        assert!("-1".parse::<BlockId>().unwrap_err().contains("64-hex"));
+        assert!("zz".repeat(32).parse::<BlockId>().is_err());
+        assert_eq!(BlockId::Height(3).to_string(), "block at height 3");
+    }
+}

@@ -1,0 +1,213 @@
+//! `scripts/devnet.sh` end to end, with the binaries cargo built for this test (no nested
+//! build): `up 3` in a temporary devnet dir on free ports, wait until all three nodes report
+//! the same tip at height >= 5, `swarm-cli status --json` against a node's RPC, `down`, and
+//! `swarm-cli verify` on a stopped node's data dir. A guard runs `down` however the test
+//! ends, so no node outlives it; a user's own devnet (other dir, other ports) is never
+//! touched.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// How long the nodes may take to agree on a tip at height >= 5.
+const AGREE_WITHIN: Duration = Duration::from_secs(180);
+const MIN_HEIGHT: u64 = 5;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_owned()
+}
+
+/// A p2p base port such that base..base+3 and base+100..base+103 are free now: in
+/// 20000..32100, below Linux's ephemeral range and away from the devnet's default 47100.
+fn free_port_base() -> u16 {
+    let seed = std::process::id();
+    (0..500u32)
+        .map(|k| 20_000 + ((seed.wrapping_mul(37).wrapping_add(k * 211)) % 12_000) as u16)
+        .find(|&base| {
+            (0..3)
+                .flat_map(|i| [base + i, base + 100 + i])
+                .all(|p| TcpListener::bind(("127.0.0.1", p)).is_ok())
+        })
+        .expect("free ports")
+}
+
+/// A devnet in a temporary dir; dropping it runs `down`.
+struct Devnet {
+    tmp: tempfile::TempDir,
+    port_base: u16,
+}
+
+impl Devnet {
+    fn new() -> Self {
+        Self {
+            tmp: tempfile::tempdir().unwrap(),
+            port_base: free_port_base(),
+        }
+    }
+
+    fn dir(&self) -> PathBuf {
+        self.tmp.path().join("devnet")
+    }
+
+    fn script(&self, args: &[&str]) -> Output {
+        let bin_dir = Path::new(env!("CARGO_BIN_EXE_swarm-node"))
+            .parent()
+            .unwrap();
+        Command::new("bash")
+            .arg(repo().join("scripts/devnet.sh"))
+            .args(args)
+            .env("DEVNET_DIR", self.dir())
+            .env("DEVNET_PORT_BASE", self.port_base.to_string())
+            .env("SWARM_BIN_DIR", bin_dir)
+            .env("RUST_LOG", "info")
+            .output()
+            .unwrap()
+    }
+
+    fn rpc_url(&self, i: usize) -> String {
+        let out = self.script(&["rpc", &i.to_string()]);
+        assert!(out.status.success());
+        String::from_utf8(out.stdout).unwrap().trim().to_owned()
+    }
+
+    fn log_tail(&self) -> String {
+        (0..3)
+            .map(|i| {
+                let log = std::fs::read_to_string(self.dir().join(format!("node-{i}.log")))
+                    .unwrap_or_default();
+                let lines: Vec<&str> = log.lines().collect();
+                format!(
+                    "node {i}:\n{}",
+                    lines[lines.len().saturating_sub(8)..].join("\n")
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
+impl Drop for Devnet {
+    fn drop(&mut self) {
+        let _ = self.script(&["down"]);
+    }
+}
+
+fn cli(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_swarm-cli"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn status(url: &str) -> Option<Value> {
+    let out = cli(&["--rpc", url, "status", "--json"]);
+    out.status
+        .success()
+        .then(|| serde_json::from_slice(&out.stdout).ok())
+        .flatten()
+}
+
+/// Polls the nodes until they all report one tip at height >= MIN_HEIGHT.
+fn wait_for_agreement(net: &Devnet, urls: &[String]) -> Value {
+    let start = Instant::now();
+    let mut last = Vec::new();
+    while start.elapsed() < AGREE_WITHIN {
+        let all: Vec<Option<Value>> = urls.iter().map(|u| status(u)).collect();
+        if let Some(first) = all.first().cloned().flatten() {
+            let same = all
+                .iter()
+                .all(|s| s.as_ref().is_some_and(|s| s["tip"] == first["tip"]));
+            if same && first["height"].as_u64().unwrap_or(0) >= MIN_HEIGHT {
+                return first;
+            }
+        }
+        last = all;
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    panic!(
+        "no agreement at height >= {MIN_HEIGHT} within {AGREE_WITHIN:?}; last status {last:?}\n{}",
+        net.log_tail()
+    );
+}
+
+#[test]
+fn devnet_script_runs_three_nodes_that_agree_and_verify() {
+    let net = Devnet::new();
+    let refused = net.script(&["up", "9"]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("N must be 3 to 8"));
+
+    let up = net.script(&["up", "3"]);
+    let text = String::from_utf8_lossy(&up.stdout).into_owned();
+    assert!(
+        up.status.success(),
+        "up failed: {text}{}",
+        String::from_utf8_lossy(&up.stderr)
+    );
+    assert_eq!(
+        text.lines().filter(|l| l.starts_with("node ")).count(),
+        3,
+        "{text}"
+    );
+    let again = net.script(&["up", "3"]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already running"));
+
+    let urls: Vec<String> = (0..3).map(|i| net.rpc_url(i)).collect();
+    assert_eq!(urls[1], format!("http://127.0.0.1:{}", net.port_base + 101));
+    let agreed = wait_for_agreement(&net, &urls);
+
+    // swarm-cli status --json against node 1: the devnet's chain, peers connected.
+    let s = status(&urls[1]).expect("node 1 answers");
+    assert_eq!(s["chain_name"], "swarm-rl-devnet");
+    assert_eq!(s["chain_id"], agreed["chain_id"]);
+    assert_eq!(s["genesis"], agreed["genesis"]);
+    assert!(s["height"].as_u64().unwrap() >= MIN_HEIGHT);
+    assert!(s["live"]["peers"].as_u64().unwrap() >= 1, "{s}");
+
+    let st = net.script(&["status"]);
+    assert!(st.status.success());
+    let table = String::from_utf8_lossy(&st.stdout).into_owned();
+    assert_eq!(table.lines().count(), 4, "header + 3 nodes:\n{table}");
+
+    let down = net.script(&["down"]);
+    assert!(down.status.success());
+    assert_eq!(
+        String::from_utf8_lossy(&down.stdout)
+            .matches("stopped pid")
+            .count(),
+        3
+    );
+
+    // The stopped node's store re-validates from genesis.
+    let node0 = net.dir().join("node-0");
+    let genesis = repo().join("genesis.json");
+    let out = cli(&[
+        "--data-dir",
+        node0.to_str().unwrap(),
+        "--genesis",
+        genesis.to_str().unwrap(),
+        "verify",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "verify: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["ok"], true);
+    assert!(
+        v["blocks"].as_u64().unwrap() >= agreed["height"].as_u64().unwrap(),
+        "{v}"
+    );
+}
