@@ -134,6 +134,8 @@ enum Request {
         BlockHash,
         oneshot::Sender<Result<Option<String>, ChainError>>,
     ),
+    OrphanCount(oneshot::Sender<usize>),
+    CrashBeforeNextCommit(oneshot::Sender<()>),
     Shutdown,
 }
 
@@ -166,6 +168,29 @@ pub fn now_ms() -> u64 {
         .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX))
 }
 
+/// The node's view of the time: the wall clock shifted by a fixed offset. The offset is
+/// zero in production; a test sets it to play a node whose clock runs ahead or behind
+/// (the future-timestamp rule and the miner's timestamps then follow that clock).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Clock {
+    /// Added to the wall clock, in milliseconds (negative: behind).
+    pub offset_ms: i64,
+}
+
+impl Clock {
+    /// Milliseconds since the Unix epoch by this clock.
+    #[must_use]
+    pub fn now_ms(self) -> u64 {
+        self.shift(now_ms())
+    }
+
+    /// A wall-clock reading `wall_ms` as this clock reads it.
+    #[must_use]
+    pub const fn shift(self, wall_ms: u64) -> u64 {
+        wall_ms.saturating_add_signed(self.offset_ms)
+    }
+}
+
 impl ChainService {
     /// Starts the chain thread over an opened chain. `essential` reports the thread's end
     /// (a panic included) to the node's supervisor. Returns the service and the receiver
@@ -177,6 +202,18 @@ impl ChainService {
         chain: Chain,
         essential: Essential,
     ) -> Result<(Self, mpsc::Receiver<ChainEvent>), NodeError> {
+        Self::spawn_with_clock(chain, Clock::default(), essential)
+    }
+
+    /// As [`Self::spawn`], validating and building templates by `clock`.
+    ///
+    /// # Errors
+    /// As [`Self::spawn`].
+    pub fn spawn_with_clock(
+        chain: Chain,
+        clock: Clock,
+        essential: Essential,
+    ) -> Result<(Self, mpsc::Receiver<ChainEvent>), NodeError> {
         let genesis = Arc::new(chain.genesis().clone());
         let tip = snapshot(&chain);
         let (tip_tx, tip_rx) = watch::channel(tip);
@@ -186,7 +223,7 @@ impl ChainService {
             .name("chain".to_owned())
             .spawn(move || {
                 let _essential = essential;
-                serve(chain, rx, &tip_tx, &ev_tx);
+                serve(chain, clock, rx, &tip_tx, &ev_tx);
             })
             .map_err(|source| NodeError::Io {
                 context: "spawning the chain thread".to_owned(),
@@ -238,10 +275,14 @@ fn snapshot(chain: &Chain) -> Tip {
 
 fn serve(
     mut chain: Chain,
+    clock: Clock,
     mut rx: mpsc::Receiver<Request>,
     tip_tx: &watch::Sender<Tip>,
     ev_tx: &mpsc::Sender<ChainEvent>,
 ) {
+    // Set by the crash hook: the next failed block write ends the thread, as the crash it
+    // simulates would end the process.
+    let mut crash_armed = false;
     while let Some(req) = rx.blocking_recv() {
         match req {
             Request::Submit {
@@ -249,8 +290,13 @@ fn serve(
                 origin,
                 reply,
             } => {
-                let result = submit(&mut chain, block, origin, tip_tx, ev_tx);
+                let result = submit(&mut chain, block, origin, clock, tip_tx, ev_tx);
+                let crashed = crash_armed && matches!(result, Err(ChainError::StoreIo(_)));
                 let _ = reply.send(result);
+                if crashed {
+                    warn!("simulated crash in a block write: the chain thread stops");
+                    break;
+                }
             }
             Request::Header(h, r) => {
                 let _ = r.send(chain.header(&h));
@@ -292,10 +338,19 @@ fn serve(
                 now_ms,
                 reply,
             } => {
-                let _ = reply.send(template(&chain, parent, candidates, now_ms));
+                let now = clock.shift(now_ms);
+                let _ = reply.send(template(&chain, parent, candidates, now));
             }
             Request::InvalidReason(h, r) => {
                 let _ = r.send(chain.invalid_reason(&h));
+            }
+            Request::OrphanCount(r) => {
+                let _ = r.send(chain.orphan_count());
+            }
+            Request::CrashBeforeNextCommit(r) => {
+                chain.simulate_crash_before_next_commit();
+                crash_armed = true;
+                let _ = r.send(());
             }
             Request::Shutdown => break,
         }
@@ -326,6 +381,7 @@ fn submit(
     chain: &mut Chain,
     block: Block<Unchecked>,
     origin: BlockOrigin,
+    clock: Clock,
     tip_tx: &watch::Sender<Tip>,
     ev_tx: &mpsc::Sender<ChainEvent>,
 ) -> SubmitResult {
@@ -334,7 +390,7 @@ fn submit(
         block.msgs().iter().map(|m| (m.id(), m.base())).collect();
     let height = block.header().height;
     let bytes = block.encoded_len();
-    let accepted = chain.accept_block(block, now_ms())?;
+    let accepted = chain.accept_block(block, clock.now_ms())?;
     if let Accepted::NewTip {
         tip,
         connected,
@@ -537,6 +593,27 @@ impl ChainHandle {
         Ok(self.ask(|r| Request::StateAt(hash, r)).await??)
     }
 
+    /// How many blocks wait in the orphan pool for their parent (bounded by the chain's
+    /// options; RPC and the flood tests watch it).
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn orphan_count(&self) -> Result<usize, NodeError> {
+        self.ask(Request::OrphanCount).await
+    }
+
+    /// Test hook (the chain's `simulate_crash_before_next_commit`): the next block write
+    /// runs its transaction and drops it uncommitted, as a crash between the writes and the
+    /// commit would, and the chain thread then stops (so the node stops with an error, as
+    /// after a real crash). Restart the node on its data dir afterwards.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    #[doc(hidden)]
+    pub async fn simulate_crash_before_next_commit(&self) -> Result<(), NodeError> {
+        self.ask(Request::CrashBeforeNextCommit).await
+    }
+
     /// Why `hash` was marked invalid, if it was.
     ///
     /// # Errors
@@ -546,7 +623,9 @@ impl ChainHandle {
     }
 
     /// Builds a block template on `parent` from `candidates` (chain's `build_template`:
-    /// the same per-message checks and state transition as validation).
+    /// the same per-message checks and state transition as validation). `now_ms` is the
+    /// caller's wall-clock reading ([`now_ms`]); the service shifts it by the node's
+    /// [`Clock`], so the header's timestamp follows the clock the node validates by.
     ///
     /// # Errors
     /// `ServiceStopped`; the inner error is `TooFewUpdates`, `UnknownParent` or a state
@@ -564,5 +643,18 @@ impl ChainHandle {
             reply,
         })
         .await
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Clock;
+
+    #[test]
+    fn clock_offset_shifts_both_ways_and_saturates() {
+        assert_eq!(Clock::default().shift(42), 42);
+        assert_eq!(Clock { offset_ms: 120_000 }.shift(1_000), 121_000);
+        assert_eq!(Clock { offset_ms: -5_000 }.shift(1_000), 0);
+        assert_eq!(Clock { offset_ms: 1 }.shift(u64::MAX), u64::MAX);
     }
 }

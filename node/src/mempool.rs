@@ -1,11 +1,12 @@
 //! The mempool: signed updates waiting to be mined, owned by one tokio task and reached
 //! through a cloneable [`MempoolHandle`] (values over channels, no shared locks).
 //!
-//! Data flow: gossip (router) or the local worker -> [`MempoolHandle::insert`]: cheap
-//! checks first in the task (duplicate, already mined, base allowed for a child of the
-//! tip, one update per pseudonym per base), then chain's own per-message rules
-//! (`validate::check_msg`: chain id, length, finite, norm, stats, signature) on a blocking
-//! thread, then insertion (the cheap checks again: the pool may have moved meanwhile).
+//! Data flow: gossip (router, [`MempoolHandle::insert_from`]) or the local worker
+//! ([`MempoolHandle::insert`]): cheap checks first in the task (duplicate, already mined,
+//! base allowed for a child of the tip, one update per pseudonym per base), then chain's
+//! own per-message rules (`validate::check_msg`: chain id, length, finite, norm, stats,
+//! signature) on a blocking thread, then insertion (the cheap checks again: the pool may
+//! have moved meanwhile).
 //! The miner reads [`MempoolHandle::candidates`] and watches [`PoolStatus`]; compact-block
 //! reconstruction reads [`MempoolHandle::get_many`].
 //!
@@ -13,10 +14,21 @@
 //! messages whose base left the staleness window; [`ChainEvent`]s remove what the chain
 //! now carries (remembered until its base leaves the window, so a late gossip copy is not
 //! mined twice) and re-admit what a reorg returned.
+//!
+//! Fair under flooding. Every message remembers its [`Origin`]: the local worker (or a
+//! reorg), or the peer that relayed it. A valid update costs a peer nothing to make (a
+//! fresh key, small values), so one peer can offer thousands a second; a pool that kept
+//! the first comers would then hold only that peer's updates and refuse the local
+//! worker's own. When the pool is full, a local message evicts the newest message of the
+//! peer holding the most, and a peer's message evicts one of a peer holding more than it
+//! does; and [`MempoolHandle::candidates`] hands the miner the local messages first, then
+//! one per relaying peer in turn (what the block will carry: the template keeps at most
+//! `max_updates`).
 
 use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 
+use libp2p::PeerId;
 use swarm_chain::genesis::Genesis;
 use swarm_chain::hash::{BlockHash, MsgId};
 use swarm_chain::update::{Pseudonym, UpdateMsg};
@@ -56,6 +68,15 @@ impl MempoolConfig {
             max_bytes: max_count.saturating_mul(msg).min(256 << 20),
         }
     }
+}
+
+/// Who handed the pool an update.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Origin {
+    /// The local worker, or a reorg returning a message the best chain carried.
+    Local,
+    /// The peer that relayed it on the updates topic (not necessarily its author).
+    Peer(PeerId),
 }
 
 /// What happened to an offered update.
@@ -114,7 +135,7 @@ enum Request {
         Pseudonym,
         oneshot::Sender<Option<Admission>>,
     ),
-    Insert(Box<UpdateMsg>, oneshot::Sender<Admission>),
+    Insert(Box<UpdateMsg>, Origin, oneshot::Sender<Admission>),
     Get(Vec<MsgId>, oneshot::Sender<Vec<Option<UpdateMsg>>>),
     IdsFor(BlockHash, oneshot::Sender<Vec<MsgId>>),
     Candidates(BlockHash, oneshot::Sender<Vec<UpdateMsg>>),
@@ -138,13 +159,18 @@ struct Entry {
     msg: UpdateMsg,
     bytes: usize,
     seq: u64,
+    origin: Origin,
 }
 
 struct Pool {
     cfg: MempoolConfig,
+    /// Genesis `max_updates`: how many candidates a block can use.
+    max_updates: u32,
     entries: HashMap<MsgId, Entry>,
     by_base: HashMap<BlockHash, HashSet<MsgId>>,
     pseudonyms: HashSet<(BlockHash, Pseudonym)>,
+    /// Messages held per origin.
+    per_origin: HashMap<Origin, usize>,
     /// Messages in the best chain whose base is still inside the window.
     mined: HashMap<MsgId, BlockHash>,
     tip: BlockHash,
@@ -168,9 +194,11 @@ pub fn spawn(
     let current = tip.borrow().clone();
     let pool = Pool {
         cfg,
+        max_updates: genesis.limits().max_updates,
         entries: HashMap::new(),
         by_base: HashMap::new(),
         pseudonyms: HashSet::new(),
+        per_origin: HashMap::new(),
         mined: HashMap::new(),
         tip: current.info.hash,
         allowed: current.allowed_bases,
@@ -254,8 +282,8 @@ impl Pool {
             Request::Precheck(id, base, pseudonym, reply) => {
                 let _ = reply.send(self.precheck(id, base, &pseudonym));
             }
-            Request::Insert(msg, reply) => {
-                let _ = reply.send(self.insert(*msg));
+            Request::Insert(msg, origin, reply) => {
+                let _ = reply.send(self.insert(*msg, origin));
             }
             Request::Get(ids, reply) => {
                 let out = ids
@@ -293,7 +321,7 @@ impl Pool {
     }
 
     /// Inserts a message that passed `check_msg`.
-    fn insert(&mut self, msg: UpdateMsg) -> Admission {
+    fn insert(&mut self, msg: UpdateMsg, origin: Origin) -> Admission {
         let (id, base) = (msg.id(), msg.base());
         if let Some(a) = self.precheck(id, base, msg.pseudonym()) {
             return a;
@@ -302,7 +330,7 @@ impl Pool {
         while self.entries.len() >= self.cfg.max_count
             || self.bytes.saturating_add(bytes) > self.cfg.max_bytes
         {
-            if !self.evict_one_below(base) {
+            if !self.evict_one_below(base) && !self.evict_for(origin) {
                 return Admission::Full;
             }
         }
@@ -311,15 +339,53 @@ impl Pool {
         self.pseudonyms.insert((base, *msg.pseudonym()));
         self.by_base.entry(base).or_default().insert(id);
         self.bytes = self.bytes.saturating_add(bytes);
+        *self.per_origin.entry(origin).or_insert(0) += 1;
         self.entries.insert(
             id,
             Entry {
                 msg,
                 bytes,
                 seq: self.seq,
+                origin,
             },
         );
         Admission::Added
+    }
+
+    /// Makes room for a message of `origin` in a pool full of useful messages: evicts the
+    /// newest message of the peer holding the most, if that peer holds more than `origin`
+    /// would after the insertion (a local message always wins over a peer's). Returns
+    /// false when no peer holds more than its share.
+    fn evict_for(&mut self, origin: Origin) -> bool {
+        let mine = match origin {
+            Origin::Local => 0,
+            Origin::Peer(_) => self.per_origin.get(&origin).copied().unwrap_or(0),
+        };
+        let heaviest = self
+            .per_origin
+            .iter()
+            .filter(|(o, _)| matches!(o, Origin::Peer(_)) && **o != origin)
+            .max_by_key(|(_, n)| **n)
+            .map(|(o, n)| (*o, *n));
+        let Some((victim_origin, held)) = heaviest else {
+            return false;
+        };
+        if held <= mine.saturating_add(1) {
+            return false;
+        }
+        let victim = self
+            .entries
+            .iter()
+            .filter(|(_, e)| e.origin == victim_origin)
+            .max_by_key(|(_, e)| e.seq)
+            .map(|(id, _)| *id);
+        match victim {
+            Some(id) => {
+                self.remove(&id);
+                true
+            }
+            None => false,
+        }
     }
 
     /// Evicts the oldest message not based on the tip (or on `base` when `base` is not
@@ -351,19 +417,52 @@ impl Pool {
             }
         }
         self.pseudonyms.remove(&(base, *e.msg.pseudonym()));
+        if let Some(n) = self.per_origin.get_mut(&e.origin) {
+            *n = n.saturating_sub(1);
+            if *n == 0 {
+                self.per_origin.remove(&e.origin);
+            }
+        }
         self.bytes = self.bytes.saturating_sub(e.bytes);
         self.version = self.version.wrapping_add(1);
         Some(e.msg)
     }
 
     fn candidates(&self, parent: BlockHash) -> Vec<UpdateMsg> {
-        // Aligned with the tip: what a child of it may carry. Otherwise everything; the
-        // template filter (chain's allowed_bases) decides.
-        self.entries
+        // Not aligned with the tip: everything; the template filter (chain's
+        // allowed_bases) decides.
+        if parent != self.tip {
+            return self.entries.values().map(|e| e.msg.clone()).collect();
+        }
+        // Aligned: what a child of the tip may carry, local first, then one per relaying
+        // peer in turn (oldest first within each), as many as a block holds.
+        let mut groups: HashMap<Origin, Vec<&Entry>> = HashMap::new();
+        for e in self
+            .entries
             .values()
-            .filter(|e| parent != self.tip || self.allowed.contains(&e.msg.base()))
-            .map(|e| e.msg.clone())
-            .collect()
+            .filter(|e| self.allowed.contains(&e.msg.base()))
+        {
+            groups.entry(e.origin).or_default().push(e);
+        }
+        let mut local = groups.remove(&Origin::Local).unwrap_or_default();
+        local.sort_by_key(|e| e.seq);
+        let mut peers: Vec<Vec<&Entry>> = groups.into_values().collect();
+        for g in &mut peers {
+            g.sort_by_key(|e| std::cmp::Reverse(e.seq));
+        }
+        // Peers whose oldest message is oldest go first.
+        peers.sort_by_key(|g| g.last().map_or(u64::MAX, |e| e.seq));
+        let max = usize::try_from(self.max_updates).unwrap_or(usize::MAX);
+        let mut out: Vec<UpdateMsg> = local.iter().map(|e| e.msg.clone()).collect();
+        while out.len() < max && peers.iter().any(|g| !g.is_empty()) {
+            for g in &mut peers {
+                if let Some(e) = g.pop() {
+                    out.push(e.msg.clone());
+                }
+            }
+        }
+        out.truncate(max);
+        out
     }
 
     fn retip(&mut self, tip: BlockHash, allowed: Arc<HashSet<BlockHash>>) {
@@ -397,7 +496,7 @@ impl Pool {
                     // These passed check_msg inside a valid block; only the pool rules
                     // (base window, pseudonym, bounds) apply again.
                     self.mined.remove(&m.id());
-                    let _ = self.insert(m);
+                    let _ = self.insert(m, Origin::Local);
                 }
             }
         }
@@ -417,12 +516,24 @@ impl MempoolHandle {
         rx.await.map_err(|_| NodeError::ServiceStopped("mempool"))
     }
 
-    /// Offers an update (from gossip or the local worker). The signature and the other
-    /// per-message rules run on a blocking thread, and only when the cheap pool checks pass.
+    /// Offers the local worker's update ([`Origin::Local`]; see [`Self::insert_from`]).
     ///
     /// # Errors
     /// `ServiceStopped`.
     pub async fn insert(&self, msg: UpdateMsg) -> Result<Admission, NodeError> {
+        self.insert_from(msg, Origin::Local).await
+    }
+
+    /// Offers an update from `origin`. The signature and the other per-message rules run
+    /// on a blocking thread, and only when the cheap pool checks pass.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn insert_from(
+        &self,
+        msg: UpdateMsg,
+        origin: Origin,
+    ) -> Result<Admission, NodeError> {
         let (id, base, pseudonym) = (msg.id(), msg.base(), *msg.pseudonym());
         if let Some(a) = self
             .ask(|r| Request::Precheck(id, base, pseudonym, r))
@@ -440,7 +551,8 @@ impl MempoolHandle {
         if let Err(e) = checked {
             return Ok(Admission::Invalid(e));
         }
-        self.ask(|r| Request::Insert(Box::new(msg), r)).await
+        self.ask(|r| Request::Insert(Box::new(msg), origin, r))
+            .await
     }
 
     /// The held message with this id.
@@ -612,5 +724,71 @@ mod tests {
         tip_tx.send_replace(tip_on(&g, new_tip));
         assert_eq!(pool.get(m2.id()).await.unwrap(), None);
         assert!(pool.ids_for(base).await.unwrap().is_empty());
+    }
+
+    #[tokio::test]
+    async fn a_flooding_peer_cannot_crowd_out_local_or_other_peers_updates() {
+        let g = genesis();
+        let base = g.header().hash();
+        let (_tip_tx, tip_rx) = watch::channel(tip_on(&g, base));
+        let (_ev_tx, ev_rx) = mpsc::channel(8);
+        let (sup, _exits) = Supervisor::new();
+        let cfg = MempoolConfig {
+            max_count: 4,
+            max_bytes: usize::MAX,
+        };
+        let pool = spawn(Arc::clone(&g), cfg, tip_rx, ev_rx, sup.guard("mempool"));
+        let flooder = Origin::Peer(PeerId::random());
+        let honest = Origin::Peer(PeerId::random());
+        let fresh = || msg(&g, base, &crate::worker::fresh_key().unwrap());
+
+        let mut flood = Vec::new();
+        for _ in 0..4 {
+            let m = fresh();
+            assert!(
+                pool.insert_from(m.clone(), flooder)
+                    .await
+                    .unwrap()
+                    .is_added()
+            );
+            flood.push(m);
+        }
+        // Full of one peer's updates: more of them are refused ...
+        assert!(matches!(
+            pool.insert_from(fresh(), flooder).await.unwrap(),
+            Admission::Full
+        ));
+        // ... but the local worker's and another peer's get in, each evicting the
+        // flooder's newest.
+        let own = fresh();
+        assert!(pool.insert(own.clone()).await.unwrap().is_added());
+        let other = fresh();
+        assert!(
+            pool.insert_from(other.clone(), honest)
+                .await
+                .unwrap()
+                .is_added()
+        );
+        assert_eq!(pool.ids_for(base).await.unwrap().len(), 4);
+        for (i, m) in flood.iter().enumerate() {
+            let held = pool.get(m.id()).await.unwrap().is_some();
+            assert_eq!(held, i < 2, "flood message {i}");
+        }
+        // Shares are even now (flooder 2, honest 1 + its new one would be 2): no more
+        // evictions for the honest peer.
+        assert!(matches!(
+            pool.insert_from(fresh(), honest).await.unwrap(),
+            Admission::Full
+        ));
+
+        // The miner gets the local update first, then one per peer in turn.
+        let ids: Vec<MsgId> = pool
+            .candidates(base)
+            .await
+            .unwrap()
+            .iter()
+            .map(UpdateMsg::id)
+            .collect();
+        assert_eq!(ids, [own.id(), flood[0].id(), other.id(), flood[1].id()]);
     }
 }

@@ -22,7 +22,7 @@ use tokio::sync::{mpsc, watch};
 use tracing::{error, info, warn};
 
 use crate::NodeError;
-use crate::chain_service::{ChainHandle, ChainService};
+use crate::chain_service::{ChainHandle, ChainService, Clock};
 use crate::cli::Cli;
 use crate::compact::CompactCtx;
 use crate::genesis::NodeGenesis;
@@ -79,6 +79,17 @@ impl NodeOptions {
             seed: cli.seed,
         }
     }
+}
+
+/// Settings that are not command-line flags: knobs for tests (and, for the clock, an
+/// operator's stopgap). Kept apart from [`NodeOptions`] so that adding one does not touch
+/// every place that spells the options out.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NodeTuning {
+    /// Added to the wall clock wherever the node reads the time for the chain (the
+    /// future-timestamp rule, the miner's header timestamps), in milliseconds. Zero in
+    /// production; the clock-skew tests set it to play a node whose clock is off.
+    pub clock_offset_ms: i64,
 }
 
 /// A running node.
@@ -142,6 +153,14 @@ impl Node {
     /// A bad genesis, a bad `--env`, a data dir of another chain, a busy port, ...: the
     /// error says which.
     pub async fn start(opts: NodeOptions) -> Result<Self, NodeError> {
+        Self::start_with(opts, NodeTuning::default()).await
+    }
+
+    /// As [`Self::start`], with `tuning` applied.
+    ///
+    /// # Errors
+    /// As [`Self::start`].
+    pub async fn start_with(opts: NodeOptions, tuning: NodeTuning) -> Result<Self, NodeError> {
         let genesis = NodeGenesis::load(&opts.genesis)?;
         let arm = genesis.local_arm(&opts.env)?;
         std::fs::create_dir_all(&opts.data_dir).map_err(|source| NodeError::Io {
@@ -157,7 +176,11 @@ impl Node {
                 .await
                 .map_err(|_| NodeError::ServiceStopped("chain open"))??
         };
-        let (chain_service, events) = ChainService::spawn(chain, supervisor.guard("chain"))?;
+        let clock = Clock {
+            offset_ms: tuning.clock_offset_ms,
+        };
+        let (chain_service, events) =
+            ChainService::spawn_with_clock(chain, clock, supervisor.guard("chain"))?;
         let chain = chain_service.handle();
         let g = Arc::clone(chain.genesis());
         let mempool = mempool::spawn(

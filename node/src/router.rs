@@ -3,8 +3,9 @@
 //! relayer is penalised; Ignore: stale, duplicate, or not checkable yet).
 //!
 //! Data flow: `network::EventLoop` -> `NetworkEvent` -> here ->
-//! - updates topic: chain codec (genesis limits) -> `MempoolHandle::insert` (its signature
-//!   check runs on a blocking thread) -> verdict;
+//! - updates topic: chain codec (genesis limits) -> `MempoolHandle::insert_from` with the
+//!   relaying peer as origin (the pool's fairness; the signature check runs on a blocking
+//!   thread) -> verdict;
 //! - blocks topic: `compact::process_gossip` (rebuild from the mempool, fetch missing
 //!   updates, submit to the chain service) -> verdict; an orphan's missing parent goes to
 //!   sync;
@@ -21,7 +22,7 @@ use tokio::sync::{Semaphore, mpsc, watch};
 use tracing::debug;
 
 use crate::compact::{self, CompactCtx};
-use crate::mempool::{Admission, MempoolHandle};
+use crate::mempool::{Admission, MempoolHandle, Origin};
 use crate::metrics::Metrics;
 use crate::network::{GossipMessage, NetworkClient, NetworkEvent, TopicKind, Validation};
 use crate::supervisor::Essential;
@@ -54,8 +55,13 @@ pub fn update_verdict(a: &Admission) -> Validation {
     }
 }
 
-/// Decodes and offers one gossiped update; returns the verdict.
-pub async fn handle_update(mempool: &MempoolHandle, metrics: &Metrics, data: &[u8]) -> Validation {
+/// Decodes and offers one gossiped update relayed by `source`; returns the verdict.
+pub async fn handle_update(
+    mempool: &MempoolHandle,
+    metrics: &Metrics,
+    data: &[u8],
+    source: libp2p::PeerId,
+) -> Validation {
     let limits = mempool_limits(mempool);
     let msg = match UpdateMsg::decode(data, &limits) {
         Ok(m) => m,
@@ -65,7 +71,7 @@ pub async fn handle_update(mempool: &MempoolHandle, metrics: &Metrics, data: &[u
             return Validation::Reject;
         }
     };
-    let v = match mempool.insert(msg).await {
+    let v = match mempool.insert_from(msg, Origin::Peer(source)).await {
         Ok(a) => {
             if let Admission::Invalid(e) = &a {
                 debug!(error = %e, "invalid update");
@@ -141,7 +147,9 @@ impl Router {
         } = msg;
         let net: &NetworkClient = &self.ctx.net;
         let verdict = match topic {
-            TopicKind::Updates => handle_update(&self.ctx.mempool, &self.ctx.metrics, &data).await,
+            TopicKind::Updates => {
+                handle_update(&self.ctx.mempool, &self.ctx.metrics, &data, source).await
+            }
             TopicKind::Blocks => {
                 let out = compact::process_gossip(&self.ctx, &data, source).await;
                 if let Some(parent) = out.missing_parent {

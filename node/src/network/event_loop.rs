@@ -148,6 +148,7 @@ impl EventLoop {
     }
 
     fn on_tick(&mut self) {
+        self.ban_low_scores();
         let now = Instant::now();
         let swarm = &self.swarm;
         let dials = self.redial.due(now, |p| swarm.is_connected(p));
@@ -283,16 +284,42 @@ impl EventLoop {
             && let Some(score) = gossipsub.peer_score(&source)
             && score < self.score.disconnect_below
         {
-            warn!(peer = %source, score, "peer score below the floor; banning");
-            self.swarm.behaviour_mut().block_list.block_peer(source);
-            self.bans
-                .insert(source, Instant::now() + self.score.ban_duration);
-            self.emit(NetworkEvent::PeerBanned {
-                peer: source,
-                score,
-            });
+            self.ban(source, score);
         }
         found
+    }
+
+    /// Disconnects `peer` and blocks it for the ban duration.
+    fn ban(&mut self, peer: PeerId, score: f64) {
+        warn!(%peer, score, "peer score below the floor; banning");
+        self.swarm.behaviour_mut().block_list.block_peer(peer);
+        self.bans
+            .insert(peer, Instant::now() + self.score.ban_duration);
+        self.emit(NetworkEvent::PeerBanned { peer, score });
+    }
+
+    /// Bans every connected peer whose score is below the floor, whatever lowered it:
+    /// besides the application's Rejects (checked in `report`), gossipsub penalises on its
+    /// own what never reaches the application (a message over its topic's size limit, one
+    /// carrying a source or signature in anonymous mode), and a peer sending only those
+    /// must not stay connected.
+    fn ban_low_scores(&mut self) {
+        let floor = self.score.disconnect_below;
+        let gossipsub = &self.swarm.behaviour().gossipsub;
+        let low: Vec<(PeerId, f64)> = self
+            .peers
+            .keys()
+            .filter(|p| !self.bans.contains_key(*p))
+            .filter_map(|p| {
+                gossipsub
+                    .peer_score(p)
+                    .filter(|s| *s < floor)
+                    .map(|s| (*p, s))
+            })
+            .collect();
+        for (peer, score) in low {
+            self.ban(peer, score);
+        }
     }
 
     fn respond(&mut self, id: InboundRequestId, data: Vec<u8>) -> Result<(), NodeError> {

@@ -4,8 +4,17 @@
 
 #![allow(dead_code, unreachable_pub)]
 
+pub mod procs;
+pub mod raw;
+
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+use swarm_chain::block::{Block, Checked};
+use swarm_chain::tree::TipInfo;
+use swarm_node::chain_service::ChainHandle;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 use swarm_chain::genesis::Activation;
 use swarm_node::chain_service::now_ms;
@@ -80,4 +89,119 @@ pub fn init_logs() {
             .with_test_writer()
             .try_init();
     }
+}
+
+/// Polls `cond` every 100 ms until it holds; panics naming `what` after `limit`.
+pub async fn eventually<F, Fut>(limit: Duration, what: &str, mut cond: F)
+where
+    F: FnMut() -> Fut,
+    Fut: Future<Output = bool>,
+{
+    let start = Instant::now();
+    loop {
+        if cond().await {
+            return;
+        }
+        assert!(
+            start.elapsed() < limit,
+            "timed out after {limit:?} waiting for {what}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// Waits until every node reports the same tip, at height `min_height` or more.
+pub async fn converge(nodes: &[&Node], min_height: u64, limit: Duration) -> TipInfo {
+    let start = Instant::now();
+    loop {
+        let tips: Vec<TipInfo> = nodes.iter().map(|n| n.chain().tip()).collect();
+        if tips[0].height >= min_height && tips.iter().all(|t| *t == tips[0]) {
+            return tips[0];
+        }
+        assert!(
+            start.elapsed() < limit,
+            "no agreement at height >= {min_height} within {limit:?}: {:?}",
+            tips.iter().map(|t| (t.height, t.hash)).collect::<Vec<_>>()
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// The best chain of `chain`, heights 1 to its tip.
+pub async fn best_blocks(chain: &ChainHandle) -> Vec<Block<Checked>> {
+    let tip = chain.tip().height;
+    let mut out = Vec::new();
+    let mut from = 1;
+    while from <= tip {
+        let page = chain.block_range(from, 64).await.unwrap();
+        if page.is_empty() {
+            break;
+        }
+        from += page.len() as u64;
+        out.extend(page);
+    }
+    out
+}
+
+/// Panics if a MsgId or a pseudonym appears twice in `blocks`; returns the message count.
+pub fn assert_unique_msgs(blocks: &[Block<Checked>]) -> usize {
+    let mut ids = std::collections::HashSet::new();
+    let mut keys = std::collections::HashSet::new();
+    for b in blocks {
+        for m in b.msgs() {
+            assert!(
+                ids.insert(m.id()),
+                "message {} twice (again at height {})",
+                m.id(),
+                b.header().height
+            );
+            assert!(
+                keys.insert(*m.pseudonym()),
+                "pseudonym {} twice (again at height {})",
+                hex::encode(m.pseudonym()),
+                b.header().height
+            );
+        }
+    }
+    ids.len()
+}
+
+/// A bare HTTP/1.1 GET: (status, body).
+pub async fn http_get(addr: SocketAddr, path: &str) -> std::io::Result<(u16, Vec<u8>)> {
+    let mut s = tokio::net::TcpStream::connect(addr).await?;
+    let req = format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
+    s.write_all(req.as_bytes()).await?;
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).await?;
+    let bad = || std::io::Error::new(std::io::ErrorKind::InvalidData, "not an HTTP answer");
+    let split = buf
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .ok_or_else(bad)?;
+    let head = std::str::from_utf8(&buf[..split]).map_err(|_| bad())?;
+    let status = head
+        .split(' ')
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .ok_or_else(bad)?;
+    Ok((status, buf[split + 4..].to_vec()))
+}
+
+/// Peak resident set of this process (`VmHWM`), in KiB.
+pub fn vm_hwm_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
+/// Serialises the multi-node tests of one binary: two of them at once would fight for the
+/// CI's two cores and turn timeouts into flakes.
+pub async fn serial() -> tokio::sync::MutexGuard<'static, ()> {
+    static LOCK: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+    LOCK.lock().await
 }

@@ -1,0 +1,178 @@
+//! Nodes as child processes of the real `swarm-node` binary, for faults an in-process node
+//! cannot play (kill -9). Each listens on ports the test picks on 127.0.0.1, logs to a file
+//! in its data dir's parent, and is killed when dropped, so a failing test leaves no
+//! process behind.
+
+use std::net::{SocketAddr, TcpListener};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use serde_json::Value;
+
+/// A free TCP port on 127.0.0.1 (bound, then released for the child to take).
+pub fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// One `swarm-node` process and how to start it again on the same data dir.
+pub struct Proc {
+    pub name: String,
+    pub rpc: SocketAddr,
+    pub p2p_port: u16,
+    pub data_dir: PathBuf,
+    args: Vec<String>,
+    log: PathBuf,
+    child: Option<Child>,
+}
+
+impl Proc {
+    /// Starts `swarm-node` on `genesis` with its own ports, dialling every port in `peers`.
+    pub fn spawn(
+        name: &str,
+        genesis: &Path,
+        root: &Path,
+        p2p_port: u16,
+        peers: &[u16],
+        seed: u64,
+    ) -> Self {
+        let rpc_port = free_port();
+        let data_dir = root.join(name);
+        let mut args = vec![
+            "--genesis".to_owned(),
+            genesis.display().to_string(),
+            "--data-dir".to_owned(),
+            data_dir.display().to_string(),
+            "--listen".to_owned(),
+            format!("/ip4/127.0.0.1/tcp/{p2p_port}"),
+            "--rpc".to_owned(),
+            format!("127.0.0.1:{rpc_port}"),
+            "--no-mdns".to_owned(),
+            "--seed".to_owned(),
+            seed.to_string(),
+        ];
+        for p in peers.iter().filter(|p| **p != p2p_port) {
+            args.push("--peer".to_owned());
+            args.push(format!("/ip4/127.0.0.1/tcp/{p}"));
+        }
+        let mut proc = Self {
+            name: name.to_owned(),
+            rpc: SocketAddr::from(([127, 0, 0, 1], rpc_port)),
+            p2p_port,
+            data_dir,
+            args,
+            log: root.join(format!("{name}.log")),
+            child: None,
+        };
+        proc.start();
+        proc
+    }
+
+    /// (Re)starts the process with its original arguments (the log is appended to).
+    pub fn start(&mut self) {
+        assert!(self.child.is_none(), "{} is already running", self.name);
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&self.log)
+            .unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_swarm-node"))
+            .args(&self.args)
+            .env(
+                "RUST_LOG",
+                std::env::var("NODE_LOG").unwrap_or_else(|_| "info".to_owned()),
+            )
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap();
+        self.child = Some(child);
+    }
+
+    /// SIGKILL: no shutdown path runs, the store sees whatever was on disk.
+    pub fn kill9(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            c.kill().unwrap();
+            c.wait().unwrap();
+        }
+    }
+
+    /// The last lines of the node's log (for failure messages).
+    pub fn log_tail(&self, lines: usize) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let all: Vec<&str> = text.lines().collect();
+        all[all.len().saturating_sub(lines)..].join("\n")
+    }
+
+    /// `GET /status`, or `None` while the RPC is not up (or the process is down).
+    pub async fn status(&self) -> Option<Value> {
+        get_json(self.rpc, "/status").await
+    }
+
+    /// Height of the tip by `/status`.
+    pub async fn height(&self) -> Option<u64> {
+        self.status().await?.get("height")?.as_u64()
+    }
+
+    /// (tip, model_root) by `/status`.
+    pub async fn tip(&self) -> Option<(String, String)> {
+        let s = self.status().await?;
+        Some((
+            s.get("tip")?.as_str()?.to_owned(),
+            s.get("model_root")?.as_str()?.to_owned(),
+        ))
+    }
+
+    /// A counter or gauge from `/metrics` (`swarm_<name>`).
+    pub async fn metric(&self, name: &str) -> Option<f64> {
+        let (code, body) = super::http_get(self.rpc, "/metrics").await.ok()?;
+        if code != 200 {
+            return None;
+        }
+        let text = String::from_utf8(body).ok()?;
+        text.lines().find_map(|l| {
+            let (k, v) = l.split_once(' ')?;
+            (k == name).then(|| v.trim().parse().ok()).flatten()
+        })
+    }
+
+    /// Header timestamps (ms) of best-chain heights `from..=to`.
+    pub async fn timestamps(&self, from: u64, to: u64) -> Option<Vec<u64>> {
+        let count = to.checked_sub(from)? + 1;
+        let v = get_json(self.rpc, &format!("/headers?from={from}&count={count}")).await?;
+        v.as_array()?
+            .iter()
+            .map(|h| h.get("timestamp_ms")?.as_u64())
+            .collect()
+    }
+
+    /// Whether the node's store holds block `hash` (any branch).
+    pub async fn has_block(&self, hash: &str) -> bool {
+        matches!(
+            super::http_get(self.rpc, &format!("/blocks/{hash}")).await,
+            Ok((200, _))
+        )
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.kill9();
+    }
+}
+
+async fn get_json(addr: SocketAddr, path: &str) -> Option<Value> {
+    let (code, body) = tokio::time::timeout(Duration::from_secs(5), super::http_get(addr, path))
+        .await
+        .ok()?
+        .ok()?;
+    if code != 200 {
+        return None;
+    }
+    serde_json::from_slice(&body).ok()
+}

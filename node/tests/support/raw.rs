@@ -1,0 +1,204 @@
+//! A bare peer on the real wire: the node crate's own network event loop with no chain,
+//! mempool or validation behind it. Tests drive it to publish hand-made bytes (attacks,
+//! floods) or to watch what an honest node forwards (a spy: it never reports a verdict, so
+//! it forwards nothing itself). It answers the sync protocol just enough to be a plausible
+//! peer: its status (genesis, height 0) and `GetUpdates` from a map the test fills, so an
+//! honest node can rebuild the compact blocks it relays.
+
+use std::collections::{HashMap, HashSet};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use swarm_chain::{DecodeLimits, Genesis, MsgId, UpdateMsg};
+use swarm_consensus::work::Work;
+use swarm_node::NodeError;
+use swarm_node::network::{
+    self, GossipLimits, Keypair, Multiaddr, NetworkClient, NetworkConfig, NetworkEvent, PeerId,
+    TopicKind,
+};
+use swarm_node::wire::{ErrorCode, Request, Response, Status};
+use tokio::task::JoinHandle;
+
+/// What a raw peer observed.
+#[derive(Debug, Default)]
+pub struct Seen {
+    /// Gossip ids (sha256 of the data) received, from anyone.
+    pub gossip: HashSet<[u8; 32]>,
+    /// Peers connected now.
+    pub connected: HashSet<PeerId>,
+    /// Every disconnection, in order.
+    pub disconnects: Vec<PeerId>,
+    /// Sync requests answered.
+    pub requests: u64,
+}
+
+/// A bare peer (module docs).
+pub struct RawPeer {
+    pub client: NetworkClient,
+    pub addr: Multiaddr,
+    pub seen: Arc<Mutex<Seen>>,
+    /// Updates it hands out on `GetUpdates`.
+    pub serves: Arc<Mutex<HashMap<MsgId, UpdateMsg>>>,
+    tasks: Vec<JoinHandle<()>>,
+}
+
+impl RawPeer {
+    /// Starts a raw peer of `genesis`'s chain that dials (and keeps redialling) `bootstrap`.
+    pub async fn spawn(genesis: &Genesis, bootstrap: Vec<Multiaddr>) -> Self {
+        let mut cfg = NetworkConfig::new(Keypair::generate_ed25519(), genesis.chain_id().to_hex());
+        cfg.listen = vec!["/ip4/127.0.0.1/tcp/0".parse().unwrap()];
+        cfg.mdns = false;
+        cfg.bootstrap = bootstrap;
+        cfg.heartbeat = Duration::from_millis(200);
+        cfg.redial_initial = Duration::from_millis(100);
+        cfg.redial_max = Duration::from_millis(400);
+        // Room to send what the honest node must refuse: its limits are under test.
+        cfg.gossip_limits = GossipLimits {
+            max_update_bytes: 4 << 20,
+            max_block_bytes: 4 << 20,
+        };
+        let (client, mut events, event_loop) = network::new(cfg).unwrap();
+        let mut tasks = vec![tokio::spawn(event_loop.run())];
+        let seen = Arc::new(Mutex::new(Seen::default()));
+        let serves = Arc::new(Mutex::new(HashMap::new()));
+        let (addr_tx, addr_rx) = tokio::sync::oneshot::channel();
+        let status = Status {
+            genesis: genesis.header().hash(),
+            tip: genesis.header().hash(),
+            height: 0,
+            total_work: Work::ZERO,
+        };
+        let limits = genesis.decode_limits();
+        let (s, u, net) = (Arc::clone(&seen), Arc::clone(&serves), client.clone());
+        tasks.push(tokio::spawn(async move {
+            let mut addr_tx = Some(addr_tx);
+            while let Some(event) = events.recv().await {
+                match event {
+                    NetworkEvent::Listening { address } => {
+                        if let Some(tx) = addr_tx.take() {
+                            let _ = tx.send(address);
+                        }
+                    }
+                    NetworkEvent::PeerConnected { peer, .. } => {
+                        s.lock().unwrap().connected.insert(peer);
+                    }
+                    NetworkEvent::PeerDisconnected { peer } => {
+                        let mut seen = s.lock().unwrap();
+                        seen.connected.remove(&peer);
+                        seen.disconnects.push(peer);
+                    }
+                    NetworkEvent::Gossip(m) => {
+                        s.lock().unwrap().gossip.insert(m.id);
+                    }
+                    NetworkEvent::InboundRequest { id, data, .. } => {
+                        let answer = answer(&data, &limits, status, &u);
+                        s.lock().unwrap().requests += 1;
+                        let _ = net.respond(id, answer.encode()).await;
+                    }
+                    NetworkEvent::PeerBanned { .. } => {}
+                }
+            }
+        }));
+        let addr = tokio::time::timeout(Duration::from_secs(10), addr_rx)
+            .await
+            .expect("raw peer never listened")
+            .unwrap();
+        Self {
+            client,
+            addr,
+            seen,
+            serves,
+            tasks,
+        }
+    }
+
+    pub fn id(&self) -> PeerId {
+        self.client.local_peer_id()
+    }
+
+    pub fn is_connected_to(&self, peer: PeerId) -> bool {
+        self.seen.lock().unwrap().connected.contains(&peer)
+    }
+
+    pub fn saw(&self, id: &[u8; 32]) -> bool {
+        self.seen.lock().unwrap().gossip.contains(id)
+    }
+
+    pub fn gossip_seen(&self) -> usize {
+        self.seen.lock().unwrap().gossip.len()
+    }
+
+    /// Makes `msgs` available to `GetUpdates`.
+    pub fn serve(&self, msgs: impl IntoIterator<Item = UpdateMsg>) {
+        let mut s = self.serves.lock().unwrap();
+        for m in msgs {
+            s.insert(m.id(), m);
+        }
+    }
+
+    /// Publishes `data`, retrying while no peer's subscription is known yet (just after
+    /// connecting); returns the gossip id.
+    pub async fn publish(&self, topic: TopicKind, data: Vec<u8>) -> [u8; 32] {
+        let mut last = None;
+        for _ in 0..200 {
+            match self.client.publish(topic, data.clone()).await {
+                Ok(id) => return id,
+                Err(e @ NodeError::Publish(_)) => last = Some(e),
+                Err(e) => panic!("publish failed: {e}"),
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        panic!("publish never succeeded: {last:?}");
+    }
+
+    /// Waits until connected to `peer`.
+    pub async fn wait_connected(&self, peer: PeerId) {
+        super::eventually(Duration::from_secs(20), "raw peer connects", || {
+            let up = self.is_connected_to(peer);
+            async move { up }
+        })
+        .await;
+    }
+
+    pub fn stop(self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+    }
+}
+
+fn answer(
+    data: &[u8],
+    limits: &DecodeLimits,
+    status: Status,
+    serves: &Mutex<HashMap<MsgId, UpdateMsg>>,
+) -> Response {
+    match Request::decode(data, limits) {
+        Ok(Request::Status(_)) => Response::Status(status),
+        Ok(Request::GetUpdates { ids }) => {
+            let s = serves.lock().unwrap();
+            Response::Updates(ids.iter().filter_map(|id| s.get(id).cloned()).collect())
+        }
+        Ok(Request::GetHeaders { .. }) => Response::Headers(Vec::new()),
+        Ok(Request::GetBlocks { .. }) => Response::Blocks(Vec::new()),
+        Err(_) => Response::Error(ErrorCode::Malformed),
+    }
+}
+
+/// The gossip score `node` gives `peer` (none if not connected).
+pub async fn score_at(node: &NetworkClient, peer: PeerId) -> Option<f64> {
+    node.peers()
+        .await
+        .ok()?
+        .into_iter()
+        .find(|p| p.peer == peer)
+        .and_then(|p| p.score)
+}
+
+/// Whether `node` is connected to `peer`.
+pub async fn connected(node: &NetworkClient, peer: PeerId) -> bool {
+    node.peers()
+        .await
+        .map(|ps| ps.iter().any(|p| p.peer == peer))
+        .unwrap_or(false)
+}
