@@ -42,13 +42,20 @@ use crate::ChainError;
 
 /// How a block's updates combine into one vector (genesis `aggregation`). A consensus rule.
 ///
-/// JSON: `{"rule":"mean"}`, `{"rule":"weighted_mean"}`, `{"rule":"median"}`,
-/// `{"rule":"trimmed_mean","k":1}`, `{"rule":"krum","f":1}`.
+/// JSON: `{"rule":"mean"}`, `{"rule":"sqrt_scaled_mean"}`, `{"rule":"weighted_mean"}`,
+/// `{"rule":"median"}`, `{"rule":"trimmed_mean","k":1}`, `{"rule":"krum","f":1}`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "rule", rename_all = "snake_case", deny_unknown_fields)]
 pub enum AggregationRule {
     /// The paper's plain average: `g_bar = (1/m) sum g_i`.
     Mean,
+    /// The sum over the square root of the count, `g_bar = (1/sqrt(m)) sum g_i`: the mean
+    /// scaled by `sqrt(m)`. With one update it is exactly `mean` (a solo node is plain PPO);
+    /// with m updates from the same base, whose average has 1/m of one update's noise
+    /// variance, the server step grows by `sqrt(m)` (the square-root scaling rule for larger
+    /// batches). Plain `mean` moves the model no further per block than a single update,
+    /// so more workers would mean no more progress per block.
+    SqrtScaledMean,
     /// Average weighted by each update's `samples` (env steps used).
     WeightedMean,
     /// Coordinate-wise median (the mean of the two middle values for an even count).
@@ -74,7 +81,7 @@ impl AggregationRule {
     #[must_use]
     pub fn min_updates(&self) -> usize {
         let need = match *self {
-            Self::Mean | Self::WeightedMean | Self::Median => 1,
+            Self::Mean | Self::SqrtScaledMean | Self::WeightedMean | Self::Median => 1,
             Self::TrimmedMean { k } => u64::from(k).saturating_mul(2).saturating_add(1),
             Self::Krum { f } => u64::from(f).saturating_mul(2).saturating_add(3),
         };
@@ -86,6 +93,7 @@ impl std::fmt::Display for AggregationRule {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::Mean => f.write_str("mean"),
+            Self::SqrtScaledMean => f.write_str("sqrt_scaled_mean"),
             Self::WeightedMean => f.write_str("weighted_mean"),
             Self::Median => f.write_str("median"),
             Self::TrimmedMean { k } => write!(f, "trimmed_mean(k={k})"),
@@ -133,6 +141,7 @@ pub fn aggregate(
     }
     Ok(match rule {
         AggregationRule::Mean => mean(updates, dim),
+        AggregationRule::SqrtScaledMean => sqrt_scaled_mean(updates, dim),
         AggregationRule::WeightedMean => weighted_mean(updates, dim)?,
         AggregationRule::Median => {
             let n = updates.len();
@@ -190,6 +199,23 @@ fn mean(updates: &[UpdateView<'_>], dim: usize) -> Vec<f32> {
     let n = updates.len() as f32;
     for a in &mut acc {
         *a /= n;
+    }
+    acc
+}
+
+/// `sum_i u_i` in block order from `0.0` (as [`mean`]), then `/ s` with
+/// `s = (n as f32).sqrt()`, one correctly rounded f32 (exactly 1 for n = 1, 2 for n = 4).
+#[allow(clippy::arithmetic_side_effects)] // f32 arithmetic only
+fn sqrt_scaled_mean(updates: &[UpdateView<'_>], dim: usize) -> Vec<f32> {
+    let mut acc = vec![0.0f32; dim];
+    for u in updates {
+        for (a, &x) in acc.iter_mut().zip(u.values) {
+            *a += x;
+        }
+    }
+    let s = (updates.len() as f32).sqrt();
+    for a in &mut acc {
+        *a /= s;
     }
     acc
 }
@@ -403,6 +429,34 @@ mod tests {
     }
 
     #[test]
+    fn sqrt_scaled_mean_is_sum_over_root_count() {
+        let vs = vec![
+            vec![1.0, -2.0, 0.1],
+            vec![3.0, 2.0, 0.2],
+            vec![5.0, 6.0, 0.3],
+            vec![-1.0, 2.0, 0.4],
+        ];
+        let four = aggregate(AggregationRule::SqrtScaledMean, &views(&vs, &[1; 4])).unwrap();
+        // sqrt(4) = 2 exactly: the sum halved, summed in block order from 0.
+        assert_eq!(four[0], 4.0);
+        assert_eq!(four[1], 4.0);
+        assert_eq!(
+            four[2].to_bits(),
+            ((((0.0f32 + 0.1) + 0.2) + 0.3 + 0.4) / 2.0).to_bits()
+        );
+        // One update: exactly `mean` (a solo node trains as plain PPO).
+        let one = &vs[..1];
+        assert_eq!(
+            aggregate(AggregationRule::SqrtScaledMean, &views(one, &[1])).unwrap(),
+            aggregate(AggregationRule::Mean, &views(one, &[1])).unwrap()
+        );
+        // Three updates: the sum over the rounded sqrt(3), about the mean times 1.732.
+        let three = aggregate(AggregationRule::SqrtScaledMean, &views(&vs[..3], &[1; 3])).unwrap();
+        assert_eq!(three[0].to_bits(), (9.0f32 / 3.0f32.sqrt()).to_bits());
+        assert!((three[0] - 3.0 * 3.0f32.sqrt()).abs() < 1e-5);
+    }
+
+    #[test]
     fn weighted_mean_by_samples() {
         let vs = vec![vec![1.0, 10.0], vec![4.0, -2.0]];
         let got = aggregate(AggregationRule::WeightedMean, &views(&vs, &[1, 3])).unwrap();
@@ -578,6 +632,10 @@ mod tests {
         let cases = [
             (r#"{"rule":"mean"}"#, AggregationRule::Mean),
             (r#"{"rule":"weighted_mean"}"#, AggregationRule::WeightedMean),
+            (
+                r#"{"rule":"sqrt_scaled_mean"}"#,
+                AggregationRule::SqrtScaledMean,
+            ),
             (r#"{"rule":"median"}"#, AggregationRule::Median),
             (
                 r#"{"rule":"trimmed_mean","k":1}"#,

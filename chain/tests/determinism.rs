@@ -55,6 +55,7 @@ fn cases() -> Vec<(AggregationRule, ServerOptimizer)> {
         AggregationRule::Median,
         AggregationRule::TrimmedMean { k: 1 },
         AggregationRule::Krum { f: 1 },
+        AggregationRule::SqrtScaledMean,
     ];
     let opts = [
         ServerOptimizer::Sgd { lr: 1.0 },

@@ -399,10 +399,12 @@ fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value, NodeError> {
 }
 
 /// The devnet's genesis (what /work/main/genesis.json holds): rl's tuned arm and PPO
-/// defaults and model, FedAvg (mean + sgd lr 1), a 1 s block interval (rl's default round
-/// trains in ~0.1 s; a shorter interval would grow the store by ~1 MB per block several
-/// times a second), a 10 s ASERT half-life, 6 s future drift, a difficulty floor of 2^18
-/// expected hashes (~0.1 s of one core), min 1 update (a lone node progresses), max 8,
+/// defaults and model, `sqrt_scaled_mean` + sgd lr 1 (FedAvg's step times sqrt(updates): a
+/// lone node is exactly PPO, and N workers move the model further per block than one; plain
+/// mean does not, see sim/ and results/experiment.md), a 1 s block interval (rl's default
+/// round trains in ~0.1 s; a shorter interval would grow the store by ~1 MB per block
+/// several times a second), a 10 s ASERT half-life, 6 s future drift, a difficulty floor of
+/// 2^18 expected hashes (~0.1 s of one core), min 1 update (a lone node progresses), max 8,
 /// staleness 2.
 #[must_use]
 pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
@@ -428,7 +430,7 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
             Activation::Relu => ChainActivation::Relu,
         },
         init_seed: 1,
-        aggregation: swarm_chain::aggregate::AggregationRule::Mean,
+        aggregation: swarm_chain::aggregate::AggregationRule::SqrtScaledMean,
         server_optimizer: swarm_chain::state::ServerOptimizer::Sgd { lr: 1.0 },
         arm: ArmConfig::default(),
         ppo: PpoConfig::default(),

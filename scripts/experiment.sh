@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# The experiment of issue #5 ("the more workers, the faster each one learns"), on the
+# simulated swarm (sim/, the chain's own block template and the devnet genesis):
+#
+#   scripts/experiment.sh                  N in 1,2,3,4,8 x seeds 1,2,3 -> results/experiment.{csv,svg,md}
+#   scripts/experiment.sh --seeds 1,2      any `swarm-sim experiment` flag passes through
+#   scripts/experiment.sh byzantine        issue #6's Byzantine runs -> results/byzantine.{csv,md}
+#   scripts/experiment.sh nodes --workers 3 --seed 1   the same measure on real swarm-node processes
+#
+# Builds in release once. Long: run it in the background, e.g.
+#   scripts/experiment.sh > experiment.log 2>&1 &
+set -euo pipefail
+cd "$(dirname "$0")/.."
+target="${CARGO_TARGET_DIR:-target}"
+cmd=experiment
+case "${1:-}" in
+  byzantine|nodes|run) cmd="$1"; shift ;;
+esac
+if [ "$cmd" = nodes ]; then
+  cargo build --release -p swarm-node -p swarm-sim
+  exec "$target/release/swarm-sim" nodes --node-bin "$target/release/swarm-node" "$@"
+fi
+cargo build --release -p swarm-sim
+exec "$target/release/swarm-sim" "$cmd" "$@"

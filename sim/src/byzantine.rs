@@ -1,0 +1,104 @@
+//! Byzantine workers: valid-but-harmful updates (issue #6). Every one passes the
+//! per-message rules (right chain, base, length, finite, norm within the genesis bound,
+//! fresh pseudonym, good signature), so only the aggregation rule can blunt it.
+//!
+//! The attacker is omniscient about the round (it sees the honest updates on gossip before
+//! the block is mined), the strongest position a peer can take.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use swarm_chain::validate::l2_norm;
+
+/// What a Byzantine worker sends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Attack {
+    /// The negated mean of the honest updates, scaled to the norm bound (gradient ascent
+    /// at the largest step the rules allow).
+    SignFlip,
+    /// Gaussian noise scaled to the norm bound.
+    Noise,
+    /// A copy of an honest worker's update under a new pseudonym (double voting).
+    Copy,
+}
+
+impl Attack {
+    /// All attacks, in report order.
+    pub const ALL: [Self; 3] = [Self::SignFlip, Self::Noise, Self::Copy];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::SignFlip => "sign_flip",
+            Self::Noise => "noise",
+            Self::Copy => "copy",
+        }
+    }
+
+    /// Parses [`Attack::name`].
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|a| a.name() == s)
+    }
+
+    /// The update vector this attack sends, given the round's honest updates (at least one)
+    /// and the genesis norm bound. `rng` drives the noise.
+    pub fn craft(self, honest: &[&[f32]], max_norm: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
+        let dim = honest.first().map_or(0, |u| u.len());
+        match self {
+            Self::SignFlip => {
+                let mut v = vec![0.0f32; dim];
+                for u in honest {
+                    for (a, &x) in v.iter_mut().zip(*u) {
+                        *a -= x;
+                    }
+                }
+                scale_to(v, max_norm)
+            }
+            Self::Noise => {
+                let v = (0..dim)
+                    .map(|_| rng.sample::<f32, _>(StandardNormal))
+                    .collect();
+                scale_to(v, max_norm)
+            }
+            Self::Copy => honest.first().map(|u| u.to_vec()).unwrap_or_default(),
+        }
+    }
+}
+
+/// `v` scaled so that its norm (computed as the rule computes it) is just under `max_norm`.
+fn scale_to(mut v: Vec<f32>, max_norm: f64) -> Vec<f32> {
+    let norm = l2_norm(&v);
+    if norm > 0.0 {
+        #[allow(clippy::cast_possible_truncation)] // a ratio near 1..1e4, exact enough in f32
+        let s = (max_norm * 0.999 / norm) as f32;
+        for x in &mut v {
+            *x *= s;
+        }
+    }
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn crafted_updates_sit_just_under_the_bound() {
+        let a = vec![1.0f32, -2.0, 0.5];
+        let b = vec![0.0f32, 1.0, 1.5];
+        let honest = [a.as_slice(), b.as_slice()];
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let flip = Attack::SignFlip.craft(&honest, 10.0, &mut rng);
+        let n = l2_norm(&flip);
+        assert!(n <= 10.0 && n > 9.9, "{n}");
+        // Opposite to the honest sum (1, -1, 2).
+        assert!(flip[0] < 0.0 && flip[1] > 0.0 && flip[2] < 0.0);
+        let noise = Attack::Noise.craft(&honest, 10.0, &mut rng);
+        assert!(l2_norm(&noise) <= 10.0 && l2_norm(&noise) > 9.9);
+        assert_eq!(Attack::Copy.craft(&honest, 10.0, &mut rng), a);
+        assert_eq!(Attack::parse("noise"), Some(Attack::Noise));
+        assert_eq!(Attack::parse("x"), None);
+    }
+}

@@ -1,0 +1,112 @@
+//! The genesis a simulation runs on: the devnet's (`swarm_node::genesis::devnet_spec`,
+//! what genesis.json holds) or a file, with optional overrides of the learning values
+//! for tuning runs. Built through the node's own `build_config` and `NodeGenesis`, so the
+//! model, its initial state and every limit are exactly what a node would load.
+
+use std::path::Path;
+
+use serde_json::Value;
+use swarm_chain::aggregate::AggregationRule;
+use swarm_chain::state::ServerOptimizer;
+use swarm_node::genesis::{GenesisSpec, NodeGenesis, build_config, devnet_spec};
+use swarm_rl::config::PpoConfig;
+
+use crate::error::SimError;
+
+/// A fixed genesis timestamp, so simulated chains (and their ids) are reproducible.
+pub const SIM_GENESIS_MS: u64 = 1_800_000_000_000;
+
+/// Changes to the devnet spec's learning values (all optional).
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    /// `aggregation`.
+    pub aggregation: Option<AggregationRule>,
+    /// `server_optimizer`.
+    pub server_optimizer: Option<ServerOptimizer>,
+    /// Fields merged into the `ppo` object (unknown names are errors).
+    pub ppo: Option<serde_json::Map<String, Value>>,
+    /// `model.hidden`.
+    pub hidden: Option<Vec<u32>>,
+    /// `limits.min_updates`.
+    pub min_updates: Option<u32>,
+    /// `limits.max_updates`.
+    pub max_updates: Option<u32>,
+    /// `limits.staleness_blocks`.
+    pub staleness_blocks: Option<u32>,
+    /// `limits.max_update_norm`.
+    pub max_update_norm: Option<f64>,
+}
+
+impl Overrides {
+    /// Applies the overrides to `spec`.
+    ///
+    /// # Errors
+    /// `Config` when the merged `ppo` object does not parse as rl's `PpoConfig`.
+    pub fn apply(&self, spec: &mut GenesisSpec) -> Result<(), SimError> {
+        if let Some(a) = self.aggregation {
+            spec.aggregation = a;
+        }
+        if let Some(o) = self.server_optimizer {
+            spec.server_optimizer = o;
+        }
+        if let Some(fields) = &self.ppo {
+            spec.ppo = merge_ppo(&spec.ppo, fields)?;
+        }
+        if let Some(h) = &self.hidden {
+            spec.hidden.clone_from(h);
+        }
+        if let Some(n) = self.min_updates {
+            spec.min_updates = n;
+        }
+        if let Some(n) = self.max_updates {
+            spec.max_updates = n;
+        }
+        if let Some(n) = self.staleness_blocks {
+            spec.staleness_blocks = n;
+        }
+        if let Some(n) = self.max_update_norm {
+            spec.max_update_norm = n;
+        }
+        Ok(())
+    }
+
+    /// The `min_updates` a rule needs, raised if the override asks for less (so e.g.
+    /// `trimmed_mean(k=1)` is accepted without also spelling `min_updates`).
+    fn fit_min_updates(spec: &mut GenesisSpec) {
+        let need = u32::try_from(spec.aggregation.min_updates()).unwrap_or(u32::MAX);
+        spec.min_updates = spec.min_updates.max(need);
+        spec.max_updates = spec.max_updates.max(spec.min_updates);
+    }
+}
+
+fn merge_ppo(
+    base: &PpoConfig,
+    fields: &serde_json::Map<String, Value>,
+) -> Result<PpoConfig, SimError> {
+    let mut v = serde_json::to_value(base).map_err(|e| SimError::config("ppo", e.to_string()))?;
+    if let Value::Object(map) = &mut v {
+        for (k, x) in fields {
+            map.insert(k.clone(), x.clone());
+        }
+    }
+    serde_json::from_value(v).map_err(|e| SimError::config("ppo", e.to_string()))
+}
+
+/// The devnet genesis with `overrides` applied, at [`SIM_GENESIS_MS`].
+///
+/// # Errors
+/// An override that does not parse, or a genesis the node's checks reject.
+pub fn devnet(overrides: &Overrides) -> Result<NodeGenesis, SimError> {
+    let mut spec = devnet_spec(SIM_GENESIS_MS);
+    overrides.apply(&mut spec)?;
+    Overrides::fit_min_updates(&mut spec);
+    Ok(NodeGenesis::from_config(build_config(&spec)?)?)
+}
+
+/// A genesis file, exactly as a node loads it.
+///
+/// # Errors
+/// As `NodeGenesis::load`.
+pub fn from_file(path: &Path) -> Result<NodeGenesis, SimError> {
+    Ok(NodeGenesis::load(path)?)
+}

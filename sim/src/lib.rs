@@ -1,0 +1,44 @@
+//! # swarm-sim: the swarm on one machine, through the chain's own consensus code
+//!
+//! N PPO workers learn in rounds on one machine without networking, and every global
+//! step is the one a validator computes: signed `UpdateMsg`s, `build_template` with the
+//! genesis rules (signatures, norm bound, staleness window, no replay), the genesis
+//! aggregation and server optimizer, and the resulting `ModelState`. So the simulation's
+//! learning curves are the chain's.
+//!
+//! ```text
+//! genesis (devnet spec | file, + overrides)                          genesis
+//!    |
+//!    v
+//! Swarm::round:  tip params --> N x Worker::run_round (2 threads)    swarm
+//!                 --> N x UpdateMsg::sign (fresh keys) [+ Byzantine, late ones]
+//!                 --> build_template(genesis, ledger, tip, candidates)
+//!                 --> Ledger::push (new tip state)                   ledger
+//!    |
+//!    v
+//! run_until: evaluate the tip every k rounds, stop at 90 % or a budget   run
+//!    |
+//!    v
+//! experiment (N x seeds -> csv, svg, md) | byzantine (rules x attacks) | nodes (real
+//! swarm-node processes, the same evaluation)                         report, plot
+//! ```
+//!
+//! Modules: [`genesis`] (which chain), [`ledger`] (an in-memory `ChainView`), [`swarm`]
+//! (the round), [`byzantine`] (harmful-but-valid updates), [`run`] (stop rule, curve),
+//! [`experiment`] and [`attacks`] (the grids and their files), [`plot`] (SVG),
+//! [`nodes`] (the same measurement against real node processes).
+
+pub mod attacks;
+pub mod byzantine;
+pub mod error;
+pub mod experiment;
+pub mod genesis;
+pub mod ledger;
+pub mod nodes;
+pub mod plot;
+pub mod run;
+pub mod swarm;
+
+pub use error::SimError;
+pub use run::{CurvePoint, RunResult, StopRule, run_until};
+pub use swarm::{NetworkConfig, RoundReport, Swarm};

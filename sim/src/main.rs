@@ -1,0 +1,447 @@
+//! `swarm-sim`: runs simulated swarms through the chain's consensus code.
+//!
+//! ```text
+//! swarm-sim run --workers 3 --seed 1                 one run, curve on stdout
+//! swarm-sim experiment --out results                 N in 1,2,3,4,8 x seeds -> csv/svg/md
+//! swarm-sim byzantine --out results                  rules x attacks -> csv/md
+//! ```
+//! Learning-value overrides (`--aggregation`, `--optimizer`, `--ppo`, ...) take JSON in
+//! genesis.json's own forms; without them the devnet genesis (`devnet_spec`) is used.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+use swarm_sim::byzantine::Attack;
+use swarm_sim::genesis::{self, Overrides};
+use swarm_sim::{NetworkConfig, SimError, StopRule, Swarm, run_until};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "swarm-sim",
+    about = "Simulated swarms through the chain's consensus code"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// One run until the threshold or the budget.
+    Run(RunArgs),
+    /// Issue #5's grid: N workers x seeds -> experiment.csv, .svg, .md.
+    Experiment(ExperimentArgs),
+    /// Issue #6's Byzantine workers: rules x attacks -> byzantine.csv, .md.
+    Byzantine(ByzantineArgs),
+    /// Confirms a simulated figure with real swarm-node processes on 127.0.0.1.
+    Nodes(NodesArgs),
+}
+
+#[derive(Debug, Args)]
+struct ExperimentArgs {
+    /// Worker counts.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,8")]
+    workers: Vec<usize>,
+    /// Seeds.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+    seeds: Vec<u64>,
+    /// Fraction of updates that arrive a block late.
+    #[arg(long, default_value_t = 0.0)]
+    late: f64,
+    /// Training threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Output directory.
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
+    #[command(flatten)]
+    genesis: GenesisArgs,
+    #[command(flatten)]
+    stop: StopArgs,
+}
+
+#[derive(Debug, Args)]
+struct ByzantineArgs {
+    /// Run seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Rounds after the honest-only run reaches the threshold (the averaging window).
+    #[arg(long, default_value_t = 20)]
+    settle: u64,
+    /// Training threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Output directory.
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
+    /// Only the 1-of-4 grid (skip 2 of 7).
+    #[arg(long)]
+    small_only: bool,
+    #[command(flatten)]
+    genesis: GenesisArgs,
+    #[command(flatten)]
+    stop: StopArgs,
+}
+
+#[derive(Debug, Args)]
+struct NodesArgs {
+    /// Worker nodes (1 = --solo).
+    #[arg(long, default_value_t = 3)]
+    workers: usize,
+    /// Seed (node i gets --seed seed*1000+i, as the simulation's workers).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The swarm-node binary.
+    #[arg(long, default_value = "target/release/swarm-node")]
+    node_bin: PathBuf,
+    /// Give up after this many seconds.
+    #[arg(long, default_value_t = 900)]
+    timeout_s: u64,
+    /// Evaluate the tip every this many blocks.
+    #[arg(long, default_value_t = 5)]
+    eval_every: u64,
+    /// Deterministic evaluation episodes.
+    #[arg(long, default_value_t = 100)]
+    eval_episodes: usize,
+    /// Success threshold.
+    #[arg(long, default_value_t = 0.9)]
+    threshold: f32,
+    /// Append the result row here.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+}
+
+/// Which genesis, and overrides of its learning values.
+#[derive(Debug, Clone, Args)]
+struct GenesisArgs {
+    /// A genesis file to use as is (default: the devnet spec, as genesis.json).
+    #[arg(long)]
+    genesis: Option<PathBuf>,
+    /// `aggregation` JSON, e.g. '{"rule":"median"}'.
+    #[arg(long)]
+    aggregation: Option<String>,
+    /// `server_optimizer` JSON, e.g. '{"kind":"sgd","lr":2.0}'.
+    #[arg(long)]
+    optimizer: Option<String>,
+    /// Fields merged into `ppo`, e.g. '{"epochs":4}'.
+    #[arg(long)]
+    ppo: Option<String>,
+    /// `model.hidden`, e.g. 64,64.
+    #[arg(long, value_delimiter = ',')]
+    hidden: Option<Vec<u32>>,
+    /// `limits.max_updates`.
+    #[arg(long)]
+    max_updates: Option<u32>,
+    /// `limits.staleness_blocks`.
+    #[arg(long)]
+    staleness_blocks: Option<u32>,
+}
+
+impl GenesisArgs {
+    fn overrides(&self) -> Result<Overrides, SimError> {
+        fn json<T: serde::de::DeserializeOwned>(
+            field: &str,
+            s: Option<&String>,
+        ) -> Result<Option<T>, SimError> {
+            s.map(|s| serde_json::from_str(s).map_err(|e| SimError::config(field, e.to_string())))
+                .transpose()
+        }
+        Ok(Overrides {
+            aggregation: json("--aggregation", self.aggregation.as_ref())?,
+            server_optimizer: json("--optimizer", self.optimizer.as_ref())?,
+            ppo: json("--ppo", self.ppo.as_ref())?,
+            hidden: self.hidden.clone(),
+            max_updates: self.max_updates,
+            staleness_blocks: self.staleness_blocks,
+            ..Overrides::default()
+        })
+    }
+
+    fn load(&self) -> Result<swarm_node::genesis::NodeGenesis, SimError> {
+        match &self.genesis {
+            Some(path) => genesis::from_file(path),
+            None => genesis::devnet(&self.overrides()?),
+        }
+    }
+}
+
+/// The stop rule's knobs.
+#[derive(Debug, Clone, Args)]
+struct StopArgs {
+    /// Evaluate every this many rounds.
+    #[arg(long, default_value_t = 5)]
+    eval_every: u64,
+    /// Deterministic evaluation episodes.
+    #[arg(long, default_value_t = 100)]
+    eval_episodes: usize,
+    /// Success threshold.
+    #[arg(long, default_value_t = 0.9)]
+    threshold: f32,
+    /// Env-step budget per worker.
+    #[arg(long, default_value_t = 400_000)]
+    max_steps: u64,
+}
+
+impl StopArgs {
+    fn rule(&self) -> StopRule {
+        StopRule {
+            eval_every: self.eval_every,
+            eval_episodes: self.eval_episodes,
+            threshold: self.threshold,
+            max_steps_per_worker: self.max_steps,
+            ..StopRule::default()
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+struct RunArgs {
+    /// Honest workers (1 = a solo node).
+    #[arg(long, default_value_t = 1)]
+    workers: usize,
+    /// Run seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Fraction of honest updates that arrive one block late.
+    #[arg(long, default_value_t = 0.0)]
+    late: f64,
+    /// Byzantine workers.
+    #[arg(long, default_value_t = 0)]
+    byzantine: usize,
+    /// Their attack: sign_flip, noise, copy.
+    #[arg(long, default_value = "sign_flip")]
+    attack: String,
+    /// Training threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    #[command(flatten)]
+    genesis: GenesisArgs,
+    #[command(flatten)]
+    stop: StopArgs,
+    /// Print only the summary line.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn run(args: &RunArgs) -> Result<(), SimError> {
+    let g = args.genesis.load()?;
+    let attack = Attack::parse(&args.attack)
+        .ok_or_else(|| SimError::config("--attack", "sign_flip, noise or copy"))?;
+    let cfg = NetworkConfig {
+        workers: args.workers,
+        seed: args.seed,
+        late_fraction: args.late,
+        byzantine: (args.byzantine > 0).then_some((args.byzantine, attack)),
+        threads: args.threads,
+    };
+    let c = g.genesis.config();
+    println!(
+        "genesis aggregation={} optimizer={} ppo={}",
+        c.aggregation,
+        serde_json::to_string(&c.server_optimizer).unwrap_or_default(),
+        serde_json::to_string(&g.ppo).unwrap_or_default()
+    );
+    let mut swarm = Swarm::new(g, &cfg)?;
+    let quiet = args.quiet;
+    let r = run_until(&mut swarm, args.seed, &args.stop.rule(), |p| {
+        if !quiet {
+            println!(
+                "round {:5} episodes/worker {:7.1} steps {:8} success {:.2} return {:7.2} train_success {:.2}",
+                p.round,
+                p.episodes_per_worker,
+                p.env_steps,
+                p.success_rate,
+                p.mean_return,
+                p.train_success_rate
+            );
+        }
+    })?;
+    println!(
+        "result workers={} seed={} reached={} rounds={} episodes_per_worker={:.1} env_steps={} final={:.2} wall_s={:.1} train_s_per_round={:.3} chain_share={:.4} updates/block={:.2} stale={:.3}",
+        r.workers,
+        r.seed,
+        r.reached,
+        r.rounds,
+        r.episodes_per_worker,
+        r.env_steps,
+        r.final_success_rate,
+        r.wall_s,
+        r.train_s_per_round(),
+        r.chain_share(),
+        r.mean_updates,
+        r.stale_share
+    );
+    Ok(())
+}
+
+fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
+    use swarm_sim::experiment::{ExperimentConfig, markdown, run_experiment, summarise};
+    let g = args.genesis.load()?;
+    let note = genesis_note(&g);
+    println!("genesis {note}");
+    let cfg = ExperimentConfig {
+        workers: args.workers.clone(),
+        seeds: args.seeds.clone(),
+        stop: args.stop.rule(),
+        late_fraction: args.late,
+        threads: args.threads,
+        out: args.out.clone(),
+    };
+    let results = run_experiment(&g, &cfg, |r| {
+        println!("{}", swarm_sim::experiment::csv_row(r));
+    })?;
+    let summaries = summarise(&results);
+    let note = if args.late > 0.0 {
+        format!(
+            "{note}; {:.0} % of updates one block late",
+            args.late * 100.0
+        )
+    } else {
+        note
+    };
+    let md = markdown(&summaries, &note, &cfg.stop);
+    write(&args.out.join("experiment.md"), &md)?;
+    swarm_sim::plot::experiment_svg(&args.out.join("experiment.svg"), &results, &summaries)?;
+    println!("{md}");
+    Ok(())
+}
+
+fn byzantine(args: &ByzantineArgs) -> Result<(), SimError> {
+    use swarm_chain::aggregate::AggregationRule as R;
+    use swarm_sim::attacks::{AttackGrid, csv, markdown, run_grid};
+    let overrides = args.genesis.overrides()?;
+    // 1 of 4: every attack against the devnet rule, mean and the robust rules. 2 of 7 (to
+    // bound the run time): the strongest attack against the robust rules.
+    let mut grids = vec![(
+        3usize,
+        1usize,
+        vec![
+            R::SqrtScaledMean,
+            R::Mean,
+            R::Median,
+            R::TrimmedMean { k: 1 },
+        ],
+        Attack::ALL.to_vec(),
+    )];
+    if !args.small_only {
+        grids.push((
+            5,
+            2,
+            vec![R::Median, R::TrimmedMean { k: 2 }, R::Krum { f: 1 }],
+            vec![Attack::SignFlip],
+        ));
+    }
+    let mut rows = Vec::new();
+    for (honest, byz, rules, attacks) in grids {
+        let grid = AttackGrid {
+            honest,
+            byzantine: byz,
+            rules,
+            attacks,
+            seed: args.seed,
+            stop: args.stop.rule(),
+            settle: args.settle,
+            overrides: overrides.clone(),
+            threads: args.threads,
+        };
+        rows.extend(run_grid(&grid, |r| {
+            println!(
+                "{} {}+{} {:>9}: honest-only {:.2} attacked {:.2} ({:+.2}) at round {}",
+                r.rule,
+                r.honest,
+                r.byzantine,
+                r.attack,
+                r.honest_only,
+                r.attacked,
+                r.delta(),
+                r.rounds
+            );
+        })?);
+        std::fs::create_dir_all(&args.out)
+            .map_err(|e| SimError::io(format!("creating {}", args.out.display()), e))?;
+        write(&args.out.join("byzantine.csv"), &csv(&rows))?;
+    }
+    let g = genesis::devnet(&overrides)?;
+    let note = format!(
+        "Simulated (`swarm-sim byzantine`), seed {}: each honest-only run (the honest workers alone, same seeds) goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; the figure on each side is the mean success of the evaluations in those last {} rounds, the attacked run measured at the same rounds (the same env steps per honest worker). Attackers' updates are valid (fresh pseudonyms, signed, norm {:.0} just under the genesis bound). sign_flip = minus the honest updates' sum scaled to the bound, noise = Gaussian at the bound, copy = an honest update re-signed. Genesis as the devnet's ({}) with the rule of each row.",
+        args.seed,
+        args.stop.threshold * 100.0,
+        args.stop.eval_episodes,
+        args.stop.eval_every,
+        args.settle,
+        args.settle,
+        g.genesis.limits().max_update_norm,
+        genesis_note(&g)
+    );
+    let md = markdown(&rows, &note);
+    write(&args.out.join("byzantine.md"), &md)?;
+    println!("{md}");
+    Ok(())
+}
+
+fn nodes(args: &NodesArgs) -> Result<(), SimError> {
+    let cfg = swarm_sim::nodes::NodesConfig {
+        workers: args.workers,
+        seed: args.seed,
+        node_bin: args.node_bin.clone(),
+        timeout: std::time::Duration::from_secs(args.timeout_s),
+        eval_every: args.eval_every,
+        eval_episodes: args.eval_episodes,
+        threshold: args.threshold,
+    };
+    let r = swarm_sim::nodes::run_nodes(&cfg, |p| {
+        println!(
+            "height {:5} episodes/worker {:7.1} success {:.2}",
+            p.round, p.episodes_per_worker, p.success_rate
+        );
+    })?;
+    let row = swarm_sim::experiment::csv_row(&r);
+    println!("{row}");
+    if let Some(path) = &args.csv {
+        let mut text = std::fs::read_to_string(path).unwrap_or_default();
+        if text.is_empty() {
+            text = format!("{}\n", swarm_sim::experiment::CSV_HEADER);
+        }
+        text.push_str(&row);
+        text.push('\n');
+        write(path, &text)?;
+    }
+    Ok(())
+}
+
+fn genesis_note(g: &swarm_node::genesis::NodeGenesis) -> String {
+    let c = g.genesis.config();
+    format!(
+        "aggregation {}, server optimizer {}, PPO {} envs x {} steps, {} epochs, minibatch {}, lr {}, model {:?}",
+        c.aggregation,
+        serde_json::to_string(&c.server_optimizer).unwrap_or_default(),
+        g.ppo.num_envs,
+        g.ppo.rollout_steps,
+        g.ppo.epochs,
+        g.ppo.minibatch_size,
+        g.ppo.learning_rate,
+        c.model.hidden
+    )
+}
+
+fn write(path: &std::path::Path, text: &str) -> Result<(), SimError> {
+    std::fs::write(path, text).map_err(|e| SimError::io(format!("writing {}", path.display()), e))
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.cmd {
+        Cmd::Run(a) => run(a),
+        Cmd::Experiment(a) => experiment(a),
+        Cmd::Byzantine(a) => byzantine(a),
+        Cmd::Nodes(a) => nodes(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("swarm-sim: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,245 @@
+//! `--nodes` mode: the same measurement against real `swarm-node` processes, to confirm a
+//! simulated figure end to end (gossip, mempool, miner, proof of work, sync).
+//!
+//! One fresh genesis (the devnet spec, timestamped now) in a temp dir; N nodes on
+//! 127.0.0.1 with their own data dirs and ports (`--solo` for N = 1), each given the
+//! others as `--peer`s and `--seed seed*1000+i` (the simulation's worker seeds). The tip
+//! is polled over RPC (`/status`); every `eval_every` blocks its model
+//! (`/model/{height}`, raw f32 LE) is evaluated with rl's deterministic `evaluate`
+//! exactly as the simulation does, and training episodes are summed from the blocks'
+//! update stats (`/blocks/{height}`). The processes are killed when the run ends, on
+//! every path (a drop guard).
+
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use swarm_node::genesis::{NodeGenesis, build_config, devnet_spec};
+use swarm_rl::arm::ArmEnv;
+use swarm_rl::policy::Policy;
+use swarm_rl::round::evaluate;
+
+use crate::error::SimError;
+use crate::run::{CurvePoint, RunResult, StopRule};
+use crate::swarm::worker_seed;
+
+/// What to start and when to stop.
+#[derive(Debug, Clone)]
+pub struct NodesConfig {
+    /// Worker nodes (1 = `--solo`).
+    pub workers: usize,
+    /// Run seed.
+    pub seed: u64,
+    /// The `swarm-node` binary.
+    pub node_bin: PathBuf,
+    /// Wall-clock limit.
+    pub timeout: Duration,
+    /// Evaluate every this many blocks.
+    pub eval_every: u64,
+    /// Deterministic evaluation episodes.
+    pub eval_episodes: usize,
+    /// Success threshold.
+    pub threshold: f32,
+}
+
+/// Kills and reaps the node processes when dropped.
+struct Nodes(Vec<Child>);
+
+impl Drop for Nodes {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// A free loopback port (bound then released; the node binds it right after).
+fn free_port() -> Result<u16, SimError> {
+    let l = TcpListener::bind("127.0.0.1:0").map_err(|e| SimError::io("finding a free port", e))?;
+    let port = l
+        .local_addr()
+        .map_err(|e| SimError::io("finding a free port", e))?
+        .port();
+    Ok(port)
+}
+
+/// `GET path` on `127.0.0.1:port` (HTTP/1.1, Content-Length bodies); the body on 200.
+fn get(port: u16, path: &str) -> Result<Vec<u8>, SimError> {
+    let url = format!("http://127.0.0.1:{port}{path}");
+    let rpc = |problem: String| SimError::Rpc {
+        url: url.clone(),
+        problem,
+    };
+    let mut s = TcpStream::connect(("127.0.0.1", port)).map_err(|e| rpc(e.to_string()))?;
+    s.set_read_timeout(Some(Duration::from_secs(10)))
+        .map_err(|e| rpc(e.to_string()))?;
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"
+    )
+    .map_err(|e| rpc(e.to_string()))?;
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).map_err(|e| rpc(e.to_string()))?;
+    let split = buf
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .ok_or_else(|| rpc("no header end".into()))?;
+    let head = String::from_utf8_lossy(buf.get(..split).unwrap_or_default()).to_lowercase();
+    if !head.starts_with("http/1.1 200") {
+        return Err(rpc(head.lines().next().unwrap_or_default().to_owned()));
+    }
+    if head.contains("transfer-encoding: chunked") {
+        return Err(rpc("chunked bodies are not supported".into()));
+    }
+    Ok(buf.get(split + 4..).unwrap_or_default().to_vec())
+}
+
+fn get_json(port: u16, path: &str) -> Result<Value, SimError> {
+    serde_json::from_slice(&get(port, path)?).map_err(|e| SimError::Rpc {
+        url: format!("http://127.0.0.1:{port}{path}"),
+        problem: e.to_string(),
+    })
+}
+
+/// Runs the nodes until the tip model reaches the threshold or the timeout; the result in
+/// the simulation's shape (chain time is not measured here: `chain_s` is 0).
+///
+/// # Errors
+/// The genesis cannot be written, a node cannot start, or RPC answers garbage.
+pub fn run_nodes(
+    cfg: &NodesConfig,
+    mut on_eval: impl FnMut(&CurvePoint),
+) -> Result<RunResult, SimError> {
+    if cfg.workers == 0 {
+        return Err(SimError::config("workers", "at least one"));
+    }
+    let dir = tempfile::tempdir().map_err(|e| SimError::io("creating a temp dir", e))?;
+    let now = swarm_node::chain_service::now_ms();
+    let config = build_config(&devnet_spec(now))?;
+    let genesis = NodeGenesis::from_config(config.clone())?;
+    let genesis_path = dir.path().join("genesis.json");
+    let text = serde_json::to_string_pretty(&config)
+        .map_err(|e| SimError::config("genesis", e.to_string()))?;
+    std::fs::write(&genesis_path, text).map_err(|e| SimError::io("writing genesis", e))?;
+
+    let p2p: Vec<u16> = (0..cfg.workers)
+        .map(|_| free_port())
+        .collect::<Result<_, _>>()?;
+    let rpc: Vec<u16> = (0..cfg.workers)
+        .map(|_| free_port())
+        .collect::<Result<_, _>>()?;
+    let mut nodes = Nodes(Vec::new());
+    for i in 0..cfg.workers {
+        let log = std::fs::File::create(dir.path().join(format!("node-{i}.log")))
+            .map_err(|e| SimError::io("creating a node log", e))?;
+        let mut cmd = Command::new(&cfg.node_bin);
+        cmd.arg("--genesis")
+            .arg(&genesis_path)
+            .arg("--data-dir")
+            .arg(dir.path().join(format!("node-{i}")))
+            .arg("--listen")
+            .arg(format!("/ip4/127.0.0.1/tcp/{}", p2p[i]))
+            .arg("--rpc")
+            .arg(format!("127.0.0.1:{}", rpc[i]))
+            .arg("--no-mdns")
+            .arg("--seed")
+            .arg(worker_seed(cfg.seed, i).to_string());
+        if cfg.workers == 1 {
+            cmd.arg("--solo");
+        }
+        for (j, port) in p2p.iter().enumerate() {
+            if j != i {
+                cmd.arg("--peer").arg(format!("/ip4/127.0.0.1/tcp/{port}"));
+            }
+        }
+        let child = cmd
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .map_err(|e| SimError::io(format!("starting {}", cfg.node_bin.display()), e))?;
+        nodes.0.push(child);
+    }
+
+    let policy = Policy::new(&genesis.spec, &genesis.model)?;
+    let mut env = ArmEnv::new(genesis.arm)?;
+    let stop = StopRule::default();
+    let port = rpc[0];
+    let started = Instant::now();
+    let (mut seen, mut episodes, mut env_steps, mut last_eval) = (0u64, 0u64, 0u64, 0u64);
+    let mut curve = Vec::new();
+    let mut reached = false;
+    let mut final_success = 0.0;
+    while started.elapsed() < cfg.timeout {
+        std::thread::sleep(Duration::from_millis(500));
+        let Ok(status) = get_json(port, "/status") else {
+            continue; // not up yet
+        };
+        let height = status.get("height").and_then(Value::as_u64).unwrap_or(0);
+        for h in seen + 1..=height {
+            let block = get_json(port, &format!("/blocks/{h}"))?;
+            for m in block
+                .get("msgs")
+                .and_then(Value::as_array)
+                .into_iter()
+                .flatten()
+            {
+                episodes += m.get("episodes").and_then(Value::as_u64).unwrap_or(0);
+                env_steps += m.get("samples").and_then(Value::as_u64).unwrap_or(0);
+            }
+        }
+        seen = seen.max(height);
+        if height < last_eval + cfg.eval_every.max(1) {
+            continue;
+        }
+        last_eval = height;
+        let bytes = get(port, &format!("/model/{height}"))?;
+        let params: Vec<f32> = bytes
+            .chunks_exact(4)
+            .map(|c| <[u8; 4]>::try_from(c).map_or(f32::NAN, f32::from_le_bytes))
+            .collect();
+        let e = evaluate(
+            &policy,
+            &params,
+            &mut env,
+            cfg.eval_episodes,
+            stop.eval_seed,
+        )?;
+        let point = CurvePoint {
+            round: height,
+            episodes_per_worker: episodes as f64 / cfg.workers as f64,
+            env_steps,
+            success_rate: e.success_rate,
+            mean_return: e.mean_return,
+            train_success_rate: 0.0,
+        };
+        on_eval(&point);
+        curve.push(point);
+        final_success = e.success_rate;
+        if e.success_rate >= cfg.threshold {
+            reached = true;
+            break;
+        }
+    }
+    drop(nodes);
+    let wall_s = started.elapsed().as_secs_f64();
+    Ok(RunResult {
+        workers: cfg.workers,
+        seed: cfg.seed,
+        reached,
+        rounds: seen,
+        episodes_per_worker: episodes as f64 / cfg.workers as f64,
+        env_steps,
+        final_success_rate: final_success,
+        wall_s,
+        train_s: wall_s,
+        chain_s: 0.0,
+        eval_s: 0.0,
+        mean_updates: 0.0,
+        stale_share: 0.0,
+        curve,
+    })
+}

@@ -1,0 +1,362 @@
+//! One simulated network: N PPO workers, optional Byzantine workers, and the chain's own
+//! block template, one round at a time.
+//!
+//! A round, exactly as DESIGN.md §2 and the node's worker and miner run it, minus the
+//! wires and the proof of work:
+//!
+//! 1. every honest worker runs `Worker::run_round` on the tip's global params (at most
+//!    `threads` at a time, std scoped threads);
+//! 2. each update is signed as an `UpdateMsg` on the tip by a fresh ed25519 key (a new
+//!    pseudonym every round); Byzantine workers sign their crafted vectors the same way;
+//! 3. a `late_fraction` of the honest messages miss this block and reach the next one
+//!    (their base is then the grandparent, as ~14 % of updates on the devnet are);
+//! 4. `swarm_chain::build_template` checks every candidate with the validators' rules
+//!    (signature, norm, staleness window, no replay, size), aggregates them with the
+//!    genesis rule and applies the genesis server optimizer: the new tip state, bit for bit
+//!    what every validator recomputes (rule 7);
+//! 5. the block joins the [`Ledger`] and its state is the next round's global model.
+//!
+//! Training runs on worker threads (which set flush-to-zero inside `run_round`); signing
+//! and the template run on the caller's thread, which never sets it (DESIGN.md §3).
+
+use std::time::Instant;
+
+use ed25519_dalek::SigningKey;
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::{ChaCha8Rng, ChaCha20Rng};
+use swarm_chain::update::{UpdateMsg, UpdateParts, UpdateStats};
+use swarm_chain::{BlockHash, ChainId, build_template};
+use swarm_node::genesis::NodeGenesis;
+use swarm_rl::arm::ArmEnv;
+use swarm_rl::policy::Policy;
+use swarm_rl::round::{EvalStats, RoundOutput, Worker, evaluate};
+
+use crate::byzantine::Attack;
+use crate::error::SimError;
+use crate::ledger::Ledger;
+
+/// The shape of one simulated network.
+#[derive(Debug, Clone)]
+pub struct NetworkConfig {
+    /// Honest workers.
+    pub workers: usize,
+    /// Run seed: worker `i` trains with seed `seed * 1000 + i`; keys, lateness and noise
+    /// come from streams derived from it, so a run is reproducible.
+    pub seed: u64,
+    /// Probability that an honest update misses its block and lands in the next one.
+    pub late_fraction: f64,
+    /// Byzantine workers and what they send.
+    pub byzantine: Option<(usize, Attack)>,
+    /// Training threads (the machine's cores).
+    pub threads: usize,
+}
+
+impl NetworkConfig {
+    /// `workers` honest workers, no lateness, no attackers, two threads.
+    pub fn honest(workers: usize, seed: u64) -> Self {
+        Self {
+            workers,
+            seed,
+            late_fraction: 0.0,
+            byzantine: None,
+            threads: 2,
+        }
+    }
+}
+
+/// The seed of honest worker `i` in a run with seed `run_seed`.
+pub fn worker_seed(run_seed: u64, i: usize) -> u64 {
+    run_seed.wrapping_mul(1000).wrapping_add(i as u64)
+}
+
+/// What one round did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoundReport {
+    /// Height of the new block.
+    pub height: u64,
+    /// Updates the block carries.
+    pub updates: u32,
+    /// Of those, how many were based on an older block than the parent.
+    pub stale: u32,
+    /// Env steps the honest workers collected this round.
+    pub env_steps: u64,
+    /// Training episodes the honest workers finished this round.
+    pub episodes: u64,
+    /// Their mean return (episode-weighted; 0 if none finished).
+    pub mean_return: f32,
+    /// Their success rate (episode-weighted).
+    pub success_rate: f32,
+    /// Wall seconds of the training phase.
+    pub train_s: f64,
+    /// Wall seconds of signing and the block template (verification, aggregation, apply,
+    /// model_root).
+    pub chain_s: f64,
+}
+
+/// One simulated network and its chain.
+#[derive(Debug)]
+pub struct Swarm {
+    genesis: NodeGenesis,
+    chain_id: ChainId,
+    ledger: Ledger,
+    workers: Vec<Worker<ArmEnv>>,
+    byzantine: Option<(usize, Attack)>,
+    late_fraction: f64,
+    threads: usize,
+    /// Messages that missed the last block (late, or cut by `max_updates`).
+    pending: Vec<UpdateMsg>,
+    keys: ChaCha20Rng,
+    chance: ChaCha8Rng,
+    policy: Policy,
+    eval_env: ArmEnv,
+}
+
+impl Swarm {
+    /// A network on `genesis` (block 0 as the tip) with `cfg`'s workers.
+    ///
+    /// # Errors
+    /// `Config` for zero workers or threads or a lateness outside [0, 1); rl errors
+    /// building the arms or workers.
+    pub fn new(genesis: NodeGenesis, cfg: &NetworkConfig) -> Result<Self, SimError> {
+        if cfg.workers == 0 {
+            return Err(SimError::config("workers", "at least one honest worker"));
+        }
+        if cfg.threads == 0 {
+            return Err(SimError::config("threads", "at least one"));
+        }
+        if !(0.0..1.0).contains(&cfg.late_fraction) {
+            return Err(SimError::config(
+                "late_fraction",
+                format!("{} not in [0, 1)", cfg.late_fraction),
+            ));
+        }
+        let ppo = &genesis.ppo;
+        let workers = (0..cfg.workers)
+            .map(|i| {
+                let envs = (0..ppo.num_envs)
+                    .map(|_| ArmEnv::new(genesis.arm.clone()))
+                    .collect::<Result<Vec<_>, _>>()?;
+                Worker::new(envs, &genesis.model, ppo, worker_seed(cfg.seed, i))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let policy = Policy::new(&genesis.spec, &genesis.model)?;
+        let eval_env = ArmEnv::new(genesis.arm.clone())?;
+        let stream = |tag: u64| cfg.seed.rotate_left(17) ^ tag;
+        Ok(Self {
+            chain_id: genesis.genesis.chain_id(),
+            ledger: Ledger::new(&genesis.genesis),
+            workers,
+            byzantine: cfg.byzantine,
+            late_fraction: cfg.late_fraction,
+            threads: cfg.threads,
+            pending: Vec::new(),
+            keys: ChaCha20Rng::seed_from_u64(stream(0x6b65_7973)),
+            chance: ChaCha8Rng::seed_from_u64(stream(0x6c61_7465)),
+            policy,
+            eval_env,
+            genesis,
+        })
+    }
+
+    /// The genesis this network runs on.
+    pub fn genesis(&self) -> &NodeGenesis {
+        &self.genesis
+    }
+
+    /// The chain so far.
+    pub fn ledger(&self) -> &Ledger {
+        &self.ledger
+    }
+
+    /// The global model (the tip state's params).
+    pub fn global_params(&self) -> &[f32] {
+        self.ledger.tip_state().params()
+    }
+
+    /// Honest workers.
+    pub fn honest_workers(&self) -> usize {
+        self.workers.len()
+    }
+
+    /// Deterministic evaluation of the global model (rl's `evaluate` on a genesis arm).
+    ///
+    /// # Errors
+    /// rl errors (a parameter count mismatch cannot happen on a genesis-built network).
+    pub fn evaluate(&mut self, episodes: usize, seed: u64) -> Result<EvalStats, SimError> {
+        let params = self.ledger.tip_state().params();
+        Ok(evaluate(
+            &self.policy,
+            params,
+            &mut self.eval_env,
+            episodes,
+            seed,
+        )?)
+    }
+
+    /// One round (module docs).
+    ///
+    /// # Errors
+    /// A training error, or a block the chain's rules reject (e.g. a non-finite state).
+    pub fn round(&mut self) -> Result<RoundReport, SimError> {
+        let tip = *self.ledger.tip();
+        let base = tip.hash();
+
+        // 1. Local training on the global model.
+        let started = Instant::now();
+        let outputs = train_all(
+            &mut self.workers,
+            self.ledger.tip_state().params(),
+            self.threads,
+        )?;
+        let train_s = started.elapsed().as_secs_f64();
+
+        // 2. Sign: honest updates, then the Byzantine ones crafted from them.
+        let started = Instant::now();
+        let mut on_time = Vec::with_capacity(outputs.len());
+        let mut late = Vec::new();
+        for out in &outputs {
+            let msg = self.sign(base, out.update.clone(), out.env_steps, stats_of(out));
+            // 3. Some updates miss this block and reach the next.
+            if self.late_fraction > 0.0 && self.chance.random_bool(self.late_fraction) {
+                late.push(msg);
+            } else {
+                on_time.push(msg);
+            }
+        }
+        if let Some((count, attack)) = self.byzantine {
+            let honest: Vec<&[f32]> = outputs.iter().map(|o| o.update.as_slice()).collect();
+            let max_norm = self.genesis.genesis.limits().max_update_norm;
+            let (samples, stats) = outputs
+                .first()
+                .map(|o| (o.env_steps, stats_of(o)))
+                .unwrap_or_default();
+            for _ in 0..count {
+                let v = attack.craft(&honest, max_norm, &mut self.chance);
+                on_time.push(self.sign(base, v, samples, stats));
+            }
+        }
+
+        // 4. The block template: the validators' rules, the genesis aggregation and
+        //    server optimizer.
+        let mut candidates = std::mem::take(&mut self.pending);
+        candidates.extend(on_time);
+        let now_ms = tip.timestamp_ms.saturating_add(
+            self.genesis
+                .genesis
+                .config()
+                .difficulty
+                .asert
+                .target_block_ms(),
+        );
+        let template = build_template(
+            &self.genesis.genesis,
+            &self.ledger,
+            &tip,
+            self.ledger.tip_state(),
+            candidates.iter().cloned(),
+            now_ms,
+        )?;
+        let included: std::collections::HashSet<_> =
+            template.msgs.iter().map(UpdateMsg::id).collect();
+        let stale = template.msgs.iter().filter(|m| m.base() != base).count();
+        // A fresh message cut by max_updates may still make the next block.
+        self.pending = late;
+        self.pending.extend(
+            candidates
+                .into_iter()
+                .filter(|m| m.base() == base && !included.contains(&m.id())),
+        );
+        let updates = template.header.update_count;
+        let height = template.header.height;
+
+        // 5. The block is the new tip.
+        self.ledger.push(template);
+        let chain_s = started.elapsed().as_secs_f64();
+
+        let episodes: usize = outputs.iter().map(|o| o.episodes.episodes).sum();
+        let weighted = |f: fn(&RoundOutput) -> f32| {
+            if episodes == 0 {
+                return 0.0;
+            }
+            let total: f64 = outputs
+                .iter()
+                .map(|o| f64::from(f(o)) * o.episodes.episodes as f64)
+                .sum();
+            #[allow(clippy::cast_possible_truncation)] // a mean of f32 values
+            let mean = (total / episodes as f64) as f32;
+            mean
+        };
+        Ok(RoundReport {
+            height,
+            updates,
+            stale: u32::try_from(stale).unwrap_or(u32::MAX),
+            env_steps: outputs.iter().map(|o| o.env_steps).sum(),
+            episodes: episodes as u64,
+            mean_return: weighted(|o| o.episodes.mean_return),
+            success_rate: weighted(|o| o.episodes.success_rate),
+            train_s,
+            chain_s,
+        })
+    }
+
+    /// An `UpdateMsg` on `base`, signed by a fresh key (a new pseudonym every message).
+    fn sign(
+        &mut self,
+        base: BlockHash,
+        update: Vec<f32>,
+        samples: u64,
+        stats: UpdateStats,
+    ) -> UpdateMsg {
+        let mut secret = [0u8; 32];
+        self.keys.fill_bytes(&mut secret);
+        let key = SigningKey::from_bytes(&secret);
+        secret.fill(0);
+        UpdateMsg::sign(
+            UpdateParts {
+                chain_id: self.chain_id,
+                base,
+                pseudonym: [0; 32],
+                update,
+                samples,
+                stats,
+            },
+            &key,
+        )
+    }
+}
+
+/// The statistics a worker's message reports (as the node's worker fills them).
+fn stats_of(out: &RoundOutput) -> UpdateStats {
+    UpdateStats {
+        episodes: u32::try_from(out.episodes.episodes).unwrap_or(u32::MAX),
+        mean_return: out.episodes.mean_return,
+        success_rate: out.episodes.success_rate,
+    }
+}
+
+/// Runs every worker's round on `params`, `threads` workers at a time (contiguous chunks,
+/// one scoped thread each); outputs in worker order.
+fn train_all(
+    workers: &mut [Worker<ArmEnv>],
+    params: &[f32],
+    threads: usize,
+) -> Result<Vec<RoundOutput>, SimError> {
+    let chunk = workers.len().div_ceil(threads).max(1);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = workers
+            .chunks_mut(chunk)
+            .map(|ws| {
+                s.spawn(move || {
+                    ws.iter_mut()
+                        .map(|w| w.run_round(params))
+                        .collect::<Result<Vec<_>, _>>()
+                })
+            })
+            .collect();
+        let mut outputs = Vec::new();
+        for h in handles {
+            outputs.extend(h.join().map_err(|_| SimError::WorkerPanicked)??);
+        }
+        Ok(outputs)
+    })
+}

@@ -1,0 +1,84 @@
+//! The simulated round is the chain's: a lone worker's block applies exactly its own
+//! update (a `--solo` node), blocks carry every on-time update, late ones land in the next
+//! block based on the grandparent, and every tip state is what `apply_updates` gives.
+
+#![allow(clippy::unwrap_used, clippy::indexing_slicing)]
+
+use serde_json::json;
+use swarm_chain::aggregate::AggregationRule;
+use swarm_rl::arm::ArmEnv;
+use swarm_rl::round::Worker;
+use swarm_sim::genesis::{self, Overrides};
+use swarm_sim::swarm::worker_seed;
+use swarm_sim::{NetworkConfig, Swarm};
+
+/// A tiny, fast genesis: one hidden layer of 16, short rollouts, one epoch.
+fn tiny(rule: AggregationRule) -> swarm_node::genesis::NodeGenesis {
+    let ppo = json!({"num_envs": 2, "rollout_steps": 16, "minibatch_size": 32, "epochs": 1});
+    genesis::devnet(&Overrides {
+        aggregation: Some(rule),
+        ppo: Some(ppo.as_object().unwrap().clone()),
+        hidden: Some(vec![16]),
+        ..Overrides::default()
+    })
+    .unwrap()
+}
+
+#[test]
+fn one_worker_is_a_solo_node() {
+    let g = tiny(AggregationRule::SqrtScaledMean);
+    let mut swarm = Swarm::new(g.clone(), &NetworkConfig::honest(1, 7)).unwrap();
+    // The same worker, trained by hand on the same global params.
+    let envs = (0..g.ppo.num_envs)
+        .map(|_| ArmEnv::new(g.arm.clone()))
+        .collect::<Result<Vec<_>, _>>()
+        .unwrap();
+    let mut solo = Worker::new(envs, &g.model, &g.ppo, worker_seed(7, 0)).unwrap();
+    for _ in 0..3 {
+        let base = swarm.global_params().to_vec();
+        let out = solo.run_round(&base).unwrap();
+        let r = swarm.round().unwrap();
+        assert_eq!((r.updates, r.stale), (1, 0));
+        // sgd lr 1 on a single update: w - (w - p), the worker's own params up to rounding.
+        for ((&w, &u), &got) in base.iter().zip(&out.update).zip(swarm.global_params()) {
+            assert_eq!(got.to_bits(), (w - u).to_bits());
+        }
+        let far = out
+            .params
+            .iter()
+            .zip(swarm.global_params())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(far < 1e-6, "{far}");
+    }
+    assert_eq!(swarm.ledger().tip().height, 3);
+}
+
+#[test]
+fn late_updates_reach_the_next_block_and_states_follow_the_rule() {
+    let g = tiny(AggregationRule::Mean);
+    let net = NetworkConfig {
+        late_fraction: 0.4,
+        ..NetworkConfig::honest(3, 2)
+    };
+    let mut swarm = Swarm::new(g, &net).unwrap();
+    let (mut updates, mut stale) = (0, 0);
+    let rounds = 12;
+    for round in 1..=rounds {
+        let r = swarm.round().unwrap();
+        assert_eq!(r.height, round);
+        assert!(
+            r.updates >= 1 && r.updates <= 6 && r.stale <= r.updates,
+            "{r:?}"
+        );
+        updates += r.updates;
+        stale += r.stale;
+    }
+    // Every update is included once, on time or one block late; the last round's late
+    // ones are still pending.
+    assert!(stale > 0, "no late update in {rounds} rounds");
+    assert!(
+        updates <= 3 * rounds as u32 && updates + 3 >= 3 * rounds as u32,
+        "{updates}"
+    );
+}
