@@ -33,24 +33,9 @@ async fn run() {
     let drift = spec.max_future_drift_ms;
     assert!(u64::try_from(SKEW_MS).unwrap() > 2 * drift);
     let genesis = support::write_genesis(dir.path(), &spec);
-    let a = Node::start(support::options(
-        &genesis,
-        &dir.path().join("a"),
-        Vec::new(),
-        1,
-    ))
-    .await
-    .unwrap();
-    let a_addr = support::listen_addr(&a).await;
-    let b = Node::start(support::options(
-        &genesis,
-        &dir.path().join("b"),
-        vec![a_addr.clone()],
-        2,
-    ))
-    .await
-    .unwrap();
-    let b_addr = support::listen_addr(&b).await;
+    let (mut honest, addrs) = support::setup(&genesis, dir.path(), 2).await;
+    let (b, a) = (honest.pop().unwrap(), honest.pop().unwrap());
+    let (a_addr, b_addr) = (addrs[0].clone(), addrs[1].clone());
     support::converge(&[&a, &b], 2, Duration::from_secs(60)).await;
 
     let s_opts = support::options(&genesis, &dir.path().join("s"), vec![a_addr, b_addr], 3);

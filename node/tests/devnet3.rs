@@ -33,32 +33,7 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
     // About 2^20 hashes per block: finding a block takes far longer than relaying it, so
     // competing blocks at one height stay rare.
     let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
-    let a = Node::start(support::options(
-        &genesis,
-        &dir.path().join("a"),
-        Vec::new(),
-        1,
-    ))
-    .await
-    .unwrap();
-    let addr = support::listen_addr(&a).await;
-    let b = Node::start(support::options(
-        &genesis,
-        &dir.path().join("b"),
-        vec![addr.clone()],
-        2,
-    ))
-    .await
-    .unwrap();
-    let c = Node::start(support::options(
-        &genesis,
-        &dir.path().join("c"),
-        vec![addr],
-        3,
-    ))
-    .await
-    .unwrap();
-    let nodes = [a, b, c];
+    let (nodes, _) = support::setup(&genesis, dir.path(), 3).await;
 
     let agreed = tokio::time::timeout(Duration::from_secs(150), async {
         loop {

@@ -12,23 +12,9 @@ async fn late_joiner_syncs_then_contributes_updates() {
     support::init_logs();
     let dir = tempfile::tempdir().unwrap();
     let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
-    let a = Node::start(support::options(
-        &genesis,
-        &dir.path().join("a"),
-        Vec::new(),
-        1,
-    ))
-    .await
-    .unwrap();
-    let addr = support::listen_addr(&a).await;
-    let b = Node::start(support::options(
-        &genesis,
-        &dir.path().join("b"),
-        vec![addr.clone()],
-        2,
-    ))
-    .await
-    .unwrap();
+    let (mut first, addrs) = support::setup(&genesis, dir.path(), 2).await;
+    let (b, a) = (first.pop().unwrap(), first.pop().unwrap());
+    let addr = addrs[0].clone();
     tokio::time::timeout(Duration::from_secs(120), async {
         while a.chain().tip().height < 12 {
             tokio::time::sleep(Duration::from_millis(100)).await;
@@ -39,7 +25,7 @@ async fn late_joiner_syncs_then_contributes_updates() {
 
     let c = Node::start(support::options(
         &genesis,
-        &dir.path().join("c"),
+        &dir.path().join("late"),
         vec![addr],
         3,
     ))

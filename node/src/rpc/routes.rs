@@ -163,22 +163,10 @@ async fn summaries(
     State(ctx): State<RpcCtx>,
     Query(q): Query<HeadersQuery>,
 ) -> ApiResult<Json<Value>> {
-    let from = q.from.unwrap_or(0);
-    let count = q.count.unwrap_or(DEFAULT_SUMMARIES);
-    if count > MAX_SUMMARIES {
-        return Err(ApiError::bad_request(format!(
-            "count {count} is more than {MAX_SUMMARIES}"
-        )));
-    }
-    let tip = ctx.chain.tip().height;
-    if from > tip {
-        return Err(ApiError::not_found(format!(
-            "height {from} (the tip is at {tip})"
-        )));
-    }
+    let heights = best_heights(&ctx, &q, DEFAULT_SUMMARIES, MAX_SUMMARIES)?;
     let mut out = Vec::new();
     // One block per request to the chain service, so other requests interleave.
-    for h in from..from.saturating_add(count).min(tip.saturating_add(1)) {
+    for h in heights {
         match ctx.chain.block_at(h).await? {
             Some(b) => out.push(BlockSummary::from_block(&b)),
             None => break, // the best chain moved under us
@@ -204,15 +192,19 @@ struct HeadersQuery {
     count: Option<u64>,
 }
 
-async fn headers(
-    State(ctx): State<RpcCtx>,
-    Query(q): Query<HeadersQuery>,
-) -> ApiResult<Json<Value>> {
+/// The best-chain heights a `?from=H&count=N` query asks for, clipped to the tip: a count
+/// over `max` is a bad request, a start above the tip is not found.
+fn best_heights(
+    ctx: &RpcCtx,
+    q: &HeadersQuery,
+    default: u64,
+    max: u64,
+) -> ApiResult<std::ops::Range<u64>> {
     let from = q.from.unwrap_or(0);
-    let count = q.count.unwrap_or(DEFAULT_HEADERS);
-    if count > u64::from(MAX_HEADERS) {
+    let count = q.count.unwrap_or(default);
+    if count > max {
         return Err(ApiError::bad_request(format!(
-            "count {count} is more than {MAX_HEADERS}"
+            "count {count} is more than {max}"
         )));
     }
     let tip = ctx.chain.tip().height;
@@ -221,8 +213,16 @@ async fn headers(
             "height {from} (the tip is at {tip})"
         )));
     }
+    Ok(from..from.saturating_add(count).min(tip.saturating_add(1)))
+}
+
+async fn headers(
+    State(ctx): State<RpcCtx>,
+    Query(q): Query<HeadersQuery>,
+) -> ApiResult<Json<Value>> {
+    let heights = best_heights(&ctx, &q, DEFAULT_HEADERS, u64::from(MAX_HEADERS))?;
     let mut out = Vec::new();
-    for h in from..from.saturating_add(count).min(tip.saturating_add(1)) {
+    for h in heights {
         match ctx.chain.header_at(h).await? {
             Some(hd) => out.push(views::header(&hd)),
             None => break, // the best chain moved under us

@@ -81,6 +81,22 @@ pub async fn listen_addr(node: &Node) -> libp2p::Multiaddr {
     panic!("node never listened");
 }
 
+/// Starts `n` networked nodes on `genesis` with data dirs `dir/n0, n1, ...` and seeds
+/// 1..=n, each dialing every earlier one (a full mesh, as scripts/devnet.sh bootstraps);
+/// returns them with their listen addresses.
+pub async fn setup(genesis: &Path, dir: &Path, n: usize) -> (Vec<Node>, Vec<libp2p::Multiaddr>) {
+    let mut nodes = Vec::with_capacity(n);
+    let mut addrs: Vec<libp2p::Multiaddr> = Vec::with_capacity(n);
+    for i in 0..n {
+        let seed = u64::try_from(i).unwrap() + 1;
+        let opts = options(genesis, &dir.join(format!("n{i}")), addrs.clone(), seed);
+        let node = Node::start(opts).await.unwrap();
+        addrs.push(listen_addr(&node).await);
+        nodes.push(node);
+    }
+    (nodes, addrs)
+}
+
 /// Logs to the test output when `RUST_LOG` is set.
 pub fn init_logs() {
     if std::env::var_os("RUST_LOG").is_some() {
