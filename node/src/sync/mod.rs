@@ -23,7 +23,7 @@ use std::time::Duration;
 use libp2p::PeerId;
 use libp2p::request_response::InboundRequestId;
 use swarm_chain::{BlockHash, DecodeLimits};
-use tokio::sync::mpsc;
+use tokio::sync::{Semaphore, mpsc};
 use tracing::{debug, info, warn};
 
 pub use manager::{Action, Input, ReqId, SyncConfig, SyncManager, SyncStats};
@@ -182,6 +182,12 @@ pub fn spawn_with(
     }
 }
 
+/// Sync answers (headers, blocks, updates) being built at once. Each may hold a page of
+/// a few MiB and libp2p lets one peer open ~100 streams, so without a cap a burst of
+/// `GetBlocks` could pin hundreds of MiB; past the cap the node answers `Busy` and the
+/// asker moves to another peer (as its sync manager does on any error).
+pub const MAX_CONCURRENT_ANSWERS: usize = 8;
+
 async fn run(
     cfg: SyncConfig,
     timing: SyncTiming,
@@ -206,6 +212,7 @@ async fn run(
     let mut refresh = tokio::time::interval(timing.status_interval);
     refresh.tick().await;
     let mut last_stats = SyncStats::default();
+    let answers = Arc::new(Semaphore::new(MAX_CONCURRENT_ANSWERS));
     loop {
         let input = tokio::select! {
             c = control.recv() => match c {
@@ -215,7 +222,7 @@ async fn run(
                 None => break,
             },
             Some(req) = inbound.recv() => {
-                match handle_inbound(&chain, &mempool, &net, &limits, mgr.local(), req).await {
+                match handle_inbound(&chain, &mempool, &net, &limits, mgr.local(), &answers, req).await {
                     Some(i) => i,
                     None => continue,
                 }
@@ -280,6 +287,7 @@ async fn handle_inbound(
     net: &NetworkClient,
     limits: &DecodeLimits,
     local: &Status,
+    answers: &Arc<Semaphore>,
     req: Inbound,
 ) -> Option<Input> {
     let Inbound { peer, id, data } = req;
@@ -289,8 +297,15 @@ async fn handle_inbound(
             Some(Input::PeerStatus { peer, status })
         }
         Ok(request) => {
+            let Ok(permit) = Arc::clone(answers).try_acquire_owned() else {
+                debug!(%peer, "sync request refused: busy");
+                let code = crate::wire::ErrorCode::Busy;
+                let _ = net.respond(id, Response::Error(code).encode()).await;
+                return None;
+            };
             let (chain, mempool, net) = (chain.clone(), mempool.clone(), net.clone());
             tokio::spawn(async move {
+                let _permit = permit;
                 let resp = serve::answer(&chain, &mempool, request).await;
                 if let Err(e) = net.respond(id, resp.encode()).await {
                     debug!(%peer, error = %e, "sync answer not delivered");
