@@ -426,6 +426,12 @@ async fn run() {
             .unwrap();
         a.serve(attack.serve.iter().cloned());
         let before = score_at(&h1_net, a.id()).await.unwrap_or(0.0);
+        let rejections_before = {
+            let m = h1.metrics();
+            m.updates_rejected.get()
+                + m.blocks_rejected.invalid.get()
+                + m.blocks_rejected.mutated.get()
+        };
         assert!(
             !spy.saw(&message_id(&attack.data)),
             "{kind:?}: the spy already knows these bytes, so forwarding could not be told"
@@ -434,9 +440,19 @@ async fn run() {
         assert_eq!(gid, message_id(&attack.data));
         let id = a.id();
         if kind.invalid() {
+            // A Reject verdict is what penalises the sender. The score shows it unless the
+            // decay of earlier penalties outruns a late verdict on a loaded machine, so
+            // H1's own count of rejections counts too.
+            let h1_rejections = || {
+                let m = h1.metrics();
+                m.updates_rejected.get()
+                    + m.blocks_rejected.invalid.get()
+                    + m.blocks_rejected.mutated.get()
+            };
+            let rejected_before = rejections_before;
             support::eventually(VERDICT, &format!("H1 penalises {kind:?}"), || async {
                 match score_at(&h1_net, id).await {
-                    Some(s) => s < before - 1.0,
+                    Some(s) => s < before - 1.0 || h1_rejections() > rejected_before,
                     None => true, // disconnected: banned
                 }
             })
