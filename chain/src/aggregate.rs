@@ -188,34 +188,28 @@ pub fn aggregate(
 }
 
 /// `sum_i u_i` in block order, then `/ n` (n is exact in f32 for any block size < 2^24).
-#[allow(clippy::arithmetic_side_effects)] // f32 arithmetic only; no integer overflow possible
 fn mean(updates: &[UpdateView<'_>], dim: usize) -> Vec<f32> {
-    let mut acc = vec![0.0f32; dim];
-    for u in updates {
-        for (a, &x) in acc.iter_mut().zip(u.values) {
-            *a += x;
-        }
-    }
-    let n = updates.len() as f32;
-    for a in &mut acc {
-        *a /= n;
-    }
-    acc
+    sum_divided(updates, dim, updates.len() as f32)
 }
 
 /// `sum_i u_i` in block order from `0.0` (as [`mean`]), then `/ s` with
 /// `s = (n as f32).sqrt()`, one correctly rounded f32 (exactly 1 for n = 1, 2 for n = 4).
-#[allow(clippy::arithmetic_side_effects)] // f32 arithmetic only
 fn sqrt_scaled_mean(updates: &[UpdateView<'_>], dim: usize) -> Vec<f32> {
+    sum_divided(updates, dim, (updates.len() as f32).sqrt())
+}
+
+/// `sum_i u_i` coordinate-wise in block order starting from `0.0`, then each sum `/ divisor`:
+/// the one summation order both mean rules share, so they agree bit for bit on one update.
+#[allow(clippy::arithmetic_side_effects)] // f32 arithmetic only; no integer overflow possible
+fn sum_divided(updates: &[UpdateView<'_>], dim: usize, divisor: f32) -> Vec<f32> {
     let mut acc = vec![0.0f32; dim];
     for u in updates {
         for (a, &x) in acc.iter_mut().zip(u.values) {
             *a += x;
         }
     }
-    let s = (updates.len() as f32).sqrt();
     for a in &mut acc {
-        *a /= s;
+        *a /= divisor;
     }
     acc
 }

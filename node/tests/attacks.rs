@@ -418,6 +418,11 @@ async fn run() {
     let mut sent: Vec<([u8; 32], Attack)> = Vec::new();
     let mut banned = 0;
     let mut a = attacker(&h1, &h1_addr).await;
+    // H1's Reject verdicts so far (updates and blocks).
+    let h1_rejections = || {
+        let m = h1.metrics();
+        m.updates_rejected.get() + m.blocks_rejected.invalid.get() + m.blocks_rejected.mutated.get()
+    };
     for (i, kind) in Kind::ALL.into_iter().enumerate() {
         let b = base_of(&h1).await;
         let seed = i as u64 + 1;
@@ -426,12 +431,7 @@ async fn run() {
             .unwrap();
         a.serve(attack.serve.iter().cloned());
         let before = score_at(&h1_net, a.id()).await.unwrap_or(0.0);
-        let rejections_before = {
-            let m = h1.metrics();
-            m.updates_rejected.get()
-                + m.blocks_rejected.invalid.get()
-                + m.blocks_rejected.mutated.get()
-        };
+        let rejections_before = h1_rejections();
         assert!(
             !spy.saw(&message_id(&attack.data)),
             "{kind:?}: the spy already knows these bytes, so forwarding could not be told"
@@ -443,12 +443,6 @@ async fn run() {
             // A Reject verdict is what penalises the sender. The score shows it unless the
             // decay of earlier penalties outruns a late verdict on a loaded machine, so
             // H1's own count of rejections counts too.
-            let h1_rejections = || {
-                let m = h1.metrics();
-                m.updates_rejected.get()
-                    + m.blocks_rejected.invalid.get()
-                    + m.blocks_rejected.mutated.get()
-            };
             let rejected_before = rejections_before;
             support::eventually(VERDICT, &format!("H1 penalises {kind:?}"), || async {
                 match score_at(&h1_net, id).await {

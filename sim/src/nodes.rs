@@ -10,8 +10,7 @@
 //! update stats (`/blocks/{height}`). The processes are killed when the run ends, on
 //! every path (a drop guard).
 
-use std::io::{Read, Write};
-use std::net::{TcpListener, TcpStream};
+use std::net::TcpListener;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -67,35 +66,26 @@ fn free_port() -> Result<u16, SimError> {
     Ok(port)
 }
 
-/// `GET path` on `127.0.0.1:port` (HTTP/1.1, Content-Length bodies); the body on 200.
+/// Bodies the runner reads: a status or block JSON, or a model (72 714 f32 = 290 KB).
+const MAX_BODY: u64 = 16 << 20;
+
+/// `GET path` on `127.0.0.1:port` with the workspace's HTTP client; the body of a 200.
 fn get(port: u16, path: &str) -> Result<Vec<u8>, SimError> {
     let url = format!("http://127.0.0.1:{port}{path}");
     let rpc = |problem: String| SimError::Rpc {
         url: url.clone(),
         problem,
     };
-    let mut s = TcpStream::connect(("127.0.0.1", port)).map_err(|e| rpc(e.to_string()))?;
-    s.set_read_timeout(Some(Duration::from_secs(10)))
-        .map_err(|e| rpc(e.to_string()))?;
-    write!(
-        s,
-        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"
-    )
-    .map_err(|e| rpc(e.to_string()))?;
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).map_err(|e| rpc(e.to_string()))?;
-    let split = buf
-        .windows(4)
-        .position(|w| w == b"\r\n\r\n")
-        .ok_or_else(|| rpc("no header end".into()))?;
-    let head = String::from_utf8_lossy(buf.get(..split).unwrap_or_default()).to_lowercase();
-    if !head.starts_with("http/1.1 200") {
-        return Err(rpc(head.lines().next().unwrap_or_default().to_owned()));
-    }
-    if head.contains("transfer-encoding: chunked") {
-        return Err(rpc("chunked bodies are not supported".into()));
-    }
-    Ok(buf.get(split + 4..).unwrap_or_default().to_vec())
+    let agent: ureq::Agent = ureq::Agent::config_builder()
+        .timeout_global(Some(Duration::from_secs(10)))
+        .build()
+        .into();
+    let mut resp = agent.get(&url).call().map_err(|e| rpc(e.to_string()))?;
+    resp.body_mut()
+        .with_config()
+        .limit(MAX_BODY)
+        .read_to_vec()
+        .map_err(|e| rpc(e.to_string()))
 }
 
 fn get_json(port: u16, path: &str) -> Result<Value, SimError> {

@@ -137,18 +137,23 @@ async fn block(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<J
     })))
 }
 
-/// The block's canonical encoding, as stored (what `swarm-cli verify` replays).
-async fn block_raw(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Response> {
-    let r = BlockRef::parse(&id)?;
-    let hash = match r {
-        BlockRef::Hash(h) => h,
+/// The hash a block reference names (a height on the best chain, or the hash itself).
+async fn resolve(ctx: &RpcCtx, r: BlockRef) -> ApiResult<BlockHash> {
+    match r {
+        BlockRef::Hash(h) => Ok(h),
         BlockRef::Height(h) => ctx
             .chain
             .header_at(h)
             .await?
             .map(|hd| hd.hash())
-            .ok_or_else(|| ApiError::not_found(r.describe()))?,
-    };
+            .ok_or_else(|| ApiError::not_found(r.describe())),
+    }
+}
+
+/// The block's canonical encoding, as stored (what `swarm-cli verify` replays).
+async fn block_raw(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Response> {
+    let r = BlockRef::parse(&id)?;
+    let hash = resolve(&ctx, r).await?;
     let bytes = ctx
         .chain
         .block_bytes(hash)
@@ -267,15 +272,7 @@ async fn model_state(
     id: &str,
 ) -> ApiResult<(BlockHash, swarm_chain::state::ModelState)> {
     let r = BlockRef::parse(id)?;
-    let hash = match r {
-        BlockRef::Hash(h) => h,
-        BlockRef::Height(h) => ctx
-            .chain
-            .header_at(h)
-            .await?
-            .map(|hd| hd.hash())
-            .ok_or_else(|| ApiError::not_found(r.describe()))?,
-    };
+    let hash = resolve(ctx, r).await?;
     let state = ctx
         .chain
         .state_at(hash)
