@@ -4,11 +4,12 @@
 //!
 //! `cargo run --release -p swarm-node --example devnet_figures -- [genesis.json] [nodes] [seconds]`
 //!
-//! Prints, per node and on average: seconds per round spent training, waiting for the
-//! next tip, hashing and validating; bytes on the wire per round (libp2p's bandwidth
-//! transport, all protocols, both directions); block propagation from the first node that
-//! accepted a block (its miner) to the last; and the chain's share of a round:
-//! (hashing + validation + propagation) / round wall time.
+//! Prints, per node and on average: seconds per round spent training, publishing (sign,
+//! admit, gossip, rebase), waiting for a new tip, hashing and validating; bytes on the
+//! wire per round (libp2p's bandwidth transport, all protocols, both directions); block
+//! propagation from the first node that accepted a block (its miner) to the last; the
+//! chain's share of a round (the worker's wall time not spent training: publishing and
+//! waiting), and the CPU that hashing and validation take beside the worker.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a measurement tool, not node code
 
@@ -142,14 +143,15 @@ async fn main() {
         100.0 * stale as f64 / updates.max(1) as f64,
     );
     println!(
-        "node  rounds  round_s  train_s  wait_s  mine_s  validate_s  sent_KB/round  recv_KB/round"
+        "node  rounds  round_s  train_s  publish_s  wait_s  mine_s  validate_s  sent_KB/round  recv_KB/round"
     );
-    let mut sum = [0.0f64; 7];
+    let mut sum = [0.0f64; 8];
     for (i, (a, b)) in before.iter().zip(&after).enumerate() {
         let rounds = (b.rounds - a.rounds).max(1) as f64;
         let row = [
             wall / rounds,
             (b.train - a.train) / rounds,
+            (b.publish - a.publish) / rounds,
             (b.wait - a.wait) / rounds,
             (b.mine - a.mine) / rounds,
             (b.validate - a.validate) / rounds,
@@ -157,7 +159,7 @@ async fn main() {
             (b.received - a.received) as f64 / rounds / 1e3,
         ];
         println!(
-            "{i:>4}  {:>6}  {:>7.3}  {:>7.3}  {:>6.3}  {:>6.3}  {:>10.4}  {:>13.0}  {:>13.0}",
+            "{i:>4}  {:>6}  {:>7.3}  {:>7.3}  {:>9.4}  {:>6.3}  {:>6.3}  {:>10.4}  {:>13.0}  {:>13.0}",
             b.rounds - a.rounds,
             row[0],
             row[1],
@@ -165,15 +167,16 @@ async fn main() {
             row[3],
             row[4],
             row[5],
-            row[6]
+            row[6],
+            row[7]
         );
         for (s, v) in sum.iter_mut().zip(row) {
             *s += v / n as f64;
         }
     }
     println!(
-        "mean        {:>7.3}  {:>7.3}  {:>6.3}  {:>6.3}  {:>10.4}  {:>13.0}  {:>13.0}",
-        sum[0], sum[1], sum[2], sum[3], sum[4], sum[5], sum[6]
+        "mean        {:>7.3}  {:>7.3}  {:>9.4}  {:>6.3}  {:>6.3}  {:>10.4}  {:>13.0}  {:>13.0}",
+        sum[0], sum[1], sum[2], sum[3], sum[4], sum[5], sum[6], sum[7]
     );
     let p50 = percentile(&spread, 50);
     println!(
@@ -183,16 +186,15 @@ async fn main() {
         percentile(&spread, 90) * 1e3,
         spread.last().copied().unwrap_or(f64::NAN) * 1e3,
     );
-    let chain = sum[3] + sum[4] + p50;
+    let [round, train, publish, wait, mine, validate, ..] = sum;
     println!(
-        "chain share of a round: (mine {:.3} + validate {:.4} + propagation {:.4}) / round {:.3} = {:.1} %; training {:.1} %, waiting for peers {:.1} %",
-        sum[3],
-        sum[4],
-        p50,
-        sum[0],
-        100.0 * chain / sum[0],
-        100.0 * sum[1] / sum[0],
-        100.0 * (sum[0] - sum[1] - chain).max(0.0) / sum[0],
+        "chain share of a round (the worker's time not training): (publish {publish:.4} + wait {wait:.4}) / round {round:.3} = {:.1} %; training {:.1} %",
+        100.0 * (publish + wait) / round,
+        100.0 * train / round,
+    );
+    println!(
+        "CPU beside the worker, per round: hashing {mine:.3} s + validation {validate:.4} s = {:.0} % of the node's busy time (hashing is the proof of work; mining and validation run on their own threads)",
+        100.0 * (mine + validate) / (train + publish + mine + validate),
     );
     for node in nodes {
         node.shutdown().await;
@@ -202,6 +204,7 @@ async fn main() {
 struct Snapshot {
     rounds: u64,
     train: f64,
+    publish: f64,
     wait: f64,
     mine: f64,
     validate: f64,
@@ -215,6 +218,7 @@ fn snapshot(node: &Node) -> Snapshot {
     Snapshot {
         rounds: m.rounds.get(),
         train: m.train_seconds.get(),
+        publish: m.publish_seconds.get(),
         wait: m.wait_seconds.get(),
         mine: m.mine_seconds.get(),
         validate: m.validate_seconds.get(),

@@ -66,6 +66,9 @@ pub struct Tip {
     pub allowed_bases: Arc<HashSet<BlockHash>>,
     /// Median time past of the tip (a child's timestamp must exceed it).
     pub median_time_past: u64,
+    /// The ids of the tip block's updates (empty for the tip a node starts on), so the
+    /// worker can see whether its update made the block without reading it back.
+    pub msg_ids: Arc<[MsgId]>,
 }
 
 /// What the mempool must learn when the best chain moves.
@@ -215,7 +218,7 @@ impl ChainService {
         essential: Essential,
     ) -> Result<(Self, mpsc::Receiver<ChainEvent>), NodeError> {
         let genesis = Arc::new(chain.genesis().clone());
-        let tip = snapshot(&chain);
+        let tip = snapshot(&chain, Arc::from([]));
         let (tip_tx, tip_rx) = watch::channel(tip);
         let (tx, rx) = mpsc::channel(REQUEST_QUEUE);
         let (ev_tx, ev_rx) = mpsc::channel(EVENT_QUEUE);
@@ -258,7 +261,7 @@ impl ChainService {
     }
 }
 
-fn snapshot(chain: &Chain) -> Tip {
+fn snapshot(chain: &Chain, msg_ids: Arc<[MsgId]>) -> Tip {
     let info = chain.tip();
     let header = chain
         .header(&info.hash)
@@ -270,6 +273,7 @@ fn snapshot(chain: &Chain) -> Tip {
         state: Arc::new(chain.tip_state().clone()),
         allowed_bases: Arc::new(allowed_bases(chain, &header, staleness)),
         median_time_past: median_time_past(chain, &header),
+        msg_ids,
     }
 }
 
@@ -398,7 +402,9 @@ fn submit(
     } = &accepted
     {
         let mut ids = Vec::new();
+        let mut tip_ids: Vec<MsgId> = Vec::new();
         for h in connected {
+            let from = ids.len();
             if *h == hash {
                 ids.extend_from_slice(&own_ids);
             } else {
@@ -407,6 +413,14 @@ fn submit(
                     Ok(None) => warn!(block = %h, "connected block missing from the store"),
                     Err(e) => warn!(block = %h, error = %e, "reading a connected block"),
                 }
+            }
+            if *h == tip.hash {
+                tip_ids = ids
+                    .get(from..)
+                    .unwrap_or_default()
+                    .iter()
+                    .map(|(id, _)| *id)
+                    .collect();
             }
         }
         if let Some(r) = reorg {
@@ -423,7 +437,7 @@ fn submit(
         }
         send_event(ev_tx, ChainEvent::Connected { ids });
         debug!(?origin, height = tip.height, %hash, bytes, "new tip");
-        tip_tx.send_replace(snapshot(chain));
+        tip_tx.send_replace(snapshot(chain, Arc::from(tip_ids)));
     } else {
         debug!(?origin, height, %hash, ?accepted, "block not on the best chain");
     }

@@ -24,6 +24,7 @@ mod error;
 pub mod genesis;
 pub mod identity;
 pub mod inspect;
+pub mod local_model;
 pub mod mempool;
 pub mod miner;
 pub mod network;

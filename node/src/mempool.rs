@@ -638,6 +638,7 @@ mod tests {
             state: Arc::new(g.state().clone()),
             allowed_bases: Arc::new([hash].into_iter().collect()),
             median_time_past: 0,
+            msg_ids: Arc::from([]),
         }
     }
 

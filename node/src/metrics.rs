@@ -139,8 +139,11 @@ pub struct Metrics {
     pub hash_rate: Gauge,
     /// Last round's seconds spent training (PPO).
     pub round_train_seconds: Gauge,
-    /// Last round's seconds spent waiting for updates to reach `min_updates`.
+    /// Last round's seconds spent waiting for a new tip.
     pub round_wait_seconds: Gauge,
+    /// Last round's seconds spent signing, admitting and publishing its update and
+    /// rebasing on a new tip (the chain's part of the worker's own time).
+    pub round_publish_seconds: Gauge,
     /// Last round's seconds spent mining.
     pub round_mine_seconds: Gauge,
     /// Last round's seconds spent validating blocks.
@@ -151,9 +154,13 @@ pub struct Metrics {
     pub own_updates_included: Counter,
     /// Seconds the worker trained, over all rounds.
     pub train_seconds: Seconds,
-    /// Seconds the worker waited for the next tip after publishing, over all rounds
-    /// (peers still training, then mining, relay and validation).
+    /// Seconds the worker waited for a new tip, over all rounds (only after training
+    /// `MAX_ROUNDS_AHEAD` rounds past its last update: the worker does not wait for the
+    /// block it fed).
     pub wait_seconds: Seconds,
+    /// Seconds the worker spent signing, admitting and publishing updates and rebasing,
+    /// over all rounds.
+    pub publish_seconds: Seconds,
     /// Seconds the hash thread searched, cancelled searches included.
     pub mine_seconds: Seconds,
     /// Seconds the chain service took to validate and store relayed or mined blocks.
@@ -334,6 +341,7 @@ impl Metrics {
         for (phase, v) in [
             ("train", self.round_train_seconds.get()),
             ("wait", self.round_wait_seconds.get()),
+            ("publish", self.round_publish_seconds.get()),
             ("mine", self.round_mine_seconds.get()),
             ("validate", self.round_validate_seconds.get()),
         ] {
@@ -346,6 +354,7 @@ impl Metrics {
         for (phase, v) in [
             ("train", self.train_seconds.get()),
             ("wait", self.wait_seconds.get()),
+            ("publish", self.publish_seconds.get()),
             ("mine", self.mine_seconds.get()),
             ("validate", self.validate_seconds.get()),
         ] {

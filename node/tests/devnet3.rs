@@ -51,8 +51,9 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
         nodes[0].chain().genesis().state().model_root()
     );
 
-    // Each worker sends one update per tip, so a block with k updates aggregates k rounds
-    // (from k workers, or from one worker's rounds on the parent and a recent ancestor).
+    // Each worker sends one update per tip (its progress since its last one), so a block
+    // with k updates aggregates k workers' work (or one worker's on the parent and on a
+    // recent ancestor).
     let mut multi = 0;
     for h in 1..=10 {
         let block = nodes[0].chain().block_at(h).await.unwrap().unwrap();

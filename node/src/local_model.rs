@@ -1,0 +1,254 @@
+//! The worker's model between blocks: the tip's global params plus the worker's own
+//! progress that the chain does not hold yet. This is what lets the worker train the next
+//! round while a block is mined, relayed and validated, instead of idling (DESIGN.md §5).
+//!
+//! The bookkeeping, per base tip `B` with global params `P_B`:
+//! * `params` (θ) is what the next round trains from; rounds replace it with their result.
+//! * `reference` is what the chain will hold of θ's history once our update on `B` is
+//!   applied: `P_B` before we send, `P_B - g` after sending `g`.
+//! * On a new tip `B'`, the progress the chain does not hold (`θ - reference`) is carried
+//!   over: `θ <- P_B' + (θ - reference)`, `reference <- P_B'`. The next update on `B'` is
+//!   then exactly that unsent progress.
+//!
+//! A lone node (its own update is the block's aggregate, `P_B' = P_B - g`) thus trains as
+//! plain PPO: every rebase is the identity. With peers, rounds trained while the block was
+//! on its way are applied on top of the newer model (one block stale: the staleness
+//! window allows it). When blocks come no slower than rounds, the worker sends one update
+//! per round from the tip's params, as the paper's Algorithm 1.
+
+use swarm_chain::hash::BlockHash;
+use swarm_chain::validate::l2_norm;
+
+/// Rounds a worker trains past its last sent update before it waits for a new tip: bounds
+/// how far its local model drifts from the global one when blocks stall.
+pub const MAX_ROUNDS_AHEAD: u32 = 16;
+
+/// See the module docs.
+#[derive(Debug, Clone)]
+pub struct LocalModel {
+    base: BlockHash,
+    base_params: Vec<f32>,
+    params: Vec<f32>,
+    reference: Vec<f32>,
+    sent_on_base: bool,
+    rounds_since_sent: u32,
+}
+
+impl LocalModel {
+    /// Starts at a tip's global params, with nothing trained.
+    #[must_use]
+    pub fn new(base: BlockHash, global: &[f32]) -> Self {
+        Self {
+            base,
+            base_params: global.to_vec(),
+            params: global.to_vec(),
+            reference: global.to_vec(),
+            sent_on_base: false,
+            rounds_since_sent: 0,
+        }
+    }
+
+    /// The tip the next update is expressed against.
+    #[must_use]
+    pub fn base(&self) -> BlockHash {
+        self.base
+    }
+
+    /// What the next round trains from.
+    #[must_use]
+    pub fn params(&self) -> &[f32] {
+        &self.params
+    }
+
+    /// A round finished: its trained params replace θ.
+    pub fn trained(&mut self, params: Vec<f32>) {
+        debug_assert_eq!(params.len(), self.params.len());
+        self.params = params;
+        self.rounds_since_sent = self.rounds_since_sent.saturating_add(1);
+    }
+
+    /// The best tip moved to `base` with global params `global`: carry the unsent progress
+    /// over onto it.
+    pub fn rebase(&mut self, base: BlockHash, global: &[f32]) {
+        if base == self.base {
+            return;
+        }
+        for ((theta, &r), &g) in self.params.iter_mut().zip(&self.reference).zip(global) {
+            *theta = g + (*theta - r);
+        }
+        global.clone_into(&mut self.base_params);
+        global.clone_into(&mut self.reference);
+        self.base = base;
+        self.sent_on_base = false;
+    }
+
+    /// Whether the worker has trained [`MAX_ROUNDS_AHEAD`] rounds since its last sent
+    /// update and should wait for a new tip before training more.
+    #[must_use]
+    pub fn should_wait(&self) -> bool {
+        self.sent_on_base && self.rounds_since_sent >= MAX_ROUNDS_AHEAD
+    }
+
+    /// The update to send on [`Self::base`], if none has been sent on it yet and a round
+    /// was trained since the last one: `P_B - θ`, scaled down to just under `max_norm`
+    /// if longer (what does not fit is carried to the next update). Call
+    /// [`Self::sent`] once the update is on its way.
+    #[must_use]
+    pub fn pending_update(&self, max_norm: f64) -> Option<Vec<f32>> {
+        if self.sent_on_base || self.rounds_since_sent == 0 {
+            return None;
+        }
+        let mut g: Vec<f32> = self
+            .base_params
+            .iter()
+            .zip(&self.params)
+            .map(|(b, t)| b - t)
+            .collect();
+        let norm = l2_norm(&g);
+        if norm > max_norm && norm.is_finite() {
+            #[allow(clippy::cast_possible_truncation)] // a ratio in (0, 1), exact enough
+            let s = (max_norm * 0.999 / norm) as f32;
+            for x in &mut g {
+                *x *= s;
+            }
+        }
+        Some(g)
+    }
+
+    /// `update` (from [`Self::pending_update`]) was admitted and published on the base.
+    pub fn sent(&mut self, update: &[f32]) {
+        let whole = update
+            .iter()
+            .zip(&self.base_params)
+            .zip(&self.params)
+            .all(|((g, b), t)| g.to_bits() == (b - t).to_bits());
+        if whole {
+            // Exactly θ, so that with nothing trained since, the rebase lands on the new
+            // global params bit for bit (`b - (b - x)` need not be `x` in floating point,
+            // and a lone node must train from the chain's model).
+            self.reference.clone_from(&self.params);
+        } else {
+            for ((r, &b), &g) in self.reference.iter_mut().zip(&self.base_params).zip(update) {
+                *r = b - g;
+            }
+        }
+        self.sent_on_base = true;
+        self.rounds_since_sent = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hash(b: u8) -> BlockHash {
+        BlockHash::from_bytes([b; 32])
+    }
+
+    /// `P_B - (sum of updates) / sqrt(m)`, the devnet's `sqrt_scaled_mean` with `sgd(1)`.
+    fn block(p: &[f32], updates: &[&[f32]]) -> Vec<f32> {
+        let s = (updates.len() as f32).sqrt();
+        p.iter()
+            .enumerate()
+            .map(|(i, &x)| x - updates.iter().map(|u| u[i]).sum::<f32>() / s)
+            .collect()
+    }
+
+    #[test]
+    fn a_lone_node_trains_as_plain_ppo_across_blocks() {
+        let p0 = vec![1.0f32, 2.0, 3.0];
+        let mut m = LocalModel::new(hash(0), &p0);
+        assert_eq!(m.pending_update(100.0), None, "nothing trained yet");
+        m.trained(vec![0.5, 2.5, 3.0]);
+        let g = m.pending_update(100.0).unwrap();
+        assert_eq!(g, vec![0.5, -0.5, 0.0]);
+        m.sent(&g);
+        assert_eq!(m.pending_update(100.0), None, "one update per base");
+        // Two more rounds while the block is mined.
+        m.trained(vec![0.25, 2.5, 3.5]);
+        m.trained(vec![0.0, 3.0, 3.5]);
+        let p1 = block(&p0, &[&g]);
+        m.rebase(hash(1), &p1);
+        assert_eq!(m.params(), &[0.0, 3.0, 3.5], "the rebase is the identity");
+        let g1 = m.pending_update(100.0).unwrap();
+        assert_eq!(g1, vec![0.5, -0.5, -0.5], "the rounds the chain lacks");
+        m.sent(&g1);
+        m.rebase(hash(2), &block(&p1, &[&g1]));
+        assert_eq!(m.params(), &[0.0, 3.0, 3.5]);
+        assert_eq!(
+            m.pending_update(100.0),
+            None,
+            "no round since the last update"
+        );
+    }
+
+    #[test]
+    fn progress_is_carried_onto_a_block_of_many_updates() {
+        let p0 = vec![0.0f32; 2];
+        let mut m = LocalModel::new(hash(0), &p0);
+        m.trained(vec![-1.0, 0.0]);
+        let g = m.pending_update(100.0).unwrap();
+        m.sent(&g);
+        m.trained(vec![-1.0, -2.0]); // progress (0, -2) after sending
+        let other = [1.0f32, 0.0];
+        let p1 = block(&p0, &[&g, &other, &other, &other]); // sum (4, 0) over sqrt(4)
+        assert_eq!(p1, vec![-2.0, 0.0]);
+        m.rebase(hash(1), &p1);
+        assert_eq!(
+            m.params(),
+            &[-2.0, -2.0],
+            "the peers' step plus our unsent progress"
+        );
+        assert_eq!(m.pending_update(100.0).unwrap(), vec![0.0, 2.0]);
+    }
+
+    #[test]
+    fn an_update_not_sent_stays_in_the_next_one() {
+        let p0 = vec![0.0f32; 2];
+        let mut m = LocalModel::new(hash(0), &p0);
+        m.trained(vec![1.0, 1.0]);
+        // Not admitted (say the pool was full): `sent` is not called.
+        let p1 = vec![10.0f32, 10.0];
+        m.rebase(hash(1), &p1);
+        assert_eq!(m.params(), &[11.0, 11.0]);
+        assert_eq!(m.pending_update(100.0).unwrap(), vec![-1.0, -1.0]);
+    }
+
+    #[test]
+    fn long_updates_are_clipped_and_the_rest_carried() {
+        let p0 = vec![0.0f32; 2];
+        let mut m = LocalModel::new(hash(0), &p0);
+        m.trained(vec![-30.0, -40.0]); // norm 50
+        let g = m.pending_update(10.0).unwrap();
+        let n = l2_norm(&g);
+        assert!(n < 10.0 && n > 9.98, "{n}");
+        m.sent(&g);
+        // The block applies g alone; the remaining 40 of length carry over.
+        let p1 = block(&p0, &[&g]);
+        m.rebase(hash(1), &p1);
+        let rest = m.pending_update(100.0);
+        assert_eq!(rest, None, "no round since; the carried part waits for one");
+        m.trained(m.params().to_vec());
+        let rest = m.pending_update(100.0).unwrap();
+        assert!((l2_norm(&rest) - 40.0).abs() < 0.1, "{rest:?}");
+    }
+
+    #[test]
+    fn waits_only_after_many_rounds_past_a_sent_update() {
+        let mut m = LocalModel::new(hash(0), &[0.0]);
+        for _ in 0..MAX_ROUNDS_AHEAD {
+            m.trained(vec![1.0]);
+            assert!(!m.should_wait(), "nothing sent: the next round sends");
+        }
+        let g = m.pending_update(100.0).unwrap();
+        m.sent(&g);
+        for _ in 1..MAX_ROUNDS_AHEAD {
+            m.trained(vec![1.0]);
+        }
+        assert!(!m.should_wait());
+        m.trained(vec![1.0]);
+        assert!(m.should_wait());
+        m.rebase(hash(1), &[1.0]);
+        assert!(!m.should_wait());
+    }
+}
