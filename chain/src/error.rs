@@ -261,6 +261,19 @@ pub enum ChainError {
         /// Genesis `max_update_norm`.
         max: f64,
     },
+    /// An update is longer than genesis `max_norm_to_median` times the median norm of
+    /// the block's updates (rule 6c).
+    #[error(
+        "update {index} has L2 norm {got}, expected at most {max} (a multiple of the block's median norm)"
+    )]
+    NormOutlier {
+        /// Position in block order.
+        index: usize,
+        /// Its norm.
+        got: f64,
+        /// `max_norm_to_median * median norm`.
+        max: f64,
+    },
     /// A message's round statistics are out of range.
     #[error("update {index} has {field} = {got}, expected {expected}")]
     BadStats {
@@ -498,6 +511,7 @@ impl ChainError {
             | Self::BadSignature { .. }
             | Self::NonFiniteUpdate { .. }
             | Self::NormTooLarge { .. }
+            | Self::NormOutlier { .. }
             | Self::BadStats { .. }
             | Self::ModelRootMismatch { .. }
             | Self::Consensus(_)

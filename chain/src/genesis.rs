@@ -67,6 +67,12 @@ pub struct LimitsConfig {
     pub max_update_norm: f64,
     /// How many ancestors of the parent an update's base may be (0: only the parent).
     pub staleness_blocks: u32,
+    /// When set (>= 1), no update in a block may be longer than this many times the
+    /// median norm of the block's updates (rule 6c): an update at the absolute bound,
+    /// tens of times an honest one, cannot enter a block beside honest ones. Absent in
+    /// JSON when unset, so older genesis files keep their chain id.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_norm_to_median: Option<f64>,
 }
 
 /// The policy's action space (`model.action`): `{"discrete":[3,3,3]}` or
@@ -342,6 +348,15 @@ impl GenesisConfig {
                 "limits.max_update_norm",
                 &l.max_update_norm,
                 "finite and > 0",
+            ));
+        }
+        if let Some(r) = l.max_norm_to_median
+            && !(r.is_finite() && r >= 1.0)
+        {
+            return Err(field(
+                "limits.max_norm_to_median",
+                &r,
+                "finite and >= 1 (the median update itself must pass)",
             ));
         }
         Ok(())

@@ -25,7 +25,10 @@ use crate::header::{HEADER_LEN, HEADER_VERSION, Header, SealedHeader};
 use crate::merkle::msgs_root;
 use crate::state::ModelState;
 use crate::update::UpdateMsg;
-use crate::validate::{BaseWindow, ChainView, check_msg, median_time_past, next_target_for};
+use crate::validate::{
+    BaseWindow, ChainView, check_msg, l2_norm, median_time_past, next_target_for,
+    relative_norm_bound,
+};
 
 /// The aggregate of `msgs` (block order) applied to `parent_state`: the state after a block.
 ///
@@ -108,6 +111,10 @@ pub fn build_template<V: ChainView + ?Sized>(
         body_len = next_len;
         msgs.push(m);
     }
+    if let Some(ratio) = limits.max_norm_to_median {
+        drop_norm_outliers(&mut msgs, ratio);
+        body_len = body_encoded_len(&msgs);
+    }
     let count = u32::try_from(msgs.len()).unwrap_or(u32::MAX);
     if count < limits.min_updates {
         return Err(ChainError::TooFewUpdates {
@@ -136,4 +143,19 @@ pub fn build_template<V: ChainView + ?Sized>(
         msgs,
         state,
     })
+}
+
+/// Rule 6c for a template: drops the updates longer than `ratio` times the median norm
+/// until none is (dropping the longest lowers the median, which may condemn another).
+fn drop_norm_outliers(msgs: &mut Vec<UpdateMsg>, ratio: f64) {
+    let mut norms: Vec<f64> = msgs.iter().map(|m| l2_norm(m.update())).collect();
+    loop {
+        let max = relative_norm_bound(&norms, ratio);
+        if norms.iter().all(|&n| n <= max) {
+            return;
+        }
+        let mut keep = norms.iter().map(|&n| n <= max);
+        msgs.retain(|_| keep.next().unwrap_or(false));
+        norms.retain(|&n| n <= max);
+    }
 }

@@ -18,6 +18,10 @@
 //!    6b. no replay ([`BaseWindow`]): a message's MsgId, and its pseudonym (single use),
 //!    must not appear in any block on the path from the message's base (exclusive) to
 //!    the block's parent (inclusive). Older blocks cannot matter: an older base is stale.
+//!
+//!    6c. with genesis `max_norm_to_median = r`: every update's norm `<= r * median`, the
+//!    median of the block's update norms ([`relative_norm_bound`]; checked after rule 6,
+//!    so every norm is of a finite vector within the absolute bound);
 //! 7. `model_root == apply(parent_state, aggregate(updates)).model_root()`, through
 //!    `template::apply_updates`, the same code the miner runs.
 //!
@@ -286,7 +290,28 @@ pub fn check_body<V: ChainView + ?Sized>(
         window.check(m, index)?;
         check_msg(genesis, m, index)?;
     }
+    if let Some(ratio) = limits.max_norm_to_median {
+        let norms: Vec<f64> = msgs.iter().map(|m| l2_norm(m.update())).collect();
+        let max = relative_norm_bound(&norms, ratio);
+        if let Some((index, &got)) = norms.iter().enumerate().find(|&(_, &n)| n > max) {
+            return Err(ChainError::NormOutlier { index, got, max });
+        }
+    }
     Ok(())
+}
+
+/// Rule 6c's bound: `ratio * median(norms)`, the median of an even count being the mean
+/// of the two middle values (`a * 0.5 + b * 0.5`), after sorting with `f64::total_cmp`:
+/// the same bits on every machine. `0.0` for no norms.
+#[must_use]
+pub fn relative_norm_bound(norms: &[f64], ratio: f64) -> f64 {
+    let mut sorted = norms.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let n = sorted.len();
+    let lo = sorted.get(n.saturating_sub(1) / 2).copied().unwrap_or(0.0);
+    let hi = sorted.get(n / 2).copied().unwrap_or(0.0);
+    let median = if n % 2 == 1 { lo } else { lo * 0.5 + hi * 0.5 };
+    ratio * median
 }
 
 /// Rules 6 (base) and 6b (no replay) for the messages of a child of one parent: the

@@ -85,7 +85,7 @@ fn wrong_type_is_named() {
 
 #[test]
 fn out_of_range_is_named() {
-    let cases: [(&str, fn(&mut Value)); 8] = [
+    let cases: [(&str, fn(&mut Value)); 10] = [
         ("limits.min_updates", |v| {
             v["limits"]["min_updates"] = 0.into();
         }),
@@ -100,6 +100,13 @@ fn out_of_range_is_named() {
         }),
         ("limits.max_update_norm", |v| {
             v["limits"]["max_update_norm"] = (-1.0).into();
+        }),
+        // Below 1 the block's median update itself would be an outlier.
+        ("limits.max_norm_to_median", |v| {
+            v["limits"]["max_norm_to_median"] = 0.5.into();
+        }),
+        ("limits.max_norm_to_median", |v| {
+            v["limits"]["max_norm_to_median"] = (-2.0).into();
         }),
         ("model.actor_params", |v| {
             v["model"]["actor_params"] = 64.into();

@@ -442,6 +442,96 @@ fn norm_over_bound() {
     assert_disposition(&e, Disposition::Invalid);
 }
 
+/// Rule 6c (genesis `max_norm_to_median`): genesis, a view and block 1 with the rule at 2.
+fn setup_relative_norm() -> (Genesis, MemView, SealedHeader) {
+    let g = tiny_with(|c| c.limits.max_norm_to_median = Some(2.0));
+    let mut view = MemView::new(&g);
+    let b1 = block_on(&g, &view, g.header(), msgs(&g, g.chain_id().into(), 2));
+    let h1 = accept(&g, &mut view, b1);
+    (g, view, h1)
+}
+
+/// `update_vec(seed)` scaled by `s` (its direction, `s` times its norm).
+fn scaled(seed: u64, s: f32) -> Vec<f32> {
+    update_vec(seed).into_iter().map(|x| x * s).collect()
+}
+
+#[test]
+fn norm_outlier_beside_the_median() {
+    let (g, mut view, h1) = setup_relative_norm();
+    let m = |seed: u64, s: f32| {
+        UpdateMsg::sign(parts(&g, h1.hash(), seed, scaled(seed, s)), &key(seed))
+    };
+    // Norms n1, n2, 2.5 x n3 (update_vec norms are within a few % of each other): the
+    // third is over twice the median (n2) and under the absolute bound.
+    let msgs3 = vec![m(1, 1.0), m(2, 1.0), m(3, 2.5)];
+    let norms: Vec<f64> = msgs3
+        .iter()
+        .map(|x| swarm_chain::validate::l2_norm(x.update()))
+        .collect();
+    assert!(norms[2] < g.limits().max_update_norm, "{norms:?}");
+    let t = block_on(&g, &view, &h1, vec![m(1, 1.0)]);
+    let bad = commit_body_and_state(
+        &g,
+        &view.state_of(&h1.hash()),
+        t.header().unseal(),
+        msgs3.clone(),
+    );
+    let e = reject(&g, &view, bad);
+    assert!(
+        matches!(e, ChainError::NormOutlier { index: 2, got, max } if got > max && got == norms[2]),
+        "{e}"
+    );
+    assert_disposition(&e, Disposition::Invalid);
+    // The same update at 1.5x passes: the rule is relative, not a tighter absolute bound.
+    let ok = block_on(&g, &view, &h1, vec![m(1, 1.0), m(2, 1.0), m(4, 1.5)]);
+    accept(&g, &mut view, ok);
+    // The template drops the outlier and keeps the rest.
+    let t = swarm_chain::build_template(
+        &g,
+        &view,
+        &h1,
+        &view.state_of(&h1.hash()),
+        msgs3.clone(),
+        next_ts(&h1),
+    )
+    .unwrap();
+    let ids: Vec<_> = t.msgs.iter().map(UpdateMsg::id).collect();
+    assert_eq!(ids.len(), 2, "{ids:?}");
+    assert!(!ids.contains(&msgs3[2].id()));
+    // Without the rule the same body is valid.
+    let plain = tiny();
+    let mut pview = MemView::new(&plain);
+    let p1 = block_on(
+        &plain,
+        &pview,
+        plain.header(),
+        msgs(&plain, plain.chain_id().into(), 2),
+    );
+    let ph1 = accept(&plain, &mut pview, p1);
+    let pm = |seed: u64, s: f32| {
+        UpdateMsg::sign(parts(&plain, ph1.hash(), seed, scaled(seed, s)), &key(seed))
+    };
+    let fine = block_on(
+        &plain,
+        &pview,
+        &ph1,
+        vec![pm(1, 1.0), pm(2, 1.0), pm(3, 2.5)],
+    );
+    assert!(validate_block(&plain, &pview, fine, NOW).is_ok());
+}
+
+#[test]
+fn relative_norm_bound_is_the_median_times_the_ratio() {
+    use swarm_chain::validate::relative_norm_bound;
+    assert_eq!(relative_norm_bound(&[], 2.0), 0.0);
+    assert_eq!(relative_norm_bound(&[3.0], 2.0), 6.0);
+    assert_eq!(relative_norm_bound(&[5.0, 1.0, 100.0], 2.0), 10.0);
+    // Even count: the mean of the two middle values, whatever the input order.
+    assert_eq!(relative_norm_bound(&[100.0, 2.0, 1.0, 4.0], 2.0), 6.0);
+    assert_eq!(relative_norm_bound(&[4.0, 1.0, 2.0, 100.0], 3.0), 9.0);
+}
+
 #[test]
 fn bad_stats() {
     let (g, view, h1) = setup();

@@ -295,6 +295,8 @@ pub struct GenesisSpec {
     pub max_update_norm: f64,
     /// `limits.staleness_blocks`.
     pub staleness_blocks: u32,
+    /// `limits.max_norm_to_median` (rule 6c; none: off).
+    pub max_norm_to_median: Option<f64>,
     /// `model.hidden`.
     pub hidden: Vec<u32>,
     /// `model.activation`.
@@ -364,6 +366,7 @@ pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, NodeError> {
             max_block_bytes: u32::MAX,
             max_update_norm: spec.max_update_norm,
             staleness_blocks: spec.staleness_blocks,
+            max_norm_to_median: spec.max_norm_to_median,
         },
         model: placeholder,
         aggregation: spec.aggregation,
@@ -420,6 +423,7 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
         max_updates: 8,
         max_update_norm: 100.0,
         staleness_blocks: 2,
+        max_norm_to_median: None,
         hidden: model
             .hidden
             .iter()

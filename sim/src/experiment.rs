@@ -28,6 +28,8 @@ pub struct ExperimentConfig {
     pub stop: StopRule,
     /// Fraction of updates that arrive a block late.
     pub late_fraction: f64,
+    /// Rounds each worker trains per block (`NetworkConfig::rounds_per_block`).
+    pub rounds_per_block: usize,
     /// Training threads.
     pub threads: usize,
     /// Where the files go.
@@ -98,6 +100,7 @@ pub fn run_experiment(
         for &seed in &cfg.seeds {
             let net = NetworkConfig {
                 late_fraction: cfg.late_fraction,
+                rounds_per_block: cfg.rounds_per_block,
                 threads: cfg.threads,
                 ..NetworkConfig::honest(n, seed)
             };

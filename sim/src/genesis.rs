@@ -35,6 +35,8 @@ pub struct Overrides {
     pub staleness_blocks: Option<u32>,
     /// `limits.max_update_norm`.
     pub max_update_norm: Option<f64>,
+    /// `limits.max_norm_to_median` (rule 6c).
+    pub max_norm_to_median: Option<f64>,
 }
 
 impl Overrides {
@@ -66,6 +68,9 @@ impl Overrides {
         }
         if let Some(n) = self.max_update_norm {
             spec.max_update_norm = n;
+        }
+        if let Some(r) = self.max_norm_to_median {
+            spec.max_norm_to_median = Some(r);
         }
         Ok(())
     }

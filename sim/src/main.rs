@@ -49,6 +49,10 @@ struct ExperimentArgs {
     /// Fraction of updates that arrive a block late.
     #[arg(long, default_value_t = 0.0)]
     late: f64,
+    /// Rounds each worker trains per block (the node pipelines: the first feeds the
+    /// block, the rest are trained while it is mined).
+    #[arg(long, default_value_t = 1)]
+    rounds_per_block: usize,
     /// Training threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
@@ -136,6 +140,9 @@ struct GenesisArgs {
     /// `limits.staleness_blocks`.
     #[arg(long)]
     staleness_blocks: Option<u32>,
+    /// `limits.max_norm_to_median` (rule 6c), e.g. 2.
+    #[arg(long)]
+    max_norm_to_median: Option<f64>,
 }
 
 impl GenesisArgs {
@@ -154,6 +161,7 @@ impl GenesisArgs {
             hidden: self.hidden.clone(),
             max_updates: self.max_updates,
             staleness_blocks: self.staleness_blocks,
+            max_norm_to_median: self.max_norm_to_median,
             ..Overrides::default()
         })
     }
@@ -206,10 +214,14 @@ struct RunArgs {
     /// Fraction of honest updates that arrive one block late.
     #[arg(long, default_value_t = 0.0)]
     late: f64,
+    /// Rounds each worker trains per block (the node pipelines: the first feeds the
+    /// block, the rest are trained while it is mined).
+    #[arg(long, default_value_t = 1)]
+    rounds_per_block: usize,
     /// Byzantine workers.
     #[arg(long, default_value_t = 0)]
     byzantine: usize,
-    /// Their attack: sign_flip, noise, copy.
+    /// Their attack: sign_flip, noise, copy, sign_flip_edge.
     #[arg(long, default_value = "sign_flip")]
     attack: String,
     /// Training threads.
@@ -227,13 +239,14 @@ struct RunArgs {
 fn run(args: &RunArgs) -> Result<(), SimError> {
     let g = args.genesis.load()?;
     let attack = Attack::parse(&args.attack)
-        .ok_or_else(|| SimError::config("--attack", "sign_flip, noise or copy"))?;
+        .ok_or_else(|| SimError::config("--attack", "sign_flip, noise, copy or sign_flip_edge"))?;
     let cfg = NetworkConfig {
         workers: args.workers,
         seed: args.seed,
         late_fraction: args.late,
         byzantine: (args.byzantine > 0).then_some((args.byzantine, attack)),
         threads: args.threads,
+        rounds_per_block: args.rounds_per_block,
     };
     let c = g.genesis.config();
     println!(
@@ -285,6 +298,7 @@ fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
         seeds: args.seeds.clone(),
         stop: args.stop.rule(),
         late_fraction: args.late,
+        rounds_per_block: args.rounds_per_block,
         threads: args.threads,
         out: args.out.clone(),
     };
@@ -292,6 +306,14 @@ fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
         println!("{}", swarm_sim::experiment::csv_row(r));
     })?;
     let summaries = summarise(&results);
+    let note = if args.rounds_per_block > 1 {
+        format!(
+            "{note}; {} rounds per worker per block",
+            args.rounds_per_block
+        )
+    } else {
+        note
+    };
     let note = if args.late > 0.0 {
         format!(
             "{note}; {:.0} % of updates one block late",
@@ -313,6 +335,16 @@ fn byzantine(args: &ByzantineArgs) -> Result<(), SimError> {
     let overrides = args.genesis.overrides()?;
     // 1 of 4: every attack against the devnet rule, mean and the robust rules. 2 of 7 (to
     // bound the run time): the strongest attack against the robust rules.
+    // Without rule 6c the attack at its edge is the plain sign flip: not run twice.
+    let filtered = overrides.max_norm_to_median.is_some();
+    let attacks: Vec<Attack> = Attack::ALL
+        .into_iter()
+        .filter(|a| filtered || *a != Attack::SignFlipEdge)
+        .collect();
+    let mut strongest = vec![Attack::SignFlip];
+    if filtered {
+        strongest.push(Attack::SignFlipEdge);
+    }
     let mut grids = vec![(
         3usize,
         1usize,
@@ -322,14 +354,14 @@ fn byzantine(args: &ByzantineArgs) -> Result<(), SimError> {
             R::Median,
             R::TrimmedMean { k: 1 },
         ],
-        Attack::ALL.to_vec(),
+        attacks,
     )];
     if !args.small_only {
         grids.push((
             5,
             2,
             vec![R::Median, R::TrimmedMean { k: 2 }, R::Krum { f: 1 }],
-            vec![Attack::SignFlip],
+            strongest,
         ));
     }
     let mut rows = Vec::new();
@@ -364,7 +396,7 @@ fn byzantine(args: &ByzantineArgs) -> Result<(), SimError> {
     }
     let g = genesis::devnet(&overrides)?;
     let note = format!(
-        "Simulated (`swarm-sim byzantine`), seed {}: each honest-only run (the honest workers alone, same seeds) goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; the figure on each side is the mean success of the evaluations in those last {} rounds, the attacked run measured at the same rounds (the same env steps per honest worker). Attackers' updates are valid (fresh pseudonyms, signed, norm {:.0} just under the genesis bound). sign_flip = minus the honest updates' sum scaled to the bound, noise = Gaussian at the bound, copy = an honest update re-signed. Genesis as the devnet's ({}) with the rule of each row.",
+        "Simulated (`swarm-sim byzantine`), seed {}: each honest-only run (the honest workers alone, same seeds) goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; the figure on each side is the mean success of the evaluations in those last {} rounds, the attacked run measured at the same rounds (the same env steps per honest worker). Attackers' updates are valid (fresh pseudonyms, signed, norm {:.0} just under the genesis bound). sign_flip = minus the honest updates' sum scaled to the bound, noise = Gaussian at the bound, copy = an honest update re-signed, sign_flip_edge = the sign flip scaled to the longest update rule 6c admits beside the honest ones. Genesis as the devnet's ({}{}) with the rule of each row.",
         args.seed,
         args.stop.threshold * 100.0,
         args.stop.eval_episodes,
@@ -372,7 +404,12 @@ fn byzantine(args: &ByzantineArgs) -> Result<(), SimError> {
         args.settle,
         args.settle,
         g.genesis.limits().max_update_norm,
-        genesis_note(&g)
+        genesis_note(&g),
+        g.genesis
+            .limits()
+            .max_norm_to_median
+            .map(|r| format!("; rule 6c on: no update longer than {r} x the block's median norm"))
+            .unwrap_or_default()
     );
     let md = markdown(&rows, &note);
     write(&args.out.join("byzantine.md"), &md)?;

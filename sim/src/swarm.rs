@@ -4,10 +4,14 @@
 //! A round, exactly as DESIGN.md §2 and the node's worker and miner run it, minus the
 //! wires and the proof of work:
 //!
-//! 1. every honest worker runs `Worker::run_round` on the tip's global params (at most
-//!    `threads` at a time, std scoped threads);
-//! 2. each update is signed as an `UpdateMsg` on the tip by a fresh ed25519 key (a new
-//!    pseudonym every round); Byzantine workers sign their crafted vectors the same way;
+//! 1. every honest worker rebases its local model on the tip (the node's
+//!    `swarm_node::local_model`) and runs `Worker::run_round` from it (at most `threads`
+//!    at a time, std scoped threads);
+//! 2. each worker's progress since its last update is signed as an `UpdateMsg` on the tip
+//!    by a fresh ed25519 key (a new pseudonym every round); Byzantine workers sign their
+//!    crafted vectors the same way; then every worker trains `rounds_per_block - 1` more
+//!    rounds while "the block is mined" (the node's pipelining; with 1, each worker trains
+//!    exactly one round per block from the tip's params, the paper's Algorithm 1);
 //! 3. a `late_fraction` of the honest messages miss this block and reach the next one
 //!    (their base is then the grandparent, as ~14 % of updates on the devnet are);
 //! 4. `swarm_chain::build_template` checks every candidate with the validators' rules
@@ -27,6 +31,7 @@ use rand_chacha::{ChaCha8Rng, ChaCha20Rng};
 use swarm_chain::update::{UpdateMsg, UpdateParts, UpdateStats};
 use swarm_chain::{BlockHash, ChainId, build_template};
 use swarm_node::genesis::NodeGenesis;
+use swarm_node::local_model::LocalModel;
 use swarm_rl::arm::ArmEnv;
 use swarm_rl::policy::Policy;
 use swarm_rl::round::{EvalStats, RoundOutput, Worker, evaluate};
@@ -49,6 +54,9 @@ pub struct NetworkConfig {
     pub byzantine: Option<(usize, Attack)>,
     /// Training threads (the machine's cores).
     pub threads: usize,
+    /// Rounds each worker trains per block (the node's pipelining: the first feeds the
+    /// block, the rest are trained while it is mined and go into the next update).
+    pub rounds_per_block: usize,
 }
 
 impl NetworkConfig {
@@ -60,6 +68,7 @@ impl NetworkConfig {
             late_fraction: 0.0,
             byzantine: None,
             threads: 2,
+            rounds_per_block: 1,
         }
     }
 }
@@ -100,6 +109,8 @@ pub struct Swarm {
     chain_id: ChainId,
     ledger: Ledger,
     workers: Vec<Worker<ArmEnv>>,
+    locals: Vec<LocalModel>,
+    rounds_per_block: usize,
     byzantine: Option<(usize, Attack)>,
     late_fraction: f64,
     threads: usize,
@@ -124,6 +135,9 @@ impl Swarm {
         if cfg.threads == 0 {
             return Err(SimError::config("threads", "at least one"));
         }
+        if cfg.rounds_per_block == 0 {
+            return Err(SimError::config("rounds_per_block", "at least one"));
+        }
         if !(0.0..1.0).contains(&cfg.late_fraction) {
             return Err(SimError::config(
                 "late_fraction",
@@ -142,9 +156,13 @@ impl Swarm {
         let policy = Policy::new(&genesis.spec, &genesis.model)?;
         let eval_env = ArmEnv::new(genesis.arm.clone())?;
         let stream = |tag: u64| cfg.seed.rotate_left(17) ^ tag;
+        let ledger = Ledger::new(&genesis.genesis);
+        let start = LocalModel::new(ledger.tip().hash(), ledger.tip_state().params());
         Ok(Self {
             chain_id: genesis.genesis.chain_id(),
-            ledger: Ledger::new(&genesis.genesis),
+            locals: vec![start; workers.len()],
+            rounds_per_block: cfg.rounds_per_block,
+            ledger,
             workers,
             byzantine: cfg.byzantine,
             late_fraction: cfg.late_fraction,
@@ -201,21 +219,31 @@ impl Swarm {
         let tip = *self.ledger.tip();
         let base = tip.hash();
 
-        // 1. Local training on the global model.
+        // 1. Local training from the local models, rebased on the tip.
         let started = Instant::now();
-        let outputs = train_all(
-            &mut self.workers,
-            self.ledger.tip_state().params(),
-            self.threads,
-        )?;
-        let train_s = started.elapsed().as_secs_f64();
+        let global = self.ledger.tip_state().params();
+        for local in &mut self.locals {
+            local.rebase(base, global);
+        }
+        let mut outputs = train_all(&mut self.workers, &mut self.locals, self.threads)?;
+        let mut train_s = started.elapsed().as_secs_f64();
 
         // 2. Sign: honest updates, then the Byzantine ones crafted from them.
         let started = Instant::now();
+        let max_norm = self.genesis.genesis.limits().max_update_norm;
         let mut on_time = Vec::with_capacity(outputs.len());
         let mut late = Vec::new();
-        for out in &outputs {
-            let msg = self.sign(base, out.update.clone(), out.env_steps, stats_of(out));
+        let mut sent = Vec::with_capacity(outputs.len());
+        for (i, out) in outputs.iter().enumerate() {
+            let Some(local) = self.locals.get_mut(i) else {
+                continue;
+            };
+            let Some(update) = local.pending_update(max_norm) else {
+                continue;
+            };
+            local.sent(&update);
+            sent.push(update.clone());
+            let msg = self.sign(base, update, out.env_steps, stats_of(out));
             // 3. Some updates miss this block and reach the next.
             if self.late_fraction > 0.0 && self.chance.random_bool(self.late_fraction) {
                 late.push(msg);
@@ -224,20 +252,34 @@ impl Swarm {
             }
         }
         if let Some((count, attack)) = self.byzantine {
-            let honest: Vec<&[f32]> = outputs.iter().map(|o| o.update.as_slice()).collect();
-            let max_norm = self.genesis.genesis.limits().max_update_norm;
+            let honest: Vec<&[f32]> = sent.iter().map(Vec::as_slice).collect();
             let (samples, stats) = outputs
                 .first()
                 .map(|o| (o.env_steps, stats_of(o)))
                 .unwrap_or_default();
             for _ in 0..count {
-                let v = attack.craft(&honest, max_norm, &mut self.chance);
+                let ratio = self.genesis.genesis.limits().max_norm_to_median;
+                let v = attack.craft(&honest, max_norm, ratio, &mut self.chance);
                 on_time.push(self.sign(base, v, samples, stats));
             }
         }
 
+        let mut chain_s = started.elapsed().as_secs_f64();
+
+        // The rounds trained while the block is on its way (pipelining).
+        let started = Instant::now();
+        for _ in 1..self.rounds_per_block {
+            outputs.extend(train_all(
+                &mut self.workers,
+                &mut self.locals,
+                self.threads,
+            )?);
+        }
+        train_s += started.elapsed().as_secs_f64();
+
         // 4. The block template: the validators' rules, the genesis aggregation and
         //    server optimizer.
+        let started = Instant::now();
         let mut candidates = std::mem::take(&mut self.pending);
         candidates.extend(on_time);
         let now_ms = tip.timestamp_ms.saturating_add(
@@ -271,7 +313,7 @@ impl Swarm {
 
         // 5. The block is the new tip.
         self.ledger.push(template);
-        let chain_s = started.elapsed().as_secs_f64();
+        chain_s += started.elapsed().as_secs_f64();
 
         let episodes: usize = outputs.iter().map(|o| o.episodes.episodes).sum();
         let weighted = |f: fn(&RoundOutput) -> f32| {
@@ -334,22 +376,29 @@ fn stats_of(out: &RoundOutput) -> UpdateStats {
     }
 }
 
-/// Runs every worker's round on `params`, `threads` workers at a time (contiguous chunks,
-/// one scoped thread each); outputs in worker order.
+/// Runs every worker's round from its local model (which takes the result),
+/// `threads` workers at a time (contiguous chunks, one scoped thread each); outputs in
+/// worker order.
 fn train_all(
     workers: &mut [Worker<ArmEnv>],
-    params: &[f32],
+    locals: &mut [LocalModel],
     threads: usize,
 ) -> Result<Vec<RoundOutput>, SimError> {
     let chunk = workers.len().div_ceil(threads).max(1);
     std::thread::scope(|s| {
         let handles: Vec<_> = workers
             .chunks_mut(chunk)
-            .map(|ws| {
+            .zip(locals.chunks_mut(chunk))
+            .map(|(ws, ls)| {
                 s.spawn(move || {
                     ws.iter_mut()
-                        .map(|w| w.run_round(params))
-                        .collect::<Result<Vec<_>, _>>()
+                        .zip(ls.iter_mut())
+                        .map(|(w, l)| {
+                            let out = w.run_round(l.params())?;
+                            l.trained(out.params.clone());
+                            Ok(out)
+                        })
+                        .collect::<Result<Vec<_>, swarm_rl::RlError>>()
                 })
             })
             .collect();

@@ -55,6 +55,45 @@ fn one_worker_is_a_solo_node() {
 }
 
 #[test]
+fn a_pipelined_lone_worker_is_plain_ppo_one_round_behind() {
+    // Two rounds per block (the node's pipelining): each block applies the rounds the
+    // chain lacks, so after k blocks the global model is the solo worker's after 2k - 1
+    // rounds (the last round is the head start for block k + 1).
+    let g = tiny(AggregationRule::SqrtScaledMean);
+    let net = NetworkConfig {
+        rounds_per_block: 2,
+        ..NetworkConfig::honest(1, 7)
+    };
+    let mut swarm = Swarm::new(g.clone(), &net).unwrap();
+    let envs = (0..g.ppo.num_envs)
+        .map(|_| ArmEnv::new(g.arm.clone()))
+        .collect::<Result<Vec<_>, _>>()
+        .unwrap();
+    let mut solo = Worker::new(envs, &g.model, &g.ppo, worker_seed(7, 0)).unwrap();
+    let mut params = swarm.global_params().to_vec();
+    let mut trajectory = Vec::new();
+    for _ in 0..6 {
+        params = solo.run_round(&params).unwrap().params;
+        trajectory.push(params.clone());
+    }
+    for k in 1..=3 {
+        let r = swarm.round().unwrap();
+        assert_eq!(r.updates, 1);
+        assert_eq!(
+            r.env_steps,
+            2 * (g.ppo.num_envs * g.ppo.rollout_steps) as u64
+        );
+        let want = &trajectory[2 * k - 2];
+        let far = want
+            .iter()
+            .zip(swarm.global_params())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(far < 1e-4, "block {k}: {far}");
+    }
+}
+
+#[test]
 fn late_updates_reach_the_next_block_and_states_follow_the_rule() {
     let g = tiny(AggregationRule::Mean);
     let net = NetworkConfig {
