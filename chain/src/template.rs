@@ -88,6 +88,18 @@ pub fn build_template<V: ChainView + ?Sized>(
     pool.sort_by_key(UpdateMsg::id);
     pool.dedup_by_key(|m| m.id());
 
+    if let Some(ratio) = limits.max_norm_to_median {
+        // Rule 6c over every valid candidate first: the outliers cut by max_updates from
+        // one block stay candidates for the next, and must not crowd honest updates out
+        // of it until they are the median.
+        let mut seen = HashSet::new();
+        pool.retain(|m| {
+            window.check(m, 0).is_ok()
+                && check_msg(genesis, m, 0).is_ok()
+                && seen.insert(*m.pseudonym())
+        });
+        drop_norm_outliers(&mut pool, ratio);
+    }
     let max_updates = usize::try_from(limits.max_updates).unwrap_or(usize::MAX);
     let max_body = usize::try_from(limits.max_block_bytes)
         .unwrap_or(usize::MAX)

@@ -290,14 +290,35 @@ impl Swarm {
                 .asert
                 .target_block_ms(),
         );
-        let template = build_template(
+        let template = match build_template(
             &self.genesis.genesis,
             &self.ledger,
             &tip,
             self.ledger.tip_state(),
             candidates.iter().cloned(),
             now_ms,
-        )?;
+        ) {
+            Ok(t) => t,
+            // Too few updates left (rule 6c dropped some): as a miner would, wait a round
+            // for more; everything stays a candidate.
+            Err(swarm_chain::ChainError::TooFewUpdates { .. }) => {
+                self.pending = candidates;
+                self.pending.extend(late);
+                let episodes: usize = outputs.iter().map(|o| o.episodes.episodes).sum();
+                return Ok(RoundReport {
+                    height: tip.height,
+                    updates: 0,
+                    stale: 0,
+                    env_steps: outputs.iter().map(|o| o.env_steps).sum(),
+                    episodes: episodes as u64,
+                    mean_return: 0.0,
+                    success_rate: 0.0,
+                    train_s,
+                    chain_s: chain_s + started.elapsed().as_secs_f64(),
+                });
+            }
+            Err(e) => return Err(e.into()),
+        };
         let included: std::collections::HashSet<_> =
             template.msgs.iter().map(UpdateMsg::id).collect();
         let stale = template.msgs.iter().filter(|m| m.base() != base).count();

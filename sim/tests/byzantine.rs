@@ -9,9 +9,10 @@
 //! luck. "Within 10 points" is one-sided: an attack must not cost more than 10 points (a
 //! copied honest update may well help). Sized to run in two to three minutes on two
 //! cores, so the grid is thin: noise and copy against `median` 1 of 4, noise against
-//! `trimmed_mean(2)` 2 of 7. The coordinate-wise rules do NOT hold this bound against an
-//! at-bound sign flip while the model is still learning (results/byzantine.md, the full
-//! `swarm-sim byzantine` grid), so that case is reported, not asserted here.
+//! `trimmed_mean(2)` 2 of 7, and the sign flip (at the bound and at rule 6c's edge)
+//! against `median` 1 of 4 with rule 6c (`max_norm_to_median` 2). Without rule 6c the
+//! coordinate-wise rules do NOT hold this bound against an at-bound sign flip
+//! (results/byzantine.md, the full `swarm-sim byzantine` grid).
 
 #![allow(clippy::unwrap_used)]
 
@@ -28,6 +29,7 @@ const SEED: u64 = 1;
 /// Mean success over `eval_at` after `rounds` rounds.
 fn success(
     rule: AggregationRule,
+    max_norm_to_median: Option<f64>,
     honest: usize,
     byzantine: Option<(usize, Attack)>,
     rounds: u64,
@@ -35,6 +37,7 @@ fn success(
 ) -> f32 {
     let g = genesis::devnet(&Overrides {
         aggregation: Some(rule),
+        max_norm_to_median,
         ..Overrides::default()
     })
     .unwrap();
@@ -47,15 +50,15 @@ fn success(
         .0
 }
 
-fn holds(rule: AggregationRule, honest: usize, byz: usize, attacks: &[Attack]) {
+fn holds(rule: AggregationRule, ratio: Option<f64>, honest: usize, byz: usize, attacks: &[Attack]) {
     let (rounds, eval_at) = (160, [130, 140, 150, 160]);
-    let reference = success(rule, honest, None, rounds, &eval_at);
+    let reference = success(rule, ratio, honest, None, rounds, &eval_at);
     assert!(
         reference >= 0.6,
         "{rule}: honest-only only reaches {reference}"
     );
     for &attack in attacks {
-        let got = success(rule, honest, Some((byz, attack)), rounds, &eval_at);
+        let got = success(rule, ratio, honest, Some((byz, attack)), rounds, &eval_at);
         eprintln!(
             "{rule} {honest}+{byz} {}: honest-only {reference:.2}, attacked {got:.2}",
             attack.name()
@@ -73,6 +76,7 @@ fn holds(rule: AggregationRule, honest: usize, byz: usize, attacks: &[Attack]) {
 fn median_holds_with_one_byzantine_of_four() {
     holds(
         AggregationRule::Median,
+        None,
         3,
         1,
         &[Attack::Noise, Attack::Copy],
@@ -80,9 +84,21 @@ fn median_holds_with_one_byzantine_of_four() {
 }
 
 #[test]
+fn median_with_the_relative_norm_rule_holds_against_a_sign_flipper() {
+    holds(
+        AggregationRule::Median,
+        Some(2.0),
+        3,
+        1,
+        &[Attack::SignFlip, Attack::SignFlipEdge],
+    );
+}
+
+#[test]
 fn trimmed_mean_holds_with_two_byzantine_of_seven() {
     holds(
         AggregationRule::TrimmedMean { k: 2 },
+        None,
         5,
         2,
         &[Attack::Noise],
@@ -92,9 +108,10 @@ fn trimmed_mean_holds_with_two_byzantine_of_seven() {
 #[test]
 fn plain_mean_falls_to_one_sign_flipper() {
     let eval_at = [30, 40];
-    let honest = success(AggregationRule::Mean, 3, None, 40, &eval_at);
+    let honest = success(AggregationRule::Mean, None, 3, None, 40, &eval_at);
     let attacked = success(
         AggregationRule::Mean,
+        None,
         3,
         Some((1, Attack::SignFlip)),
         40,
