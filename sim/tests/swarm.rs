@@ -24,16 +24,21 @@ fn tiny(rule: AggregationRule) -> swarm_node::genesis::NodeGenesis {
     .unwrap()
 }
 
+/// The worker a lone node with `seed` trains, outside any swarm.
+fn solo_worker(g: &swarm_node::genesis::NodeGenesis, seed: u64) -> Worker<ArmEnv> {
+    let envs = (0..g.ppo.num_envs)
+        .map(|_| ArmEnv::new(g.arm.clone()))
+        .collect::<Result<Vec<_>, _>>()
+        .unwrap();
+    Worker::new(envs, &g.model, &g.ppo, seed).unwrap()
+}
+
 #[test]
 fn one_worker_is_a_solo_node() {
     let g = tiny(AggregationRule::SqrtScaledMean);
     let mut swarm = Swarm::new(g.clone(), &NetworkConfig::honest(1, 7)).unwrap();
     // The same worker, trained by hand on the same global params.
-    let envs = (0..g.ppo.num_envs)
-        .map(|_| ArmEnv::new(g.arm.clone()))
-        .collect::<Result<Vec<_>, _>>()
-        .unwrap();
-    let mut solo = Worker::new(envs, &g.model, &g.ppo, worker_seed(7, 0)).unwrap();
+    let mut solo = solo_worker(&g, worker_seed(7, 0));
     for _ in 0..3 {
         let base = swarm.global_params().to_vec();
         let out = solo.run_round(&base).unwrap();
@@ -65,11 +70,7 @@ fn a_pipelined_lone_worker_is_plain_ppo_one_round_behind() {
         ..NetworkConfig::honest(1, 7)
     };
     let mut swarm = Swarm::new(g.clone(), &net).unwrap();
-    let envs = (0..g.ppo.num_envs)
-        .map(|_| ArmEnv::new(g.arm.clone()))
-        .collect::<Result<Vec<_>, _>>()
-        .unwrap();
-    let mut solo = Worker::new(envs, &g.model, &g.ppo, worker_seed(7, 0)).unwrap();
+    let mut solo = solo_worker(&g, worker_seed(7, 0));
     let mut params = swarm.global_params().to_vec();
     let mut trajectory = Vec::new();
     for _ in 0..6 {
