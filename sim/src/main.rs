@@ -43,8 +43,12 @@ struct ExperimentArgs {
     /// Worker counts.
     #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,8")]
     workers: Vec<usize>,
-    /// Seeds.
-    #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+    /// Seeds (16: single runs spread 4x, and 3 seeds misled).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16"
+    )]
     seeds: Vec<u64>,
     /// Fraction of updates that arrive a block late.
     #[arg(long, default_value_t = 0.0)]
