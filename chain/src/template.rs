@@ -88,6 +88,8 @@ pub fn build_template<V: ChainView + ?Sized>(
     pool.sort_by_key(UpdateMsg::id);
     pool.dedup_by_key(|m| m.id());
 
+    // With rule 6c every candidate is checked up front (below); the loop then only cuts.
+    let prechecked = limits.max_norm_to_median.is_some();
     if let Some(ratio) = limits.max_norm_to_median {
         // Rule 6c over every valid candidate first: the outliers cut by max_updates from
         // one block stay candidates for the next, and must not crowd honest updates out
@@ -113,9 +115,10 @@ pub fn build_template<V: ChainView + ?Sized>(
         }
         let next_len = body_len.saturating_add(m.encoded_len());
         if next_len > max_body
-            || window.check(&m, index).is_err()
-            || seen.contains(m.pseudonym())
-            || check_msg(genesis, &m, index).is_err()
+            || (!prechecked
+                && (window.check(&m, index).is_err()
+                    || seen.contains(m.pseudonym())
+                    || check_msg(genesis, &m, index).is_err()))
         {
             continue;
         }

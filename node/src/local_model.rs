@@ -104,13 +104,8 @@ impl LocalModel {
             .zip(&self.params)
             .map(|(b, t)| b - t)
             .collect();
-        let norm = l2_norm(&g);
-        if norm > max_norm && norm.is_finite() {
-            #[allow(clippy::cast_possible_truncation)] // a ratio in (0, 1), exact enough
-            let s = (max_norm * 0.999 / norm) as f32;
-            for x in &mut g {
-                *x *= s;
-            }
+        if l2_norm(&g) > max_norm {
+            scale_to_norm(&mut g, max_norm);
         }
         Some(g)
     }
@@ -134,6 +129,19 @@ impl LocalModel {
         }
         self.sent_on_base = true;
         self.rounds_since_sent = 0;
+    }
+}
+
+/// Scales `v` so that its norm (as the chain's rule computes it) is just under `norm`
+/// (0.1 % under, against rounding); a zero or non-finite vector is left as it is.
+pub fn scale_to_norm(v: &mut [f32], norm: f64) {
+    let now = l2_norm(v);
+    if now > 0.0 && now.is_finite() {
+        #[allow(clippy::cast_possible_truncation)] // a ratio, exact enough in f32
+        let s = (norm * 0.999 / now) as f32;
+        for x in v {
+            *x *= s;
+        }
     }
 }
 

@@ -9,6 +9,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use swarm_chain::validate::{l2_norm, relative_norm_bound};
+use swarm_node::local_model::scale_to_norm;
 
 /// What a Byzantine worker sends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -84,16 +85,9 @@ impl Attack {
     }
 }
 
-/// `v` scaled so that its norm (computed as the rule computes it) is just under `max_norm`.
-fn scale_to(mut v: Vec<f32>, max_norm: f64) -> Vec<f32> {
-    let norm = l2_norm(&v);
-    if norm > 0.0 {
-        #[allow(clippy::cast_possible_truncation)] // a ratio near 1..1e4, exact enough in f32
-        let s = (max_norm * 0.999 / norm) as f32;
-        for x in &mut v {
-            *x *= s;
-        }
-    }
+/// `v` scaled to just under `bound` (the node's own clipping helper).
+fn scale_to(mut v: Vec<f32>, bound: f64) -> Vec<f32> {
+    scale_to_norm(&mut v, bound);
     v
 }
 

@@ -24,6 +24,14 @@ fn tiny(rule: AggregationRule) -> swarm_node::genesis::NodeGenesis {
     .unwrap()
 }
 
+/// The largest element-wise distance between two parameter vectors.
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max)
+}
+
 /// The worker a lone node with `seed` trains, outside any swarm.
 fn solo_worker(g: &swarm_node::genesis::NodeGenesis, seed: u64) -> Worker<ArmEnv> {
     let envs = (0..g.ppo.num_envs)
@@ -48,12 +56,7 @@ fn one_worker_is_a_solo_node() {
         for ((&w, &u), &got) in base.iter().zip(&out.update).zip(swarm.global_params()) {
             assert_eq!(got.to_bits(), (w - u).to_bits());
         }
-        let far = out
-            .params
-            .iter()
-            .zip(swarm.global_params())
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let far = max_abs_diff(&out.params, swarm.global_params());
         assert!(far < 1e-6, "{far}");
     }
     assert_eq!(swarm.ledger().tip().height, 3);
@@ -85,11 +88,7 @@ fn a_pipelined_lone_worker_is_plain_ppo_one_round_behind() {
             2 * (g.ppo.num_envs * g.ppo.rollout_steps) as u64
         );
         let want = &trajectory[2 * k - 2];
-        let far = want
-            .iter()
-            .zip(swarm.global_params())
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let far = max_abs_diff(want, swarm.global_params());
         assert!(far < 1e-4, "block {k}: {far}");
     }
 }
