@@ -1,15 +1,17 @@
 //! The matrix products of the MLP (see [`crate::nn`]): `X W^T (+ b)` (forward), `dY^T X`
 //! (weight gradient) and `dY W` (input gradient), over dense row-major `f32` slices.
 //!
-//! Two implementations sit behind one dispatch:
+//! Implementations behind one dispatch ([`kernel::selected`], overridable with
+//! `SWARM_RL_KERNEL`):
 //!
 //! - [`fast`]: an own AVX-512 kernel without packing (`avx512`), written because
 //!   `matrixmultiply` spent a third of its training time packing 64- and 128-wide
 //!   operands and padding narrow ones (1 to 16 columns: logits, values, observations)
 //!   to full tiles. Benches `gemm/*` in `benches/nn.rs` time it against the reference on
-//!   every product shape of the MLPs: it is at least as fast on all of them;
+//!   every product shape of the MLPs: it is at least as fast on all of them. `model`
+//!   computes the same bits portably, so a CPU without AVX-512 can replay its training;
 //! - [`reference`]: `matrixmultiply::sgemm`, the oracle the tests compare `fast` with,
-//!   and what `fast` falls back to on CPUs without AVX-512F.
+//!   and what runs on CPUs without AVX-512F.
 //!
 //! Every function checks that the slices have exactly the lengths the shapes imply, so
 //! the raw-pointer code below can never read or write out of bounds; the checks cost
@@ -21,6 +23,8 @@
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 pub mod fast;
+pub mod kernel;
+mod model;
 pub mod reference;
 
 use crate::simd::dot;
@@ -33,6 +37,13 @@ fn check(name: &str, len: usize, rows: usize, cols: usize) {
         "gemm: {name} has {len} values, shape {rows}x{cols} needs {}",
         rows * cols
     );
+}
+
+/// Where `A(i, p)` lives in the own kernel's products: `a[i * row + p * col]`.
+#[derive(Debug, Clone, Copy)]
+struct Strides {
+    row: usize,
+    col: usize,
 }
 
 /// What `C` starts from before the product is added.

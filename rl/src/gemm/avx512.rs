@@ -16,7 +16,7 @@
 //! training arithmetic need not be bit-identical across CPUs (no consensus value passes
 //! through here).
 
-use super::Start;
+use super::{Start, Strides};
 use std::arch::x86_64::{
     __mmask16, _mm512_add_ps, _mm512_fmadd_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
     _mm512_mul_ps, _mm512_set1_ps, _mm512_setzero_ps,
@@ -30,18 +30,6 @@ const NV: usize = 4;
 const NR: usize = 16 * NV;
 /// Depth (`k`) per pass over `C`.
 const KC: usize = 64;
-
-/// Whether this CPU can run [`gemm`].
-pub(super) fn available() -> bool {
-    std::arch::is_x86_feature_detected!("avx512f")
-}
-
-/// Where `A(i, p)` lives: `a[i * row + p * col]`.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Strides {
-    pub(super) row: usize,
-    pub(super) col: usize,
-}
 
 /// [`Start`] on raw pointers, offset to a tile's first column.
 #[derive(Clone, Copy)]
@@ -68,7 +56,7 @@ impl RawStart {
 /// `C(i, j) = c[i * n + j]`.
 ///
 /// # Safety
-/// The CPU must support AVX-512F ([`available`]), and for all `i < m`, `p < k`, `j < n`
+/// The CPU must support AVX-512F ([`super::kernel::cpu_has_avx512`]), and for all `i < m`, `p < k`, `j < n`
 /// the indices above must be in bounds of `a`, `b` and `c`, and `j` of a bias. The
 /// caller ([`super`]) checks the slice lengths against the shapes before calling.
 #[target_feature(enable = "avx512f")]
