@@ -477,10 +477,15 @@ pub enum Disposition {
 
 impl ChainError {
     /// Classifies the error for the node's invalid-block bookkeeping.
+    ///
+    /// Every variant is listed, with no catch-all: a new rule does not compile until it is
+    /// given a disposition.
     #[must_use]
     pub fn disposition(&self) -> Disposition {
         use Disposition::{Internal, Invalid, Mutated, Transient};
         match self {
+            // This copy's bytes do not decode, or its body is not the one the header
+            // commits to.
             Self::UnexpectedEnd { .. }
             | Self::TrailingBytes { .. }
             | Self::HeaderLength { .. }
@@ -493,7 +498,7 @@ impl ChainError {
             | Self::UpdateCountMismatch { .. }
             | Self::BodyBytesMismatch { .. } => Mutated,
             Self::TimestampTooFarAhead { .. } | Self::UnknownParent { .. } => Transient,
-            Self::Consensus(e) if e.is_transient() => Transient,
+            Self::Consensus(e) => consensus_disposition(e),
             Self::HeaderVersion { .. }
             | Self::BlockTooLarge { .. }
             | Self::BadProofOfWork { .. }
@@ -514,7 +519,6 @@ impl ChainError {
             | Self::NormOutlier { .. }
             | Self::BadStats { .. }
             | Self::ModelRootMismatch { .. }
-            | Self::Consensus(_)
             // Aggregation/state failures on a block's (already checked) updates.
             | Self::NoUpdates
             | Self::UpdateLength { .. }
@@ -524,10 +528,429 @@ impl ChainError {
             | Self::AggregateLength { .. }
             | Self::KnownInvalid { .. }
             | Self::InvalidAncestor { .. } => Invalid,
-            // Everything else (store, genesis, configuration) is local. New variants land
-            // here unless listed above: the safe default never marks a block invalid.
-            #[allow(unreachable_patterns)]
-            _ => Internal,
+            // Local: the store, genesis and configuration say nothing about the block.
+            Self::MissingBody { .. }
+            | Self::MissingState { .. }
+            | Self::GenesisIo { .. }
+            | Self::GenesisParse { .. }
+            | Self::GenesisField { .. }
+            | Self::GenesisParamCount { .. }
+            | Self::GenesisModelRoot { .. }
+            | Self::BadParameter { .. }
+            | Self::OptimizerMismatch { .. }
+            | Self::StateEncoding(_)
+            | Self::Store(_)
+            | Self::StoreIo(_)
+            | Self::StoreCorrupt(_)
+            | Self::WrongGenesis { .. } => Internal,
+        }
+    }
+}
+
+/// The disposition of a `swarm-consensus` failure, every variant listed (see
+/// [`ChainError::disposition`]); transient exactly where
+/// [`swarm_consensus::ConsensusError::is_transient`] says so.
+fn consensus_disposition(e: &swarm_consensus::ConsensusError) -> Disposition {
+    use swarm_consensus::ConsensusError as C;
+    match e {
+        // The header's own target, proof of work or timestamp breaks a rule.
+        C::CompactNegative { .. }
+        | C::CompactOverflow { .. }
+        | C::CompactZero { .. }
+        | C::CompactNonCanonical { .. }
+        | C::TargetZero
+        | C::PowAboveTarget { .. }
+        | C::TargetMismatch { .. }
+        | C::TimestampTooOld { .. } => Disposition::Invalid,
+        C::TimestampTooFarInFuture { .. } => Disposition::Transient,
+        // Bytes that are not a header: this copy only, as `ChainError::HeaderLength`.
+        C::HeaderLength { .. } => Disposition::Mutated,
+        // Genesis difficulty parameters: local configuration, not the block.
+        C::ZeroDifficultyParam { .. }
+        | C::InvalidPowLimit { .. }
+        | C::AnchorAbovePowLimit { .. } => Disposition::Internal,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hash::{BlockHash, ChainId, ModelRoot, MsgId, MsgsRoot};
+    use swarm_consensus::{CompactTarget, ConsensusError, Target};
+
+    /// One value of every variant with the disposition it must keep: the table is the
+    /// classification DESIGN.md §3 describes, pinned.
+    #[test]
+    fn every_variant_keeps_its_disposition() {
+        use Disposition::{Internal, Invalid, Mutated, Transient};
+        let h = BlockHash::default;
+        let id = MsgId::default;
+        let ct = CompactTarget(0x207f_ffff);
+        let s = String::new;
+        let io = || std::io::Error::other("test");
+        let cases: Vec<(ChainError, Disposition)> = vec![
+            (
+                ChainError::UnexpectedEnd {
+                    needed: 1,
+                    remaining: 0,
+                },
+                Mutated,
+            ),
+            (ChainError::TrailingBytes { got: 1 }, Mutated),
+            (
+                ChainError::HeaderLength {
+                    got: 1,
+                    expected: 2,
+                },
+                Mutated,
+            ),
+            (
+                ChainError::HeaderVersion {
+                    got: 9,
+                    expected: 1,
+                },
+                Invalid,
+            ),
+            (
+                ChainError::EncodedUpdateLength {
+                    got: 1,
+                    expected: 2,
+                },
+                Mutated,
+            ),
+            (
+                ChainError::NonCanonicalPseudonym { pseudonym: s() },
+                Mutated,
+            ),
+            (ChainError::MsgTooLarge { got: 2, max: 1 }, Mutated),
+            (ChainError::EncodedBlockTooLarge { got: 2, max: 1 }, Mutated),
+            (
+                ChainError::EncodedTooManyUpdates { got: 2, max: 1 },
+                Mutated,
+            ),
+            (ChainError::BlockTooLarge { got: 2, max: 1 }, Invalid),
+            (
+                ChainError::BadProofOfWork {
+                    hash: h(),
+                    target: ct,
+                },
+                Invalid,
+            ),
+            (
+                ChainError::WrongTarget {
+                    got: ct,
+                    expected: ct,
+                },
+                Invalid,
+            ),
+            (ChainError::TimestampTooOld { got: 1, median: 2 }, Invalid),
+            (
+                ChainError::TimestampTooFarAhead { got: 2, max: 1 },
+                Transient,
+            ),
+            (
+                ChainError::WrongHeight {
+                    got: 1,
+                    expected: 2,
+                },
+                Invalid,
+            ),
+            (ChainError::UnknownParent { parent: h() }, Transient),
+            (
+                ChainError::MsgsRootMismatch {
+                    got: MsgsRoot::default(),
+                    expected: MsgsRoot::default(),
+                },
+                Mutated,
+            ),
+            (
+                ChainError::UpdateCountMismatch {
+                    got: 1,
+                    expected: 2,
+                },
+                Mutated,
+            ),
+            (
+                ChainError::BodyBytesMismatch {
+                    got: 1,
+                    expected: 2,
+                },
+                Mutated,
+            ),
+            (ChainError::TooFewUpdates { got: 0, min: 1 }, Invalid),
+            (ChainError::TooManyUpdates { got: 2, max: 1 }, Invalid),
+            (ChainError::DuplicateMsg { id: id() }, Invalid),
+            (ChainError::DuplicatePseudonym { pseudonym: s() }, Invalid),
+            (
+                ChainError::MsgAlreadyInChain {
+                    index: 0,
+                    id: id(),
+                    block: h(),
+                },
+                Invalid,
+            ),
+            (
+                ChainError::PseudonymAlreadyInChain {
+                    index: 0,
+                    pseudonym: s(),
+                    block: h(),
+                },
+                Invalid,
+            ),
+            (
+                ChainError::WrongChainId {
+                    index: 0,
+                    got: ChainId::default(),
+                    expected: ChainId::default(),
+                },
+                Invalid,
+            ),
+            (
+                ChainError::StaleBase {
+                    index: 0,
+                    got: h(),
+                    parent: h(),
+                    staleness: 1,
+                },
+                Invalid,
+            ),
+            (ChainError::BadSignature { id: id() }, Invalid),
+            (
+                ChainError::NonFiniteUpdate {
+                    index: 0,
+                    position: 0,
+                    value: f32::NAN,
+                },
+                Invalid,
+            ),
+            (
+                ChainError::NormTooLarge {
+                    index: 0,
+                    got: 2.0,
+                    max: 1.0,
+                },
+                Invalid,
+            ),
+            (
+                ChainError::NormOutlier {
+                    index: 0,
+                    got: 2.0,
+                    max: 1.0,
+                },
+                Invalid,
+            ),
+            (
+                ChainError::BadStats {
+                    index: 0,
+                    field: "success_rate",
+                    got: 2.0,
+                    expected: "0..=1",
+                },
+                Invalid,
+            ),
+            (
+                ChainError::ModelRootMismatch {
+                    got: ModelRoot::default(),
+                    expected: ModelRoot::default(),
+                },
+                Invalid,
+            ),
+            (ChainError::MissingBody { block: h() }, Internal),
+            (ChainError::MissingState { block: h() }, Internal),
+            (
+                ChainError::GenesisIo {
+                    path: s(),
+                    source: io(),
+                },
+                Internal,
+            ),
+            (
+                ChainError::GenesisParse {
+                    field: s(),
+                    problem: s(),
+                },
+                Internal,
+            ),
+            (
+                ChainError::GenesisField {
+                    field: "f",
+                    got: s(),
+                    expected: s(),
+                },
+                Internal,
+            ),
+            (
+                ChainError::GenesisParamCount {
+                    got: 1,
+                    expected: 2,
+                },
+                Internal,
+            ),
+            (
+                ChainError::GenesisModelRoot {
+                    got: ModelRoot::default(),
+                    expected: ModelRoot::default(),
+                },
+                Internal,
+            ),
+            (ChainError::NoUpdates, Invalid),
+            (
+                ChainError::UpdateLength {
+                    index: 0,
+                    got: 1,
+                    expected: 2,
+                },
+                Invalid,
+            ),
+            (
+                ChainError::TooFewForRule {
+                    rule: s(),
+                    got: 1,
+                    expected: 3,
+                },
+                Invalid,
+            ),
+            (ChainError::BadSampleTotal { got: 0 }, Invalid),
+            (
+                ChainError::BadParameter {
+                    field: "lr",
+                    got: s(),
+                    expected: "> 0",
+                },
+                Internal,
+            ),
+            (
+                ChainError::NonFiniteState {
+                    what: "params",
+                    index: 0,
+                    value: f32::INFINITY,
+                },
+                Invalid,
+            ),
+            (
+                ChainError::OptimizerMismatch {
+                    got: "sgd",
+                    expected: "adam",
+                },
+                Internal,
+            ),
+            (
+                ChainError::AggregateLength {
+                    got: 1,
+                    expected: 2,
+                },
+                Invalid,
+            ),
+            (ChainError::StateEncoding(s()), Internal),
+            (
+                ChainError::Store(redb::Error::DatabaseAlreadyOpen),
+                Internal,
+            ),
+            (ChainError::StoreIo(s()), Internal),
+            (ChainError::StoreCorrupt(s()), Internal),
+            (
+                ChainError::WrongGenesis {
+                    got: h(),
+                    expected: h(),
+                },
+                Internal,
+            ),
+            (
+                ChainError::KnownInvalid {
+                    hash: h(),
+                    reason: s(),
+                },
+                Invalid,
+            ),
+            (
+                ChainError::InvalidAncestor {
+                    hash: h(),
+                    ancestor: h(),
+                },
+                Invalid,
+            ),
+        ];
+        for (e, want) in &cases {
+            assert_eq!(e.disposition(), *want, "{e:?}");
+        }
+    }
+
+    #[test]
+    fn consensus_failures_classify_by_what_they_say_about_the_block() {
+        use Disposition::{Internal, Invalid, Mutated, Transient};
+        let ct = CompactTarget(0x207f_ffff);
+        let cases = [
+            (ConsensusError::CompactNegative { compact: ct }, Invalid),
+            (ConsensusError::CompactOverflow { compact: ct }, Invalid),
+            (ConsensusError::CompactZero { compact: ct }, Invalid),
+            (
+                ConsensusError::CompactNonCanonical {
+                    got: ct,
+                    expected: ct,
+                },
+                Invalid,
+            ),
+            (ConsensusError::TargetZero, Invalid),
+            (
+                ConsensusError::HeaderLength {
+                    got: 1,
+                    expected: 2,
+                },
+                Mutated,
+            ),
+            (
+                ConsensusError::PowAboveTarget {
+                    hash: [0xff; 32],
+                    target: Target::MIN,
+                },
+                Invalid,
+            ),
+            (
+                ConsensusError::TargetMismatch {
+                    got: ct,
+                    expected: ct,
+                },
+                Invalid,
+            ),
+            (
+                ConsensusError::TimestampTooOld { got: 1, median: 2 },
+                Invalid,
+            ),
+            (
+                ConsensusError::TimestampTooFarInFuture { got: 2, max: 1 },
+                Transient,
+            ),
+            (
+                ConsensusError::ZeroDifficultyParam {
+                    field: "half_life_ms",
+                },
+                Internal,
+            ),
+            (
+                ConsensusError::InvalidPowLimit {
+                    source: Box::new(ConsensusError::TargetZero),
+                },
+                Internal,
+            ),
+            (
+                ConsensusError::AnchorAbovePowLimit {
+                    got: Target::MAX,
+                    max: Target::MIN,
+                },
+                Internal,
+            ),
+        ];
+        for (e, want) in cases {
+            assert_eq!(
+                want == Transient,
+                e.is_transient(),
+                "{e:?}: transient here exactly where swarm-consensus says so"
+            );
+            assert_eq!(
+                ChainError::Consensus(e.clone()).disposition(),
+                want,
+                "{e:?}"
+            );
         }
     }
 }
