@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# The experiment of issue #5 ("the more workers, the faster each one learns"), on the
+# The experiment ("the more workers, the faster each one learns"), on the
 # simulated swarm (sim/, the chain's own block template and the devnet genesis):
 #
 #   scripts/experiment.sh                  N in 1,2,3,4,8 x seeds 1..16 -> results/experiment.{csv,svg,md} (~18 min)
 #   scripts/experiment.sh --seeds 1,2      any `swarm-sim experiment` flag passes through
-#   scripts/experiment.sh byzantine        issue #6's Byzantine runs -> results/byzantine.{csv,md}
+#   scripts/experiment.sh byzantine        the Byzantine-worker runs -> results/byzantine.{csv,md}
 #   scripts/experiment.sh nodes --workers 3 --seed 1   the same measure on real swarm-node processes
 #
 # Builds in release once. Long: run it in the background, e.g.

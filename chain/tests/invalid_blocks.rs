@@ -692,7 +692,7 @@ fn non_canonical_encodings() {
     assert_eq!(body_encoded_len(decoded.msgs()) + 136, bytes.len());
 }
 
-// ---- through the store-backed chain (E's tree.rs)
+// ---- through the store-backed chain (`Chain`)
 
 fn open_chain(g: &Genesis) -> (tempfile::TempDir, Chain) {
     let dir = tempfile::tempdir().unwrap();

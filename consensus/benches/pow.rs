@@ -2,7 +2,8 @@
 //!
 //! Both run single-threaded on the same core over the same number of nonces per
 //! iteration; criterion's `thrpt` line is the hash rate (elements = hashes). The ratio
-//! search / raw is the figure the issue asks for (target >= 0.9).
+//! search / raw is the figure to watch: the midstate search must reach at least 0.9 of
+//! raw sha256d's rate.
 //!
 //! Run: `cargo bench -p swarm-consensus --bench pow -- --quick`
 

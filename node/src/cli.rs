@@ -88,7 +88,7 @@ mod tests {
     }
 
     #[test]
-    fn parses_the_issue_flags() {
+    fn parses_every_flag() {
         let cli = parse(&[
             "--genesis",
             "g.json",

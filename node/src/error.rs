@@ -123,7 +123,7 @@ pub enum NodeError {
         /// The error.
         source: io::Error,
     },
-    // -- sync/wire/rpc (helper H)
+    // -- sync/wire/rpc
     /// A sync-protocol payload is malformed (bad tag, a chain value that does not decode).
     #[error("malformed {what}: {reason}")]
     Wire {

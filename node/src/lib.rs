@@ -32,7 +32,7 @@ pub mod node;
 pub mod router;
 pub mod supervisor;
 pub mod worker;
-// -- sync, compact blocks, RPC, metrics (helper H)
+// -- sync, compact blocks, RPC, metrics
 pub mod compact;
 pub mod metrics;
 pub mod rpc;

@@ -1,4 +1,4 @@
-//! Invalid data from a peer over the real wire (issues #4 and #6). A raw attacker peer
+//! Invalid data from a peer over the real wire. A raw attacker peer
 //! (the crate's own network event loop with hand-made publishes) is connected to honest
 //! node H1, which is connected to honest node H2 and to a spy. The attacker publishes
 //! malformed, truncated and oversize messages, updates with NaN, a wrong length, a bad

@@ -1,4 +1,4 @@
-//! Clock skew (issue #6): a node whose clock runs two minutes ahead (genesis allows 10 s of
+//! Clock skew: a node whose clock runs two minutes ahead (genesis allows 10 s of
 //! drift) joins two honest nodes and trains and mines like them. Its blocks carry timestamps the honest nodes reject as
 //! too far in the future: a transient verdict (nothing is marked invalid, the same block
 //! offered again gets the same answer, not "known invalid"), and the honest pair keeps one

@@ -1,4 +1,4 @@
-//! Fail-stop faults (issue #6).
+//! Fail-stop faults.
 //!
 //! - Four `swarm-node` processes on 127.0.0.1, each dialling the others. The node that
 //!   mined the latest block is killed with SIGKILL right after (its worker is mid-round):

@@ -1,4 +1,4 @@
-//! Flooding (issue #6): one raw peer sends 2 000 distinct valid updates a second
+//! Flooding: one raw peer sends 2 000 distinct valid updates a second
 //! (fresh keys, the right length, on H1's current tip) and hundreds of orphan blocks (valid
 //! proof of work at the floor target, unknown parents) to honest node H1, which mines with
 //! honest node H2. Asserted: H1's mempool stays within its configured count and byte

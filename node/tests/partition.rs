@@ -1,4 +1,4 @@
-//! Partition and heal (issue #6): four in-process nodes on 127.0.0.1 split 2 + 2 (each side
+//! Partition and heal: four in-process nodes on 127.0.0.1 split 2 + 2 (each side
 //! blocks the other's peer ids, so connections drop and are refused both ways), both sides
 //! mine their own branch, then the blocks are lifted and the sides redial. Asserted: one
 //! branch wins by work (exactly one side's tip at the heal is on the final chain, whose

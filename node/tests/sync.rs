@@ -445,7 +445,7 @@ impl TestNode {
         };
         let disconnected = Arc::new(std::sync::Mutex::new(HashSet::new()));
         let seen = Arc::clone(&disconnected);
-        // A minimal router: what G's router does for sync.
+        // A minimal router: what the node's router (node/src/router.rs) does for sync.
         tasks.push(tokio::spawn(async move {
             while let Some(e) = events.recv().await {
                 match e {
@@ -608,7 +608,7 @@ async fn restarted_node_catches_up_and_compact_blocks_fetch_missing_updates() {
     let (da, db) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let mut chain_a = open(da.path(), support::genesis());
     support::grow(&mut chain_a, 12, 40);
-    // B stored the first 5 blocks in an earlier run.
+    // B stored the first 5 blocks before it went down.
     {
         let mut chain_b = open(db.path(), support::genesis());
         for h in 1..=5 {

@@ -485,7 +485,8 @@ fn a_greedy_controller_solves_the_default_task() {
             "greedy (planar {}): {successes}/100 successes, median {median} steps",
             cfg.planar
         );
-        // Measured (planar): 100 % over 500 seeds, median 12 steps; the brief asks >= 90 %.
+        // Measured (planar): 100 % over 500 seeds, median 12 steps; the task must be solvable
+        // by a greedy controller at >= 90 %.
         assert!(successes >= 95, "only {successes}/100 reached the target");
         assert!(median <= 30, "median steps to success {median}");
     }

@@ -1,4 +1,4 @@
-//! The Byzantine-worker runs of issue #6: for each aggregation rule, the honest workers
+//! The Byzantine-worker runs: for each aggregation rule, the honest workers
 //! alone (the reference) and the same honest workers (same seeds) with Byzantine workers
 //! beside them, compared at the same round count, i.e. the same honest episodes per
 //! worker.

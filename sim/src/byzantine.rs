@@ -1,4 +1,4 @@
-//! Byzantine workers: valid-but-harmful updates (issue #6). Every one passes the
+//! Byzantine workers: valid-but-harmful updates. Every one passes the
 //! per-message rules (right chain, base, length, finite, norm within the genesis bound,
 //! fresh pseudonym, good signature), so only the aggregation rule can blunt it.
 //!

@@ -1,6 +1,7 @@
-//! The experiment of issue #5: for each worker count N and seed, one simulated run until
-//! the global model reaches the threshold; per-run rows, learning curves, a per-N summary
-//! beside the seed paper's figures, and the SVG plot.
+//! The experiment (do more workers make each one learn from fewer episodes?): for each
+//! worker count N and seed, one simulated run until the global model reaches the
+//! threshold; per-run rows, learning curves, a per-N summary beside the seed paper's
+//! figures, and the SVG plot.
 //!
 //! Files (in the output directory): `experiment.csv` (one row per run, appended as runs
 //! finish so a cut-short experiment keeps what it did), `experiment_curves.csv` (every
@@ -186,7 +187,8 @@ pub fn summarise(results: &[RunResult]) -> Vec<Summary> {
         .collect()
 }
 
-/// The markdown summary: the table, the ratios the issue targets, and the paper's figures.
+/// The markdown summary: the table, the ratios against the target (3 workers <= 1/2.5 of a
+/// lone worker's episodes), and the paper's figures.
 pub fn markdown(summaries: &[Summary], genesis_note: &str, stop: &StopRule) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Experiment: more workers, fewer episodes per worker\n");

@@ -30,9 +30,9 @@ struct Cli {
 enum Cmd {
     /// One run until the threshold or the budget.
     Run(RunArgs),
-    /// Issue #5's grid: N workers x seeds -> experiment.csv, .svg, .md.
+    /// The experiment's grid: N workers x seeds -> experiment.csv, .svg, .md.
     Experiment(ExperimentArgs),
-    /// Issue #6's Byzantine workers: rules x attacks -> byzantine.csv, .md.
+    /// Byzantine workers: rules x attacks -> byzantine.csv, .md.
     Byzantine(ByzantineArgs),
     /// Confirms a simulated figure with real swarm-node processes on 127.0.0.1.
     Nodes(NodesArgs),

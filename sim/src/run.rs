@@ -31,7 +31,7 @@ pub struct StopRule {
 }
 
 impl Default for StopRule {
-    /// The measure: 100 episodes, 90 %, every 5 rounds, 400 k steps per worker.
+    /// The experiment's measure: 100 episodes, 90 %, every 5 rounds, 400 k steps per worker.
     fn default() -> Self {
         Self {
             eval_every: 5,

@@ -1,4 +1,4 @@
-//! Byzantine workers (issue #6): with 1 of 4 and 2 of 7 workers sending valid but harmful
+//! Byzantine workers: with 1 of 4 and 2 of 7 workers sending valid but harmful
 //! updates, `median` and `trimmed_mean` keep the honest workers' global model within 10
 //! success points of the honest workers alone at the same honest episodes per worker,
 //! and plain `mean` falls to a single sign flipper (so the attacks have teeth).

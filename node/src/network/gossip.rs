@@ -33,7 +33,7 @@ const FRAME_OVERHEAD: usize = 64 * 1024;
 /// Message cache length in heartbeats: the validation window.
 const HISTORY_LENGTH: usize = 12;
 
-/// `MsgId` of a gossip payload: sha256 of the data (DESIGN.md §3), so that duplicates are
+/// `MsgId` of a gossip payload: sha256 of the data (DESIGN.md §4), so that duplicates are
 /// recognised by content whatever peer relays them.
 pub fn message_id(data: &[u8]) -> [u8; 32] {
     Sha256::digest(data).into()
