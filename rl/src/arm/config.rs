@@ -8,9 +8,12 @@
 //! integration step) is refused, because a model trained on a different task is not an
 //! update of the same model.
 
+mod decimal;
+
 use serde::{Deserialize, Serialize};
 
 use crate::RlError;
+use decimal::Decimal;
 
 /// Number of joints (and moving links) of the arm.
 pub const NUM_JOINTS: usize = 3;
@@ -397,20 +400,12 @@ impl ArmConfig {
             ));
         }
         // Check every value before writing any.
-        for (&i, &v) in targets.iter().zip(&parsed) {
-            let b = base_vals[i];
-            let (lo, hi) = (b * rule.min_factor, b * rule.max_factor);
-            if !(v.is_finite() && v >= lo && v <= hi) {
-                return Err(override_err(
-                    key,
-                    format!(
-                        "{v} is outside the allowed band [{lo}, {hi}] ({}..{} x the genesis value {b})",
-                        rule.min_factor, rule.max_factor
-                    ),
-                ));
-            }
-        }
-        for (&i, &v) in targets.iter().zip(&parsed) {
+        let checked = targets
+            .iter()
+            .zip(&parsed)
+            .map(|(&i, v)| rule.check(key, base_vals[i], v))
+            .collect::<Result<Vec<f32>, RlError>>()?;
+        for (&i, v) in targets.iter().zip(checked) {
             vals[i] = v;
         }
         Ok(())
@@ -418,47 +413,86 @@ impl ArmConfig {
 }
 
 /// One overridable parameter and the band, as factors of the genesis value, it may take.
-#[derive(Debug, Clone, Copy, PartialEq)]
+///
+/// The factors are decimals, and the band is computed and compared in decimal: its edges
+/// are the exact products of the factors and the genesis value's shortest decimal (as
+/// genesis.json shows it), so the edge a user computes by hand, e.g.
+/// `link_lengths.1=0.3675` for 1.05 x 0.35, is inside.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct OverrideRule {
     /// The field name (indexable fields also accept `name.I`).
     pub key: &'static str,
-    /// Smallest allowed value as a factor of the genesis value.
-    pub min_factor: f32,
-    /// Largest allowed value as a factor of the genesis value.
-    pub max_factor: f32,
+    /// Smallest allowed value as a factor of the genesis value (a decimal, e.g. `"0.95"`).
+    pub min_factor: &'static str,
+    /// Largest allowed value as a factor of the genesis value (a decimal, e.g. `"1.05"`).
+    pub max_factor: &'static str,
+}
+
+impl OverrideRule {
+    /// The allowed band `[lo, hi]` around the genesis value `base`, exactly.
+    fn band(&self, key: &str, base: f32) -> Result<(Decimal, Decimal), RlError> {
+        let factor = |f: &str| {
+            Decimal::parse(f).ok_or_else(|| override_err(key, format!("bad band factor `{f}`")))
+        };
+        let b = Decimal::of_f32(base)
+            .ok_or_else(|| override_err(key, format!("genesis value {base} is not finite")))?;
+        let edge = |f: &str| {
+            b.checked_mul(factor(f)?).ok_or_else(|| {
+                override_err(key, format!("band of the genesis value {base} overflows"))
+            })
+        };
+        let (a, z) = (edge(self.min_factor)?, edge(self.max_factor)?);
+        Ok((a.min(z), a.max(z)))
+    }
+
+    /// `v` if it lies in the band around `base`, else an error naming the band as a user
+    /// would type it.
+    fn check(&self, key: &str, base: f32, v: &OverrideValue<'_>) -> Result<f32, RlError> {
+        let (lo, hi) = self.band(key, base)?;
+        match v.exact {
+            Some(x) if lo <= x && x <= hi => Ok(v.value),
+            _ => Err(override_err(
+                key,
+                format!(
+                    "{} is outside the allowed band [{lo}, {hi}] ({}..{} x the genesis value {base})",
+                    v.text, self.min_factor, self.max_factor
+                ),
+            )),
+        }
+    }
 }
 
 /// The physical parameters a node may change locally: what differs between similar robots.
 pub const OVERRIDABLE: &[OverrideRule] = &[
     OverrideRule {
         key: "link_lengths",
-        min_factor: 0.95,
-        max_factor: 1.05,
+        min_factor: "0.95",
+        max_factor: "1.05",
     },
     OverrideRule {
         key: "link_masses",
-        min_factor: 0.8,
-        max_factor: 1.25,
+        min_factor: "0.8",
+        max_factor: "1.25",
     },
     OverrideRule {
         key: "link_radius",
-        min_factor: 0.8,
-        max_factor: 1.25,
+        min_factor: "0.8",
+        max_factor: "1.25",
     },
     OverrideRule {
         key: "motor_stiffness",
-        min_factor: 0.8,
-        max_factor: 1.25,
+        min_factor: "0.8",
+        max_factor: "1.25",
     },
     OverrideRule {
         key: "motor_damping",
-        min_factor: 0.8,
-        max_factor: 1.25,
+        min_factor: "0.8",
+        max_factor: "1.25",
     },
     OverrideRule {
         key: "motor_max_force",
-        min_factor: 0.8,
-        max_factor: 1.25,
+        min_factor: "0.8",
+        max_factor: "1.25",
     },
 ];
 
@@ -504,14 +538,139 @@ fn split_key(key: &str) -> Result<(&str, Option<usize>), RlError> {
     }
 }
 
+/// One value of an override as typed: its text, the exact decimal it denotes (`None` for
+/// `inf` and `NaN`, which are outside every band) and the f32 it sets.
+#[derive(Debug, Clone, Copy)]
+struct OverrideValue<'a> {
+    text: &'a str,
+    exact: Option<Decimal>,
+    value: f32,
+}
+
 /// A number, or comma-separated numbers for a whole array field.
-fn parse_values(key: &str, value: &str) -> Result<Vec<f32>, RlError> {
+fn parse_values<'a>(key: &str, value: &'a str) -> Result<Vec<OverrideValue<'a>>, RlError> {
     value
         .split(',')
         .map(|s| {
-            s.trim()
+            let text = s.trim();
+            let value = text
                 .parse::<f32>()
-                .map_err(|_| override_err(key, format!("`{}` is not a number", s.trim())))
+                .map_err(|_| override_err(key, format!("`{text}` is not a number")))?;
+            let exact = Decimal::parse(text);
+            if exact.is_none() && value.is_finite() {
+                // A finite f32 literal is a decimal: this one has more digits than a u128.
+                return Err(override_err(
+                    key,
+                    format!("`{text}` has too many significant digits (at most 38)"),
+                ));
+            }
+            Ok(OverrideValue { text, exact, value })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every banded value of the default genesis arm with its band's edges as a user
+    /// computes them by hand (factor x genesis value, in decimal).
+    const EDGES: &[(&str, &str, &str)] = &[
+        ("link_lengths.0", "0.38", "0.42"),
+        ("link_lengths.1", "0.3325", "0.3675"),
+        ("link_lengths.2", "0.2375", "0.2625"),
+        ("link_masses.0", "0.8", "1.25"),
+        ("link_masses.1", "0.56", "0.875"),
+        ("link_masses.2", "0.32", "0.5"),
+        ("link_radius", "0.024", "0.0375"),
+        ("motor_stiffness", "24000", "37500"),
+        ("motor_damping", "240", "375"),
+        ("motor_max_force", "40", "62.5"),
+    ];
+
+    fn refusal(key: &str, value: &str) -> RlError {
+        match ArmConfig::default().with_overrides(&[(key, value)]) {
+            Err(e @ RlError::Override { .. }) => e,
+            other => panic!("{key}={value}: expected a refusal, got {other:?}"),
+        }
+    }
+
+    /// `edge` moved outward by a millionth of itself, exactly (`0.3675` -> `0.3675003675`).
+    fn just_outside(edge: &str, factor: &str) -> String {
+        Decimal::parse(edge)
+            .and_then(|e| e.checked_mul(Decimal::parse(factor)?))
+            .unwrap()
+            .to_string()
+    }
+
+    #[test]
+    fn the_table_covers_every_banded_key() {
+        for rule in OVERRIDABLE {
+            assert!(
+                EDGES
+                    .iter()
+                    .any(|(k, ..)| k.split('.').next() == Some(rule.key)),
+                "{} has no edge case",
+                rule.key
+            );
+        }
+    }
+
+    #[test]
+    fn both_exact_edges_are_accepted_for_every_banded_key() {
+        let genesis = ArmConfig::default();
+        for &(key, lo, hi) in EDGES {
+            for edge in [lo, hi] {
+                let local = genesis
+                    .with_overrides(&[(key, edge)])
+                    .unwrap_or_else(|e| panic!("{key}={edge} refused: {e}"));
+                let (name, index) = split_key(key).unwrap();
+                let set = serde_json::to_value(&local).unwrap()[name].clone();
+                let set = match index {
+                    Some(i) => set[i].as_f64().unwrap(),
+                    None => set.as_f64().unwrap(),
+                };
+                assert_eq!(set as f32, edge.parse::<f32>().unwrap(), "{key}={edge}");
+            }
+        }
+        // The reported case, and a whole array at its edges.
+        let local = genesis
+            .with_overrides(&[("link_lengths", "0.38, 0.3675,0.2625")])
+            .unwrap();
+        assert_eq!(local.link_lengths, [0.38, 0.3675, 0.2625]);
+    }
+
+    #[test]
+    fn just_outside_either_edge_is_refused_naming_the_key_and_the_band() {
+        for &(key, lo, hi) in EDGES {
+            for outside in [just_outside(lo, "0.999999"), just_outside(hi, "1.000001")] {
+                let e = refusal(key, &outside);
+                let RlError::Override { key: k, problem } = &e else {
+                    unreachable!()
+                };
+                assert_eq!(k, key);
+                assert!(
+                    problem.starts_with(&format!(
+                        "{outside} is outside the allowed band [{lo}, {hi}] ("
+                    )),
+                    "{e}"
+                );
+            }
+        }
+        assert_eq!(
+            refusal("link_lengths.1", "0.36750001").to_string(),
+            "env override `link_lengths.1`: 0.36750001 is outside the allowed band \
+             [0.3325, 0.3675] (0.95..1.05 x the genesis value 0.35)"
+        );
+        assert!(
+            refusal("motor_damping", "inf")
+                .to_string()
+                .contains("inf is outside the allowed band [240, 375]")
+        );
+        assert!(
+            refusal("motor_damping", &format!("300.{}", "3".repeat(40)))
+                .to_string()
+                .contains("too many significant digits")
+        );
+    }
 }
