@@ -81,36 +81,113 @@ fn gemm_body(
     if m == 0 || n == 0 {
         return;
     }
-    let mut sum = vec![0.0_f32; n];
     let mut p0 = 0;
     loop {
         let depth = (k - p0).min(KC);
         let block_start = if p0 == 0 { start } else { Start::Scale(1.0) };
-        for (i, c_row) in c.chunks_exact_mut(n).take(m).enumerate() {
-            sum.fill(0.0);
-            for p in p0..p0 + depth {
-                let x = a[i * sa.row + p * sa.col];
-                for (s, &y) in sum.iter_mut().zip(&b[p * n..(p + 1) * n]) {
-                    *s = x.mul_add(y, *s);
+        let mut i0 = 0;
+        while i0 < m {
+            let rows = (m - i0).min(ROWS);
+            let mut j0 = 0;
+            while j0 < n {
+                let cols = (n - j0).min(COLS);
+                let tile = Tile { i0, j0, p0, depth };
+                if rows == ROWS && cols == COLS {
+                    tile.full(n, a, sa, b, block_start, c);
+                } else {
+                    tile.edge(rows, cols, n, a, sa, b, block_start, c);
                 }
+                j0 += cols;
             }
-            match block_start {
-                Start::Scale(0.0) => c_row.copy_from_slice(&sum),
-                Start::Scale(beta) => {
-                    for (c_ij, &s) in c_row.iter_mut().zip(&sum) {
-                        *c_ij = s + beta * *c_ij;
-                    }
-                }
-                Start::Bias(bias) => {
-                    for ((c_ij, &s), &bj) in c_row.iter_mut().zip(&sum).zip(bias) {
-                        *c_ij = s + bj;
-                    }
-                }
-            }
+            i0 += rows;
         }
         p0 += depth;
         if p0 >= k {
             break;
+        }
+    }
+}
+
+/// Rows and columns of `C` a [`Tile`] keeps in registers. The blocking is for speed
+/// only: each element's sum is the same sequence of `fma`s whatever the tile shape.
+const ROWS: usize = 4;
+const COLS: usize = 16;
+
+/// One block of `C` over one depth block.
+#[derive(Clone, Copy)]
+struct Tile {
+    i0: usize,
+    j0: usize,
+    p0: usize,
+    depth: usize,
+}
+
+impl Tile {
+    /// A full `ROWS x COLS` tile, with fixed-size accumulators the compiler keeps in
+    /// vector registers.
+    #[inline(always)]
+    fn full(self, n: usize, a: &[f32], sa: Strides, b: &[f32], start: Start<'_>, c: &mut [f32]) {
+        let mut acc = [[0.0_f32; COLS]; ROWS];
+        for p in self.p0..self.p0 + self.depth {
+            let b_row = &b[p * n + self.j0..][..COLS];
+            for (r, acc_r) in acc.iter_mut().enumerate() {
+                let x = a[(self.i0 + r) * sa.row + p * sa.col];
+                for (s, &y) in acc_r.iter_mut().zip(b_row) {
+                    *s = x.mul_add(y, *s);
+                }
+            }
+        }
+        for (r, acc_r) in acc.iter().enumerate() {
+            let at = (self.i0 + r) * n + self.j0;
+            store(acc_r, &mut c[at..at + COLS], start, self.j0);
+        }
+    }
+
+    /// A tile at the bottom or right edge of `C`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn edge(
+        self,
+        rows: usize,
+        cols: usize,
+        n: usize,
+        a: &[f32],
+        sa: Strides,
+        b: &[f32],
+        start: Start<'_>,
+        c: &mut [f32],
+    ) {
+        let mut sum = [0.0_f32; COLS];
+        for r in 0..rows {
+            let sum = &mut sum[..cols];
+            sum.fill(0.0);
+            for p in self.p0..self.p0 + self.depth {
+                let x = a[(self.i0 + r) * sa.row + p * sa.col];
+                let b_row = &b[p * n + self.j0..][..cols];
+                for (s, &y) in sum.iter_mut().zip(b_row) {
+                    *s = x.mul_add(y, *s);
+                }
+            }
+            let at = (self.i0 + r) * n + self.j0;
+            store(sum, &mut c[at..at + cols], start, self.j0);
+        }
+    }
+}
+
+/// Writes a depth block's sums into a row segment of `C` starting at column `j0`.
+#[inline(always)]
+fn store(sum: &[f32], c_row: &mut [f32], start: Start<'_>, j0: usize) {
+    match start {
+        Start::Scale(0.0) => c_row.copy_from_slice(sum),
+        Start::Scale(beta) => {
+            for (c_ij, &s) in c_row.iter_mut().zip(sum) {
+                *c_ij = s + beta * *c_ij;
+            }
+        }
+        Start::Bias(bias) => {
+            for ((c_ij, &s), &bj) in c_row.iter_mut().zip(sum).zip(&bias[j0..]) {
+                *c_ij = s + bj;
+            }
         }
     }
 }
@@ -171,16 +248,22 @@ fn narrow_body(
 #[inline(always)]
 fn lane_dot(x: &[f32], y: &[f32]) -> f32 {
     let mut acc = [0.0_f32; LANES];
-    let mut p = 0;
-    while p < x.len() {
+    let (xs, ys) = (x.chunks_exact(LANES), y.chunks_exact(LANES));
+    let (x_tail, y_tail) = (xs.remainder(), ys.remainder());
+    for (xc, yc) in xs.zip(ys) {
+        for ((s, &xv), &yv) in acc.iter_mut().zip(xc).zip(yc) {
+            *s = xv.mul_add(yv, *s);
+        }
+    }
+    if !x_tail.is_empty() {
+        // The kernel's masked last step: lanes past the end see `fma(0, 0, s)`.
         for (l, s) in acc.iter_mut().enumerate() {
-            let (xv, yv) = match (x.get(p + l), y.get(p + l)) {
+            let (xv, yv) = match (x_tail.get(l), y_tail.get(l)) {
                 (Some(&xv), Some(&yv)) => (xv, yv),
                 _ => (0.0, 0.0),
             };
             *s = xv.mul_add(yv, *s);
         }
-        p += LANES;
     }
     let mut width = LANES / 2;
     while width > 0 {
