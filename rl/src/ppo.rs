@@ -131,6 +131,7 @@ pub struct PpoLearner {
     dlogp: Vec<f32>,
     dent: Vec<f32>,
     dout: Vec<f32>,
+    values: Vec<f32>,
     dvalue: Vec<f32>,
 }
 
@@ -233,7 +234,7 @@ impl PpoLearner {
     }
 
     /// One gradient step on the gathered minibatch; returns its approx-KL.
-    #[allow(clippy::too_many_arguments, clippy::cast_precision_loss)]
+    #[allow(clippy::too_many_arguments)]
     fn minibatch_step(
         &mut self,
         policy: &Policy,
@@ -244,13 +245,26 @@ impl PpoLearner {
         clip: f32,
         totals: &mut Totals,
     ) -> f32 {
-        let m = self.mb_adv.len();
-        let inv_m = 1.0 / m as f32;
         let Some(actions) = self.mb_actions.take() else {
             return 0.0; // nothing gathered
         };
+        self.forward(policy, params, &actions);
+        // Advantage normalisation, per minibatch.
+        if cfg.norm_adv {
+            normalise(&mut self.mb_adv);
+        }
+        let sums = self.loss_gradients(cfg, clip);
+        self.backward(policy, params, &actions);
+        let norm = clip_grad_norm(&mut self.grads, cfg.max_grad_norm);
+        adam.step(params, &self.grads, lr);
+        self.mb_actions = Some(actions);
+        totals.add(&sums, self.mb_adv.len(), norm)
+    }
 
-        // Forward: new log-probs, entropies and values of the minibatch.
+    /// Forward pass of the minibatch: new log-probs and entropies of the taken actions,
+    /// and the critic's values.
+    fn forward(&mut self, policy: &Policy, params: &[f32], actions: &Actions) {
+        let m = self.mb_adv.len();
         let (actor_p, log_std, critic_p) = policy.split(params);
         let out = policy
             .actor()
@@ -259,7 +273,7 @@ impl PpoLearner {
         self.logits.extend_from_slice(out);
         self.logp.resize(m, 0.0);
         self.entropy.resize(m, 0.0);
-        match (&policy.spec().action, &actions) {
+        match (&policy.spec().action, actions) {
             (ActionSpace::Discrete(nvec), Actions::Discrete(a)) => {
                 dist::categorical_logp_entropy(
                     &self.logits,
@@ -283,51 +297,54 @@ impl PpoLearner {
         let values = policy
             .critic()
             .forward(critic_p, &self.mb_obs, &mut self.ws.critic);
+        self.values.clear();
+        self.values.extend_from_slice(values);
+    }
 
-        // Advantage normalisation, per minibatch.
-        if cfg.norm_adv {
-            normalise(&mut self.mb_adv);
-        }
-
-        // Losses and their per-sample gradients dL/dlogp, dL/dH, dL/dV.
+    /// The losses of the minibatch and their per-sample gradients dL/dlogp, dL/dH and
+    /// dL/dV (each already divided by the minibatch size): the clipped surrogate, the
+    /// entropy bonus and the (optionally clipped) value loss.
+    #[allow(clippy::cast_precision_loss)]
+    fn loss_gradients(&mut self, cfg: &PpoConfig, clip: f32) -> LossSums {
+        let m = self.mb_adv.len();
+        let inv_m = 1.0 / m as f32;
         self.dlogp.resize(m, 0.0);
         self.dent.resize(m, 0.0);
         self.dvalue.resize(m, 0.0);
-        let (mut pg, mut vl, mut ent, mut kl, mut old_kl, mut clipped) =
-            (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
+        let mut sums = LossSums::default();
         #[allow(clippy::needless_range_loop)] // one sample across eight parallel buffers
         for j in 0..m {
             let logratio = self.logp[j] - self.mb_logp_old[j];
             let ratio = logratio.exp();
-            kl += f64::from((ratio - 1.0) - logratio);
-            old_kl += f64::from(-logratio);
+            sums.kl += f64::from((ratio - 1.0) - logratio);
+            sums.old_kl += f64::from(-logratio);
             if (ratio - 1.0).abs() > clip {
-                clipped += 1;
+                sums.clipped += 1;
             }
             // Clipped surrogate: the gradient flows only through the term that is the max.
             let a = self.mb_adv[j];
             let unclipped = -a * ratio;
             let clipped_term = -a * ratio.clamp(1.0 - clip, 1.0 + clip);
-            pg += f64::from(unclipped.max(clipped_term));
+            sums.pg += f64::from(unclipped.max(clipped_term));
             self.dlogp[j] = if unclipped >= clipped_term {
                 -a * ratio * inv_m
             } else {
                 0.0
             };
             // Entropy bonus.
-            ent += f64::from(self.entropy[j]);
+            sums.ent += f64::from(self.entropy[j]);
             self.dent[j] = -cfg.ent_coef * inv_m;
             // Value loss, optionally clipped around the rollout's value.
-            let (v, r, v_old) = (values[j], self.mb_ret[j], self.mb_val[j]);
+            let (v, r, v_old) = (self.values[j], self.mb_ret[j], self.mb_val[j]);
             let err = v - r;
             if cfg.clip_vloss {
                 let dv = (v - v_old).clamp(-clip, clip);
                 let err_c = v_old + dv - r;
                 if err * err >= err_c * err_c {
-                    vl += f64::from(0.5 * err * err);
+                    sums.v += f64::from(0.5 * err * err);
                     self.dvalue[j] = cfg.vf_coef * err * inv_m;
                 } else {
-                    vl += f64::from(0.5 * err_c * err_c);
+                    sums.v += f64::from(0.5 * err_c * err_c);
                     let inside = (v - v_old).abs() < clip;
                     self.dvalue[j] = if inside {
                         cfg.vf_coef * err_c * inv_m
@@ -336,18 +353,22 @@ impl PpoLearner {
                     };
                 }
             } else {
-                vl += f64::from(0.5 * err * err);
+                sums.v += f64::from(0.5 * err * err);
                 self.dvalue[j] = cfg.vf_coef * err * inv_m;
             }
         }
-        let mf = f64::from(m as f32);
+        sums
+    }
 
-        // Backward: heads -> actor and critic parameter gradients.
+    /// Backward pass: the heads' gradients through the actor and the critic into
+    /// `self.grads` (laid out as the parameters).
+    fn backward(&mut self, policy: &Policy, params: &[f32], actions: &Actions) {
+        let (actor_p, log_std, critic_p) = policy.split(params);
         self.grads.clear();
         self.grads.resize(params.len(), 0.0);
         self.dout.resize(self.logits.len(), 0.0);
         let (g_actor, g_log_std, g_critic) = policy.split_mut(&mut self.grads);
-        match (&policy.spec().action, &actions) {
+        match (&policy.spec().action, actions) {
             (ActionSpace::Discrete(nvec), Actions::Discrete(a)) => {
                 dist::categorical_backward(
                     &self.logits,
@@ -377,35 +398,53 @@ impl PpoLearner {
         policy
             .critic()
             .backward(critic_p, &mut self.ws.critic, &self.dvalue, g_critic);
-
-        // Global gradient-norm clipping, then Adam.
-        let norm = self
-            .grads
-            .iter()
-            .map(|g| f64::from(*g) * f64::from(*g))
-            .sum::<f64>()
-            .sqrt();
-        #[allow(clippy::cast_possible_truncation)]
-        let norm32 = norm as f32;
-        let scale = cfg.max_grad_norm / (norm32 + 1e-6);
-        if scale < 1.0 {
-            self.grads.iter_mut().for_each(|g| *g *= scale);
-        }
-        adam.step(params, &self.grads, lr);
-        self.mb_actions = Some(actions);
-
-        totals.pg += pg / mf;
-        totals.v += vl / mf;
-        totals.ent += ent / mf;
-        totals.kl += kl / mf;
-        totals.old_kl += old_kl / mf;
-        totals.clip += clipped as f64 / mf;
-        totals.gnorm += norm;
-        totals.count += 1;
-        #[allow(clippy::cast_possible_truncation)]
-        let kl32 = (kl / mf) as f32;
-        kl32
     }
+}
+
+/// One minibatch's loss terms, summed over its samples.
+#[derive(Debug, Default)]
+struct LossSums {
+    pg: f64,
+    v: f64,
+    ent: f64,
+    kl: f64,
+    old_kl: f64,
+    clipped: usize,
+}
+
+impl Totals {
+    /// Adds a minibatch of `m` samples whose gradient norm was `grad_norm`; returns its
+    /// approx-KL (what `target_kl` compares).
+    #[allow(clippy::cast_precision_loss, clippy::cast_possible_truncation)]
+    fn add(&mut self, sums: &LossSums, m: usize, grad_norm: f64) -> f32 {
+        let mf = f64::from(m as f32);
+        self.pg += sums.pg / mf;
+        self.v += sums.v / mf;
+        self.ent += sums.ent / mf;
+        self.kl += sums.kl / mf;
+        self.old_kl += sums.old_kl / mf;
+        self.clip += sums.clipped as f64 / mf;
+        self.gnorm += grad_norm;
+        self.count += 1;
+        (sums.kl / mf) as f32
+    }
+}
+
+/// Global gradient-norm clipping: scales `grads` to at most `max_norm` (with the usual
+/// `1e-6` guard) and returns the norm before clipping.
+fn clip_grad_norm(grads: &mut [f32], max_norm: f32) -> f64 {
+    let norm = grads
+        .iter()
+        .map(|g| f64::from(*g) * f64::from(*g))
+        .sum::<f64>()
+        .sqrt();
+    #[allow(clippy::cast_possible_truncation)]
+    let norm32 = norm as f32;
+    let scale = max_norm / (norm32 + 1e-6);
+    if scale < 1.0 {
+        grads.iter_mut().for_each(|g| *g *= scale);
+    }
+    norm
 }
 
 /// `(x - mean) / (std + 1e-8)` in place, with the unbiased standard deviation.

@@ -4,7 +4,11 @@
 //! gamma 0.98, lambda 0.8, lr 1e-3 and clip 0.2 linear to 0 over 1e5 steps, no entropy
 //! bonus, 64x64 tanh) and record the env steps at which the mean return of the last 20
 //! finished episodes first reaches 475. At least 4 of 5 seeds must get there within
-//! 100 000 env steps (SB3 with the same settings: 30-35 k).
+//! 100 000 env steps, and the median of the solved seeds must be at most 60 000 (SB3 with
+//! the same settings: 30-35 k). Measured on both gemm paths, seeds 1-5: portable
+//! [34 560, 33 536, 30 464, 28 928, 34 048] (median 33 536), AVX-512
+//! [38 912, 38 656, 28 672, 24 320, 44 800] (median 38 656): every seed solves, and the
+//! worst seed is 15 k steps clear of the median bound.
 
 use std::collections::VecDeque;
 
@@ -54,5 +58,10 @@ fn ppo_solves_cartpole_with_zoo_hyperparameters() {
         solved.len() >= 4,
         "only {} of 5 seeds solved CartPole: {results:?}",
         solved.len()
+    );
+    let median = solved[solved.len() / 2];
+    assert!(
+        median <= 60_000,
+        "median {median} env steps to solve CartPole: {results:?}"
     );
 }

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# The whole test run (what .ci/run calls): every test, the learning tests again on the
+# other gemm path, then formatting and lints.
+#
+# Training arithmetic differs between CPUs with AVX-512F (rl's own FMA kernel) and those
+# without (matrixmultiply), so a learning check must hold on both. The second pass runs
+# on the path the first did not take: SWARM_RL_KERNEL=portable where the CPU has
+# AVX-512F, otherwise SWARM_RL_KERNEL=avx512-model (a bit-exact portable model of the
+# AVX-512 kernel, see rl/src/gemm/kernel.rs).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+log="$(mktemp)"
+trap 'rm -f "$log"' EXIT
+
+cargo test --workspace --release 2>&1 | tee -a "$log"
+
+if grep -qw avx512f /proc/cpuinfo 2>/dev/null; then other=portable; else other=avx512-model; fi
+echo "learning tests again with SWARM_RL_KERNEL=$other"
+for target in "swarm-rl arm_learning" "swarm-rl cartpole" "swarm-sim byzantine" "swarm-node devnet3"; do
+  set -- $target
+  SWARM_RL_KERNEL="$other" cargo test --release -p "$1" --test "$2" 2>&1 | tee -a "$log"
+done
+
+cargo fmt --all --check
+cargo clippy --workspace --all-targets --release -- -D warnings
+
+# One closing line for the whole run (every `test result:` line above, both passes).
+awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i) ~ /^passed;?$/) p += $(i-1); if ($(i) ~ /^failed;?$/) f += $(i-1) } }
+     END { printf "tests: %d passed, %d failed\n", p, f }' "$log"
