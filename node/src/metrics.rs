@@ -1,85 +1,96 @@
-//! Node counters and gauges, and their Prometheus text exposition (`/metrics`).
+//! Node counters and gauges, and their exposition at `/metrics`.
 //!
 //! Where it sits: every task that does something worth counting (the chain submitters in
 //! [`crate::compact`] and [`crate::sync`], the mempool's gossip path, the miner, the
-//! worker) holds an `Arc<Metrics>` and bumps plain atomics; the RPC server renders them
-//! on scrape, together with gauges it reads live (height, peers, mempool size), and
-//! appends libp2p's bandwidth registry (bytes on the wire by protocol and direction). No
-//! locks and no allocation on the node's hot paths.
+//! worker) holds an `Arc<Metrics>` and bumps its counters: atomics shared with one
+//! prometheus-client [`Registry`], so no locks and no allocation on the node's hot paths.
+//! When the network starts it registers libp2p's bandwidth counters (bytes on the wire by
+//! protocol and direction) in the same registry ([`Metrics::with_registry`]).
+//!
+//! A scrape is two jobs: [`Metrics::collect`] sets the gauges read live (height, peers,
+//! mempool size) from what the RPC gathered, and [`Metrics::encode`] writes the registry in
+//! the OpenMetrics text format ([`CONTENT_TYPE`]).
 
-use std::fmt::Write as _;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, OnceLock};
+use std::sync::atomic::AtomicU64;
+use std::sync::{Mutex, PoisonError};
 use std::time::Duration;
 
-use libp2p::metrics::Registry;
+use prometheus_client::metrics::counter::Counter as PromCounter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge as PromGauge;
+use prometheus_client::registry::{Registry, Unit};
 
 use swarm_chain::{ChainError, Disposition};
 
+/// The content type of [`Metrics::encode`]'s text.
+pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
+
+/// The prefix of the node's own metric names.
+const PREFIX: &str = "swarm";
+
+/// One label of a metric family (`reason`, `phase`).
+type Label = [(&'static str, &'static str); 1];
+
 /// A monotonically increasing count.
-#[derive(Debug, Default)]
-pub struct Counter(AtomicU64);
+#[derive(Debug, Clone, Default)]
+pub struct Counter(PromCounter);
 
 impl Counter {
     /// Adds one.
     pub fn inc(&self) {
-        self.add(1);
+        self.0.inc();
     }
 
     /// Adds `n`.
     pub fn add(&self, n: u64) {
-        self.0.fetch_add(n, Ordering::Relaxed);
+        self.0.inc_by(n);
     }
 
     /// The current value.
     #[must_use]
     pub fn get(&self) -> u64 {
-        self.0.load(Ordering::Relaxed)
+        self.0.get()
     }
 }
 
-/// A value that goes up and down (an f64 stored as its bit pattern).
-#[derive(Debug, Default)]
-pub struct Gauge(AtomicU64);
+/// A value that goes up and down (an f64).
+#[derive(Debug, Clone, Default)]
+pub struct Gauge(PromGauge<f64, AtomicU64>);
 
 impl Gauge {
     /// Sets the value.
     pub fn set(&self, v: f64) {
-        self.0.store(v.to_bits(), Ordering::Relaxed);
+        self.0.set(v);
     }
 
     /// The current value.
     #[must_use]
     pub fn get(&self) -> f64 {
-        f64::from_bits(self.0.load(Ordering::Relaxed))
+        self.0.get()
     }
 }
 
-/// Accumulated seconds (an f64 bit pattern updated by compare-and-swap), so averages
-/// per round come from two scrapes instead of racing a last-value gauge.
-#[derive(Debug, Default)]
-pub struct Seconds(AtomicU64);
+/// Accumulated seconds (a counter), so averages per round come from two scrapes instead
+/// of racing a last-value gauge.
+#[derive(Debug, Clone, Default)]
+pub struct Seconds(PromCounter<f64, AtomicU64>);
 
 impl Seconds {
     /// Adds a duration.
     pub fn add(&self, d: Duration) {
-        let add = d.as_secs_f64();
-        let _ = self
-            .0
-            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |bits| {
-                Some((f64::from_bits(bits) + add).to_bits())
-            });
+        self.0.inc_by(d.as_secs_f64());
     }
 
     /// The total so far.
     #[must_use]
     pub fn get(&self) -> f64 {
-        f64::from_bits(self.0.load(Ordering::Relaxed))
+        self.0.get()
     }
 }
 
-/// Why blocks were rejected, by the chain's [`Disposition`] (a bounded label set).
-#[derive(Debug, Default)]
+/// Why blocks were rejected, by the chain's [`Disposition`] (a bounded label set): the
+/// `reason` label of `swarm_blocks_rejected_total`.
+#[derive(Debug)]
 pub struct RejectReasons {
     /// Broke a consensus rule (hash marked invalid).
     pub invalid: Counter,
@@ -105,7 +116,7 @@ impl RejectReasons {
 
 /// Every counter and gauge the node exports. Fields are public so any task can bump what
 /// it owns; the names below are the Prometheus names without the `swarm_` prefix.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Metrics {
     /// Blocks that extended or switched the best chain or were stored on a side chain.
     pub blocks_accepted: Counter,
@@ -137,7 +148,7 @@ pub struct Metrics {
     pub peers_wrong_genesis: Counter,
     /// Nonce search speed of the last mining attempt (hashes per second).
     pub hash_rate: Gauge,
-    /// Last round's seconds spent training (PPO).
+    /// Last round's seconds spent training (PPO): `round_seconds{phase="train"}`.
     pub round_train_seconds: Gauge,
     /// Last round's seconds spent waiting for a new tip.
     pub round_wait_seconds: Gauge,
@@ -152,7 +163,7 @@ pub struct Metrics {
     pub rounds: Counter,
     /// The local worker's updates found in best-chain blocks (its rounds the chain took).
     pub own_updates_included: Counter,
-    /// Seconds the worker trained, over all rounds.
+    /// Seconds the worker trained, over all rounds: `phase_seconds_total{phase="train"}`.
     pub train_seconds: Seconds,
     /// Seconds the worker waited for a new tip, over all rounds (only after training
     /// `MAX_ROUNDS_AHEAD` rounds past its last update: the worker does not wait for the
@@ -165,13 +176,14 @@ pub struct Metrics {
     pub mine_seconds: Seconds,
     /// Seconds the chain service took to validate and store relayed or mined blocks.
     pub validate_seconds: Seconds,
-    /// Bytes on the wire by protocol and direction (libp2p's bandwidth transport), set
-    /// once the network starts; absent in `--solo`.
-    pub wire: OnceLock<Arc<Registry>>,
     /// Mean episode return of the local worker's last round.
     pub mean_return: Gauge,
     /// Success rate of the local worker's last round.
     pub success_rate: Gauge,
+    /// The gauges [`Self::collect`] sets at scrape time.
+    live: Live,
+    /// Every metric above under `swarm_`, and libp2p's once the network registers them.
+    registry: Mutex<Registry>,
 }
 
 /// Values read live at scrape time (not kept as atomics).
@@ -187,212 +199,237 @@ pub struct LiveGauges {
     pub mempool_bytes: usize,
 }
 
+/// The registered gauges of [`LiveGauges`] (integers).
+#[derive(Debug, Default)]
+struct Live {
+    height: PromGauge,
+    peers: PromGauge,
+    mempool_updates: PromGauge,
+    mempool_bytes: PromGauge,
+}
+
+/// The labelled families, each value of which is also a field of [`Metrics`].
+#[derive(Debug, Default)]
+struct Families {
+    rejected: Family<Label, PromCounter>,
+    round: Family<Label, PromGauge<f64, AtomicU64>>,
+    phase: Family<Label, PromCounter<f64, AtomicU64>>,
+}
+
+impl Families {
+    fn reason(&self, reason: &'static str) -> Counter {
+        Counter(self.rejected.get_or_create(&[("reason", reason)]).clone())
+    }
+
+    fn last_round(&self, phase: &'static str) -> Gauge {
+        Gauge(self.round.get_or_create(&[("phase", phase)]).clone())
+    }
+
+    fn total(&self, phase: &'static str) -> Seconds {
+        Seconds(self.phase.get_or_create(&[("phase", phase)]).clone())
+    }
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl Metrics {
-    /// Renders the Prometheus text exposition format (version 0.0.4).
+    /// Every metric at zero, registered.
     #[must_use]
-    pub fn render(&self, live: &LiveGauges) -> String {
-        let mut out = String::with_capacity(4096);
-        let g = |out: &mut String, name: &str, help: &str, v: f64| {
-            let _ = writeln!(
-                out,
-                "# HELP swarm_{name} {help}\n# TYPE swarm_{name} gauge\nswarm_{name} {v}"
-            );
+    pub fn new() -> Self {
+        let f = Families::default();
+        let m = Self {
+            blocks_accepted: Counter::default(),
+            blocks_rejected: RejectReasons {
+                invalid: f.reason("invalid"),
+                mutated: f.reason("mutated"),
+                transient: f.reason("transient"),
+                internal: f.reason("internal"),
+            },
+            blocks_orphaned: Counter::default(),
+            blocks_mined: Counter::default(),
+            compact_full_hits: Counter::default(),
+            compact_fetched_updates: Counter::default(),
+            updates_accepted: Counter::default(),
+            updates_rejected: Counter::default(),
+            updates_ignored: Counter::default(),
+            reorgs: Counter::default(),
+            sync_headers: Counter::default(),
+            sync_blocks: Counter::default(),
+            sync_request_failures: Counter::default(),
+            peers_wrong_genesis: Counter::default(),
+            hash_rate: Gauge::default(),
+            round_train_seconds: f.last_round("train"),
+            round_wait_seconds: f.last_round("wait"),
+            round_publish_seconds: f.last_round("publish"),
+            round_mine_seconds: f.last_round("mine"),
+            round_validate_seconds: f.last_round("validate"),
+            rounds: Counter::default(),
+            own_updates_included: Counter::default(),
+            train_seconds: f.total("train"),
+            wait_seconds: f.total("wait"),
+            publish_seconds: f.total("publish"),
+            mine_seconds: f.total("mine"),
+            validate_seconds: f.total("validate"),
+            mean_return: Gauge::default(),
+            success_rate: Gauge::default(),
+            live: Live::default(),
+            registry: Mutex::default(),
         };
-        let c = |out: &mut String, name: &str, help: &str, v: u64| {
-            let _ = writeln!(
-                out,
-                "# HELP swarm_{name}_total {help}\n# TYPE swarm_{name}_total counter\nswarm_{name}_total {v}"
-            );
-        };
-        #[allow(clippy::cast_precision_loss)]
-        let f = |n: usize| n as f64;
-        #[allow(clippy::cast_precision_loss)]
-        let height = live.height as f64;
-        g(&mut out, "height", "Best tip height.", height);
-        g(&mut out, "peers", "Connected peers.", f(live.peers));
-        g(
-            &mut out,
+        m.with_registry(|root| m.register(root.sub_registry_with_prefix(PREFIX), f));
+        m
+    }
+
+    /// Registers every metric under its name (prefixed by `r`) with its help text
+    /// (prometheus-client ends each with a period).
+    fn register(&self, r: &mut Registry, f: Families) {
+        let l = &self.live;
+        r.register("height", "Best tip height", l.height.clone());
+        r.register("peers", "Connected peers", l.peers.clone());
+        r.register(
             "mempool_updates",
-            "Updates in the mempool.",
-            f(live.mempool_count),
+            "Updates in the mempool",
+            l.mempool_updates.clone(),
         );
-        g(
-            &mut out,
-            "mempool_bytes",
-            "Bytes in the mempool.",
-            f(live.mempool_bytes),
-        );
-        c(
-            &mut out,
-            "blocks_accepted",
-            "Blocks accepted (best or side chain).",
-            self.blocks_accepted.get(),
-        );
-        let r = &self.blocks_rejected;
-        let _ = writeln!(
-            out,
-            "# HELP swarm_blocks_rejected_total Blocks rejected, by reason.\n# TYPE swarm_blocks_rejected_total counter"
-        );
-        for (reason, n) in [
-            ("invalid", r.invalid.get()),
-            ("mutated", r.mutated.get()),
-            ("transient", r.transient.get()),
-            ("internal", r.internal.get()),
+        let bytes = l.mempool_bytes.clone();
+        r.register_with_unit("mempool", "Bytes in the mempool", Unit::Bytes, bytes);
+        for (name, help, c) in [
+            (
+                "blocks_accepted",
+                "Blocks accepted (best or side chain)",
+                &self.blocks_accepted,
+            ),
+            (
+                "blocks_orphaned",
+                "Blocks held as orphans",
+                &self.blocks_orphaned,
+            ),
+            (
+                "blocks_mined",
+                "Blocks mined by this node",
+                &self.blocks_mined,
+            ),
+            (
+                "compact_full_hits",
+                "Compact blocks rebuilt from the mempool alone",
+                &self.compact_full_hits,
+            ),
+            (
+                "compact_fetched_updates",
+                "Updates fetched to rebuild compact blocks",
+                &self.compact_fetched_updates,
+            ),
+            (
+                "updates_accepted",
+                "Updates admitted to the mempool",
+                &self.updates_accepted,
+            ),
+            (
+                "updates_rejected",
+                "Updates rejected as invalid",
+                &self.updates_rejected,
+            ),
+            (
+                "updates_ignored",
+                "Updates ignored (stale, duplicate, full)",
+                &self.updates_ignored,
+            ),
+            ("reorgs", "Best-chain branch switches", &self.reorgs),
+            (
+                "sync_headers",
+                "Headers received by sync",
+                &self.sync_headers,
+            ),
+            ("sync_blocks", "Blocks received by sync", &self.sync_blocks),
+            (
+                "sync_request_failures",
+                "Sync requests failed or timed out",
+                &self.sync_request_failures,
+            ),
+            (
+                "peers_wrong_genesis",
+                "Peers disconnected for another genesis",
+                &self.peers_wrong_genesis,
+            ),
+            ("rounds", "Training rounds completed", &self.rounds),
+            (
+                "own_updates_included",
+                "The local worker's updates found in best-chain blocks",
+                &self.own_updates_included,
+            ),
         ] {
-            let _ = writeln!(
-                out,
-                "swarm_blocks_rejected_total{{reason=\"{reason}\"}} {n}"
-            );
+            r.register(name, help, c.0.clone());
         }
-        c(
-            &mut out,
-            "blocks_orphaned",
-            "Blocks held as orphans.",
-            self.blocks_orphaned.get(),
-        );
-        c(
-            &mut out,
-            "blocks_mined",
-            "Blocks mined by this node.",
-            self.blocks_mined.get(),
-        );
-        c(
-            &mut out,
-            "compact_full_hits",
-            "Compact blocks rebuilt from the mempool alone.",
-            self.compact_full_hits.get(),
-        );
-        c(
-            &mut out,
-            "compact_fetched_updates",
-            "Updates fetched to rebuild compact blocks.",
-            self.compact_fetched_updates.get(),
-        );
-        c(
-            &mut out,
-            "updates_accepted",
-            "Updates admitted to the mempool.",
-            self.updates_accepted.get(),
-        );
-        c(
-            &mut out,
-            "updates_rejected",
-            "Updates rejected as invalid.",
-            self.updates_rejected.get(),
-        );
-        c(
-            &mut out,
-            "updates_ignored",
-            "Updates ignored (stale, duplicate, full).",
-            self.updates_ignored.get(),
-        );
-        c(
-            &mut out,
-            "reorgs",
-            "Best-chain branch switches.",
-            self.reorgs.get(),
-        );
-        c(
-            &mut out,
-            "sync_headers",
-            "Headers received by sync.",
-            self.sync_headers.get(),
-        );
-        c(
-            &mut out,
-            "sync_blocks",
-            "Blocks received by sync.",
-            self.sync_blocks.get(),
-        );
-        c(
-            &mut out,
-            "sync_request_failures",
-            "Sync requests failed or timed out.",
-            self.sync_request_failures.get(),
-        );
-        c(
-            &mut out,
-            "peers_wrong_genesis",
-            "Peers disconnected for another genesis.",
-            self.peers_wrong_genesis.get(),
-        );
-        c(
-            &mut out,
-            "rounds",
-            "Training rounds completed.",
-            self.rounds.get(),
-        );
-        c(
-            &mut out,
-            "own_updates_included",
-            "The local worker's updates found in best-chain blocks.",
-            self.own_updates_included.get(),
-        );
-        g(
-            &mut out,
-            "hash_rate",
-            "Nonce search hashes per second.",
-            self.hash_rate.get(),
-        );
-        let _ = writeln!(
-            out,
-            "# HELP swarm_round_seconds Last round's time by phase.\n# TYPE swarm_round_seconds gauge"
-        );
-        for (phase, v) in [
-            ("train", self.round_train_seconds.get()),
-            ("wait", self.round_wait_seconds.get()),
-            ("publish", self.round_publish_seconds.get()),
-            ("mine", self.round_mine_seconds.get()),
-            ("validate", self.round_validate_seconds.get()),
+        r.register("blocks_rejected", "Blocks rejected, by reason", f.rejected);
+        for (name, help, g) in [
+            (
+                "hash_rate",
+                "Nonce search hashes per second",
+                &self.hash_rate,
+            ),
+            (
+                "mean_return",
+                "Mean episode return of the last round",
+                &self.mean_return,
+            ),
+            (
+                "success_rate",
+                "Success rate of the last round",
+                &self.success_rate,
+            ),
         ] {
-            let _ = writeln!(out, "swarm_round_seconds{{phase=\"{phase}\"}} {v}");
+            r.register(name, help, g.0.clone());
         }
-        let _ = writeln!(
-            out,
-            "# HELP swarm_phase_seconds_total Seconds spent by phase, over all rounds.\n# TYPE swarm_phase_seconds_total counter"
-        );
-        for (phase, v) in [
-            ("train", self.train_seconds.get()),
-            ("wait", self.wait_seconds.get()),
-            ("publish", self.publish_seconds.get()),
-            ("mine", self.mine_seconds.get()),
-            ("validate", self.validate_seconds.get()),
-        ] {
-            let _ = writeln!(out, "swarm_phase_seconds_total{{phase=\"{phase}\"}} {v}");
-        }
-        g(
-            &mut out,
-            "mean_return",
-            "Mean episode return of the last round.",
-            self.mean_return.get(),
-        );
-        g(
-            &mut out,
-            "success_rate",
-            "Success rate of the last round.",
-            self.success_rate.get(),
-        );
-        if let Some(wire) = self.wire.get() {
-            let _ = prometheus_client::encoding::text::encode_registry(&mut out, wire);
-        }
+        let (secs, round, phase) = (Unit::Seconds, f.round, f.phase);
+        r.register_with_unit("round", "Last round's time by phase", secs.clone(), round);
+        let help = "Seconds spent by phase, over all rounds";
+        r.register_with_unit("phase", help, secs, phase);
+    }
+
+    /// Runs `f` on the registry's root, where a subsystem registers metrics of its own
+    /// (the network: libp2p's `libp2p_bandwidth_bytes_total`). Not for hot paths: it locks.
+    pub fn with_registry<R>(&self, f: impl FnOnce(&mut Registry) -> R) -> R {
+        f(&mut self.registry.lock().unwrap_or_else(PoisonError::into_inner))
+    }
+
+    /// Sets the gauges read live at scrape time.
+    pub fn collect(&self, live: &LiveGauges) {
+        let int = |n: u64| i64::try_from(n).unwrap_or(i64::MAX);
+        let size = |n: usize| int(u64::try_from(n).unwrap_or(u64::MAX));
+        self.live.height.set(int(live.height));
+        self.live.peers.set(size(live.peers));
+        self.live.mempool_updates.set(size(live.mempool_count));
+        self.live.mempool_bytes.set(size(live.mempool_bytes));
+    }
+
+    /// The registry in the OpenMetrics text format ([`CONTENT_TYPE`]), ending `# EOF`.
+    #[must_use]
+    pub fn encode(&self) -> String {
+        let mut out = String::with_capacity(8192);
+        // Writing to a String cannot fail, and no metric here fails to encode.
+        let _ = self.with_registry(|r| prometheus_client::encoding::text::encode(&mut out, r));
         out
     }
 
-    /// Total bytes sent and received on all connections, from the bandwidth registry:
+    /// One scrape: [`Self::collect`] `live`, then [`Self::encode`].
+    #[must_use]
+    pub fn render(&self, live: &LiveGauges) -> String {
+        self.collect(live);
+        self.encode()
+    }
+
+    /// Total bytes sent and received on all connections, from the bandwidth counters:
     /// `(outbound, inbound)`; zero without a network.
     #[must_use]
     pub fn wire_bytes(&self) -> (u64, u64) {
-        let Some(wire) = self.wire.get() else {
-            return (0, 0);
-        };
-        let mut text = String::new();
-        if prometheus_client::encoding::text::encode_registry(&mut text, wire).is_err() {
-            return (0, 0);
-        }
         let (mut out, mut inb) = (0u64, 0u64);
+        let text = self.encode();
         for line in text
             .lines()
-            .filter(|l| l.starts_with("libp2p_bandwidth_bytes_total"))
+            .filter(|l| l.starts_with("libp2p_bandwidth_bytes_total{"))
         {
             let Some((labels, value)) = line.rsplit_once(' ') else {
                 continue;
@@ -412,34 +449,143 @@ impl Metrics {
 
 #[cfg(test)]
 mod tests {
+    use std::collections::HashMap;
+
+    use openmetrics_parser::{MetricsExposition, OpenMetricsType, OpenMetricsValue};
+
     use super::*;
 
+    type Exposition = MetricsExposition<OpenMetricsType, OpenMetricsValue>;
+
+    /// The value of `family`'s sample whose labels include `labels`.
+    fn value(e: &Exposition, family: &str, labels: &[(&str, &str)]) -> Option<f64> {
+        e.families.get(family)?.iter_samples().find_map(|s| {
+            let set: HashMap<_, _> = s
+                .get_labelset()
+                .ok()?
+                .iter()
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect();
+            labels
+                .iter()
+                .all(|(k, v)| set.get(*k).map(String::as_str) == Some(*v))
+                .then(|| match &s.value {
+                    OpenMetricsValue::Counter(c) => Some(c.value.as_f64()),
+                    OpenMetricsValue::Gauge(g) | OpenMetricsValue::Unknown(g) => Some(g.as_f64()),
+                    _ => None,
+                })
+                .flatten()
+        })
+    }
+
     #[test]
-    fn exposition_carries_counters_and_labels() {
+    fn exposition_parses_with_every_family_and_its_values() {
         let m = Metrics::default();
         m.blocks_accepted.add(3);
         m.blocks_rejected.mutated.inc();
         m.hash_rate.set(1.5e6);
         m.train_seconds.add(Duration::from_millis(1500));
         m.train_seconds.add(Duration::from_millis(250));
+        m.round_publish_seconds.set(0.002);
         let text = m.render(&LiveGauges {
             height: 7,
             peers: 2,
-            ..LiveGauges::default()
+            mempool_count: 1,
+            mempool_bytes: 4096,
         });
-        assert!(text.contains("swarm_height 7\n"));
-        assert!(text.contains("swarm_peers 2\n"));
-        assert!(text.contains("swarm_blocks_accepted_total 3\n"));
-        assert!(text.contains("swarm_blocks_rejected_total{reason=\"mutated\"} 1\n"));
-        assert!(text.contains("swarm_blocks_rejected_total{reason=\"invalid\"} 0\n"));
-        assert!(text.contains("swarm_hash_rate 1500000\n"));
-        assert!(text.contains("swarm_phase_seconds_total{phase=\"train\"} 1.75\n"));
-        assert_eq!(m.wire_bytes(), (0, 0), "no network, no wire registry");
-        // Every sample line is `name[{labels}] value`.
-        for line in text.lines().filter(|l| !l.starts_with('#')) {
-            let (name, value) = line.rsplit_once(' ').unwrap();
-            assert!(name.starts_with("swarm_"), "{line}");
-            value.parse::<f64>().unwrap();
+        let e = openmetrics_parser::openmetrics::parse_openmetrics(&text)
+            .unwrap_or_else(|err| panic!("{err:?}\n{text}"));
+        let swarm = |name: &str| format!("swarm_{name}");
+        for (name, kind) in [
+            ("height", OpenMetricsType::Gauge),
+            ("peers", OpenMetricsType::Gauge),
+            ("mempool_updates", OpenMetricsType::Gauge),
+            ("mempool_bytes", OpenMetricsType::Gauge),
+            ("blocks_accepted", OpenMetricsType::Counter),
+            ("blocks_rejected", OpenMetricsType::Counter),
+            ("blocks_orphaned", OpenMetricsType::Counter),
+            ("blocks_mined", OpenMetricsType::Counter),
+            ("compact_full_hits", OpenMetricsType::Counter),
+            ("compact_fetched_updates", OpenMetricsType::Counter),
+            ("updates_accepted", OpenMetricsType::Counter),
+            ("updates_rejected", OpenMetricsType::Counter),
+            ("updates_ignored", OpenMetricsType::Counter),
+            ("reorgs", OpenMetricsType::Counter),
+            ("sync_headers", OpenMetricsType::Counter),
+            ("sync_blocks", OpenMetricsType::Counter),
+            ("sync_request_failures", OpenMetricsType::Counter),
+            ("peers_wrong_genesis", OpenMetricsType::Counter),
+            ("rounds", OpenMetricsType::Counter),
+            ("own_updates_included", OpenMetricsType::Counter),
+            ("hash_rate", OpenMetricsType::Gauge),
+            ("round_seconds", OpenMetricsType::Gauge),
+            ("phase_seconds", OpenMetricsType::Counter),
+            ("mean_return", OpenMetricsType::Gauge),
+            ("success_rate", OpenMetricsType::Gauge),
+        ] {
+            let f = e
+                .families
+                .get(&swarm(name))
+                .unwrap_or_else(|| panic!("{name}"));
+            assert_eq!(f.family_type, kind, "{name}");
         }
+        assert_eq!(e.families.len(), 25, "no family besides these (no network)");
+        assert_eq!(e.families[&swarm("phase_seconds")].unit, "seconds");
+        assert_eq!(e.families[&swarm("mempool_bytes")].unit, "bytes");
+        assert_eq!(value(&e, "swarm_height", &[]), Some(7.0));
+        assert_eq!(value(&e, "swarm_peers", &[]), Some(2.0));
+        assert_eq!(value(&e, "swarm_mempool_bytes", &[]), Some(4096.0));
+        assert_eq!(value(&e, "swarm_blocks_accepted", &[]), Some(3.0));
+        let rejected = |r| value(&e, "swarm_blocks_rejected", &[("reason", r)]);
+        assert_eq!(rejected("mutated"), Some(1.0));
+        for r in ["invalid", "transient", "internal"] {
+            assert_eq!(rejected(r), Some(0.0), "{r} is exported before it happens");
+        }
+        assert_eq!(value(&e, "swarm_hash_rate", &[]), Some(1.5e6));
+        let phase = |p| value(&e, "swarm_phase_seconds", &[("phase", p)]);
+        assert_eq!(phase("train"), Some(1.75));
+        for p in ["wait", "publish", "mine", "validate"] {
+            assert_eq!(phase(p), Some(0.0), "{p}");
+        }
+        let round = |p| value(&e, "swarm_round_seconds", &[("phase", p)]);
+        assert_eq!(round("publish"), Some(0.002));
+        assert_eq!(m.wire_bytes(), (0, 0), "no network, no bandwidth counters");
+        // The names the consumers read stay the same (tests/support/procs.rs, README).
+        assert!(text.contains("\nswarm_blocks_mined_total 0\n"), "{text}");
+        assert!(text.ends_with("# EOF\n"));
+    }
+
+    #[test]
+    fn wire_bytes_sums_the_bandwidth_counters_registered_at_the_root() {
+        type Labels = Vec<(String, String)>;
+        let m = Metrics::default();
+        let bandwidth = Family::<Labels, PromCounter>::default();
+        m.with_registry(|r| {
+            // As libp2p's bandwidth transport registers them.
+            r.sub_registry_with_prefix("libp2p").register_with_unit(
+                "bandwidth",
+                "Bandwidth usage by direction and transport protocols",
+                Unit::Bytes,
+                bandwidth.clone(),
+            );
+        });
+        for (protocols, direction, n) in [
+            ("/ip4/tcp", "Outbound", 100),
+            ("/ip6/tcp", "Outbound", 20),
+            ("/ip4/tcp", "Inbound", 7),
+        ] {
+            let labels = vec![
+                ("protocols".to_owned(), protocols.to_owned()),
+                ("direction".to_owned(), direction.to_owned()),
+            ];
+            bandwidth.get_or_create(&labels).inc_by(n);
+        }
+        assert_eq!(m.wire_bytes(), (120, 7));
+        let text = m.encode();
+        let e = openmetrics_parser::openmetrics::parse_openmetrics(&text).unwrap();
+        assert_eq!(
+            e.families["libp2p_bandwidth_bytes"].family_type,
+            OpenMetricsType::Counter
+        );
     }
 }

@@ -196,8 +196,8 @@ impl Node {
             (None, None)
         } else {
             let cfg = network_config(&opts, &genesis)?;
-            let (client, net_events, event_loop) = network::new(cfg)?;
-            let _ = metrics.wire.set(client.wire_registry());
+            let (client, net_events, event_loop) =
+                metrics.with_registry(|registry| network::new_metered(cfg, registry))?;
             let task = tokio::spawn(event_loop.run());
             let sync = sync::spawn(
                 chain.clone(),

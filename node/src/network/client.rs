@@ -1,9 +1,6 @@
 //! The cloneable handle the node's tasks use to drive the network: each method sends a
 //! [`Command`] to the event loop over a bounded channel and awaits the oneshot reply.
 
-use std::sync::Arc;
-
-use libp2p::metrics::Registry;
 use libp2p::{Multiaddr, PeerId, request_response::InboundRequestId};
 use tokio::sync::{mpsc, oneshot};
 
@@ -83,21 +80,11 @@ pub(crate) enum Command {
 pub struct NetworkClient {
     local: PeerId,
     commands: mpsc::Sender<Command>,
-    wire: Arc<Registry>,
 }
 
 impl NetworkClient {
-    pub(crate) fn new(local: PeerId, commands: mpsc::Sender<Command>, wire: Arc<Registry>) -> Self {
-        Self {
-            local,
-            commands,
-            wire,
-        }
-    }
-
-    /// Bytes on the wire by protocol and direction (libp2p's bandwidth transport).
-    pub fn wire_registry(&self) -> Arc<Registry> {
-        Arc::clone(&self.wire)
+    pub(crate) fn new(local: PeerId, commands: mpsc::Sender<Command>) -> Self {
+        Self { local, commands }
     }
 
     /// This node's libp2p peer id.

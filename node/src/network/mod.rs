@@ -21,7 +21,6 @@ mod redial;
 mod requests;
 mod topics;
 
-use std::sync::Arc;
 use std::time::Instant;
 
 use libp2p::{SwarmBuilder, noise, tcp, yamux};
@@ -40,14 +39,23 @@ use crate::NodeError;
 
 /// Builds the swarm, starts listening, and returns the client handle, the event stream
 /// and the event loop (spawn `event_loop.run()` on the runtime). Must be called inside a
-/// tokio runtime.
+/// tokio runtime. Bytes on the wire are counted into a registry nobody reads; the node
+/// counts them into its metrics with [`new_metered`].
 pub fn new(
     config: NetworkConfig,
+) -> Result<(NetworkClient, mpsc::Receiver<NetworkEvent>, EventLoop), NodeError> {
+    new_metered(config, &mut libp2p::metrics::Registry::default())
+}
+
+/// As [`new`], with libp2p's bandwidth transport registered in `registry`: bytes on the
+/// wire by protocol and direction, `libp2p_bandwidth_bytes_total` at the registry's root.
+pub fn new_metered(
+    config: NetworkConfig,
+    registry: &mut libp2p::metrics::Registry,
 ) -> Result<(NetworkClient, mpsc::Receiver<NetworkEvent>, EventLoop), NodeError> {
     let names = ChainNames::new(&config.chain_id)?;
     let behaviour = behaviour::Behaviour::new(&config, &names)?;
     let idle = config.idle_timeout;
-    let mut wire = libp2p::metrics::Registry::default();
     let mut swarm = SwarmBuilder::with_existing_identity(config.keypair)
         .with_tokio()
         .with_tcp(
@@ -56,7 +64,7 @@ pub fn new(
             yamux::Config::default,
         )
         .map_err(|e| NodeError::Transport(e.to_string()))?
-        .with_bandwidth_metrics(&mut wire)
+        .with_bandwidth_metrics(registry)
         .with_behaviour(|_| behaviour)
         .map_err(|e| NodeError::Behaviour(e.to_string()))?
         .with_swarm_config(|c| c.with_idle_connection_timeout(idle))
@@ -73,7 +81,7 @@ pub fn new(
     let capacity = config.channel_capacity.max(1);
     let (command_tx, command_rx) = mpsc::channel(capacity);
     let (event_tx, event_rx) = mpsc::channel(capacity);
-    let client = NetworkClient::new(*swarm.local_peer_id(), command_tx, Arc::new(wire));
+    let client = NetworkClient::new(*swarm.local_peer_id(), command_tx);
     let redial = redial::Redialer::new(
         &config.bootstrap,
         config.redial_initial,

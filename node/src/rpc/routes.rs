@@ -352,9 +352,5 @@ async fn metrics(State(ctx): State<RpcCtx>) -> ApiResult<Response> {
         mempool_bytes: pool.bytes,
     };
     let text = ctx.metrics.render(&live);
-    Ok((
-        [(CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")],
-        text,
-    )
-        .into_response())
+    Ok(([(CONTENT_TYPE, crate::metrics::CONTENT_TYPE)], text).into_response())
 }
