@@ -1,7 +1,9 @@
-//! The values `swarm-cli` shows, as plain serialisable structs. Both sources fill them: the
-//! store source from chain types (the `from_*` constructors here), the RPC source by
-//! deserialising the node's JSON, whose field names are the same. Hashes are lowercase hex,
-//! work a decimal string, vectors left out.
+//! The RPC's JSON, as plain serialisable structs: the node's server fills them from chain
+//! types (the `from_*` constructors here) and sends them; clients ([`crate::RpcClient`])
+//! decode the same structs; `swarm-cli` shows them, filling them from a data dir's store
+//! the same way when no node runs. One definition for both ends, so they cannot drift.
+//! Hashes are lowercase hex, work a decimal string, vectors left out (a 35 k-parameter
+//! update is not JSON material).
 
 use std::fmt;
 use std::str::FromStr;
@@ -317,6 +319,122 @@ pub struct Status {
     pub model_root: ModelRoot,
     /// A running node's live figures (`None` from a data dir).
     pub live: Option<Live>,
+}
+
+/// `/status` as the node sends it: the chain fields and the live figures side by side.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatusView {
+    /// The chain id (genesis hash).
+    pub chain_id: ChainId,
+    /// Genesis' chain name.
+    pub chain_name: String,
+    /// The genesis block hash.
+    pub genesis: BlockHash,
+    /// Best tip.
+    pub tip: BlockHash,
+    /// Its height.
+    pub height: u64,
+    /// Cumulative work through it (decimal).
+    pub total_work: String,
+    /// Model root after it.
+    pub model_root: ModelRoot,
+    /// Peers, mempool, rounds.
+    #[serde(flatten)]
+    pub live: Live,
+}
+
+impl From<StatusView> for Status {
+    fn from(s: StatusView) -> Self {
+        Self {
+            chain_id: s.chain_id,
+            chain_name: s.chain_name,
+            genesis: s.genesis,
+            tip: s.tip,
+            height: s.height,
+            total_work: s.total_work,
+            model_root: s.model_root,
+            live: Some(s.live),
+        }
+    }
+}
+
+/// `/mempool`: counts and the ids a child of the tip may carry.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MempoolIds {
+    /// The tip the pool follows.
+    pub tip: BlockHash,
+    /// Messages held.
+    pub count: u64,
+    /// Their bytes.
+    pub bytes: u64,
+    /// How many a child of the tip may carry.
+    pub for_tip: u64,
+    /// Their ids.
+    pub ids_on_tip: Vec<MsgId>,
+}
+
+/// One connected peer (`/peers`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PeerView {
+    /// Its libp2p peer id.
+    pub peer: String,
+    /// Remote addresses of its open connections (multiaddrs).
+    pub addresses: Vec<String>,
+    /// Whether the node dialled its first connection.
+    pub outbound: bool,
+    /// Its gossipsub score, when it has one.
+    pub score: Option<f64>,
+}
+
+/// `/model/{id}/summary`: statistics of a block's global model (in f64, so the summary
+/// itself is exact enough to compare models by eye).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ParamSummary {
+    /// Parameter count.
+    pub param_count: usize,
+    /// L2 norm.
+    pub l2_norm: f64,
+    /// Mean value (0 for no values).
+    pub mean: f64,
+    /// Smallest value (0 for no values).
+    pub min: f64,
+    /// Largest value (0 for no values).
+    pub max: f64,
+    /// The block the model is after.
+    pub block: BlockHash,
+    /// Its model root.
+    pub model_root: ModelRoot,
+}
+
+impl ParamSummary {
+    /// The summary of `params`, the model after `block` with root `model_root`.
+    #[must_use]
+    pub fn of(params: &[f32], block: BlockHash, model_root: ModelRoot) -> Self {
+        let n = params.len();
+        let (mut sum, mut sq) = (0.0f64, 0.0f64);
+        let (mut min, mut max) = (f64::INFINITY, f64::NEG_INFINITY);
+        for &p in params {
+            let p = f64::from(p);
+            sum += p;
+            sq += p * p;
+            min = min.min(p);
+            max = max.max(p);
+        }
+        #[allow(
+            clippy::cast_precision_loss,
+            reason = "parameter counts are far below 2^52"
+        )]
+        let mean = if n == 0 { 0.0 } else { sum / n as f64 };
+        Self {
+            param_count: n,
+            l2_norm: sq.sqrt(),
+            mean,
+            min: if n == 0 { 0.0 } else { min },
+            max: if n == 0 { 0.0 } else { max },
+            block,
+            model_root,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -7,9 +7,9 @@
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use swarm_chain::aggregate::AggregationRule;
+use swarm_chain::blocktree::Chain;
 use swarm_chain::store::{BestChange, Commit, GenesisInit, IndexRecord, Store};
 use swarm_chain::testkit::{NOW, adam, genesis_dim, mine_with};
-use swarm_chain::tree::Chain;
 use swarm_chain::{Block, Genesis, validate_block};
 
 const DIM: usize = 71_000;

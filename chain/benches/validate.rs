@@ -4,39 +4,23 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
-use std::collections::HashMap;
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use ed25519_dalek::SigningKey;
 use swarm_chain::encode::{Decode, Encode};
 use swarm_chain::state::{ModelState, ServerOptimizer};
-use swarm_chain::update::{Pseudonym, payload_hash};
+use swarm_chain::testkit::{MemView, seal_with_pow};
+use swarm_chain::update::payload_hash;
 use swarm_chain::validate::{ChainView, check_block, l2_norm};
 use swarm_chain::{
-    Block, BlockHash, ChainError, Genesis, GenesisConfig, MsgId, SealedHeader, Unchecked,
-    UpdateMsg, UpdateParts, UpdateStats, apply_updates, build_template,
+    Block, Genesis, GenesisConfig, Unchecked, UpdateMsg, UpdateParts, UpdateStats, apply_updates,
+    build_template,
 };
-use swarm_consensus::Target;
 
 const DIM: usize = 71_000;
 const N: u64 = 8;
 const GENESIS_MS: u64 = 1_700_000_000_000;
-
-struct View(HashMap<BlockHash, (SealedHeader, ModelState)>);
-
-impl ChainView for View {
-    fn header(&self, h: &BlockHash) -> Option<SealedHeader> {
-        self.0.get(h).map(|(x, _)| *x)
-    }
-    fn state(&self, h: &BlockHash) -> Result<Option<ModelState>, ChainError> {
-        Ok(self.0.get(h).map(|(_, s)| s.clone()))
-    }
-    // Only genesis (empty body) is in the bench view, so no window body is ever read.
-    fn body_keys(&self, h: &BlockHash) -> Result<Option<Vec<(MsgId, Pseudonym)>>, ChainError> {
-        Ok(self.0.get(h).map(|_| Vec::new()))
-    }
-}
 
 fn genesis(opt: ServerOptimizer) -> Genesis {
     let params: Vec<f32> = (0..DIM)
@@ -96,14 +80,9 @@ fn msgs(g: &Genesis) -> Vec<UpdateMsg> {
         .collect()
 }
 
-fn block(g: &Genesis, view: &View) -> Block<Unchecked> {
+fn block(g: &Genesis, view: &MemView) -> Block<Unchecked> {
     let t = build_template(g, view, g.header(), g.state(), msgs(g), GENESIS_MS + 10_000).unwrap();
-    let target = Target::from_compact(t.header.target).unwrap();
-    let mut h = t.header;
-    while !target.is_met_by(h.seal().hash().as_bytes()) {
-        h.nonce += 1;
-    }
-    Block::new(h.seal(), t.msgs)
+    Block::new(seal_with_pow(t.header), t.msgs)
 }
 
 fn bench(c: &mut Criterion) {
@@ -120,10 +99,7 @@ fn bench(c: &mut Criterion) {
         ),
     ] {
         let g = genesis(opt);
-        let view = View(HashMap::from([(
-            g.header().hash(),
-            (*g.header(), g.state().clone()),
-        )]));
+        let view = MemView::new(&g);
         let b = block(&g, &view);
         let bytes = b.encode();
         let lim = g.decode_limits();

@@ -30,12 +30,6 @@
 //! an overflow to infinity here is caught by `state::apply`, which rejects any non-finite
 //! state (the block is invalid).
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use serde::{Deserialize, Serialize};
 
 use crate::ChainError;

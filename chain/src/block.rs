@@ -11,12 +11,6 @@
 //! A [`CompactBlock`] (BIP152-like relay) is the header plus the ordered MsgIds:
 //! header, `u32` count, count x 32 bytes.
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use std::marker::PhantomData;
 
 use crate::encode::{Decode, DecodeLimits, Encode, Reader};

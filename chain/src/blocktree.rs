@@ -1,5 +1,9 @@
-//! The chain service: block acceptance, fork choice and reorgs over the store. The node owns
-//! one [`Chain`] (single owner, no locks) and feeds it every block it hears of.
+//! The block tree: every valid block this node knows, on every branch, with the best chain
+//! chosen among them by work. [`Chain`] accepts blocks (validating each against its
+//! parent), keeps them in the store, picks the best tip (fork choice), reorgs to a heavier
+//! branch and holds orphans until their parent arrives. The node owns one [`Chain`]
+//! (single owner, no locks; its `chain_service` thread) and feeds it every block it hears
+//! of.
 //!
 //! Data flow: network/miner -> [`Chain::accept_block`] -> `validate.rs` (header, body and
 //! state rules, against this chain as its [`ChainView`]) -> `store.rs` (one write
@@ -26,12 +30,6 @@
 //! Core's block index) and of the best chain by height is loaded at open; a few hundred
 //! bytes per block.
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
@@ -47,8 +45,8 @@ use crate::hash::{BlockHash, ModelRoot, MsgId};
 use crate::header::SealedHeader;
 use crate::orphans::{DEFAULT_MAX_ORPHAN_BYTES, DEFAULT_MAX_ORPHANS, OrphanPool};
 use crate::state::ModelState;
+use crate::state::apply_updates;
 use crate::store::{BestChange, Commit, GenesisInit, IndexRecord, Store};
-use crate::template::apply_updates;
 use crate::update::{Pseudonym, UpdateMsg};
 use crate::validate::{self, ChainView};
 
@@ -690,7 +688,7 @@ impl Chain {
     }
 
     /// Re-applies a stored (already validated) block to its parent's state, through the
-    /// same `template::apply_updates` that validation and the miner use.
+    /// same `state::apply_updates` that validation and the miner use.
     fn replay(
         &self,
         parent: &ModelState,

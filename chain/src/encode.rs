@@ -9,12 +9,6 @@
 //! derived [`DecodeLimits`] *before* anything is allocated for it. A decoder that does not
 //! consume its whole input fails with `TrailingBytes`.
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use crate::error::ChainError;
 
 /// Size bounds from genesis that decoding enforces before allocating.

@@ -14,12 +14,6 @@
 //! serde_json's `preserve_order` feature), no whitespace, serde_json's number and string
 //! formatting.
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};

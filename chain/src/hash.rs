@@ -5,12 +5,6 @@
 //! passed where a `BlockHash` is expected. They print and serialise (serde) as lowercase
 //! hex; the canonical binary encoding (encode.rs) writes the raw 32 bytes.
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use std::fmt;
 use std::str::FromStr;
 

@@ -20,12 +20,6 @@
 //! encoded body's length: a receiver can check size limits from the header alone, before
 //! fetching or decoding a body.
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use crate::encode::Reader;
 use crate::error::ChainError;
 use swarm_consensus::CompactTarget;

@@ -9,12 +9,6 @@
 //! `sha256("")`, also as RFC 6962; only genesis has an empty body, and genesis uses a
 //! config hash instead.
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use sha2::{Digest, Sha256};
 
 use crate::hash::{MsgId, MsgsRoot};

@@ -7,12 +7,6 @@
 //! parents); when full, the oldest arrival is evicted first. Orphans are unvalidated, so
 //! nothing here is trusted beyond the hashes used as keys.
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use std::collections::{BTreeMap, HashMap};
 
 use crate::hash::BlockHash;

@@ -3,7 +3,9 @@
 //! `apply(model(P), aggregate(updates))` that header rule 7 checks.
 //!
 //! Data flow: `aggregate.rs` produces `g_bar` from a block's updates; [`apply`] turns the
-//! parent's [`ModelState`] into the child's; [`ModelState::model_root`] is what the header
+//! parent's [`ModelState`] into the child's; [`apply_updates`] is the two together with the
+//! genesis rule and optimizer (the block's state transition: validation rule 7, the
+//! miner's template and every replay call exactly it); [`ModelState::model_root`] is what the header
 //! commits to; the store keeps encoded states (tip and snapshots).
 //!
 //! Updates are pseudo-gradients (`base - new`), so the server step is a descent step:
@@ -27,18 +29,15 @@
 //!                              || u32 LE n || n x f32 m || u32 LE n || n x f32 v   (adam)
 //! ```
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::ChainError;
+use crate::aggregate::{UpdateView, aggregate};
 use crate::encode::Reader;
+use crate::genesis::Genesis;
 use crate::hash::ModelRoot;
+use crate::update::UpdateMsg;
 
 /// The server optimizer chosen by genesis (`server_optimizer`). A consensus rule.
 ///
@@ -357,6 +356,28 @@ pub fn apply(
     optimizer: &ServerOptimizer,
 ) -> Result<ModelState, ChainError> {
     state.clone().into_applied(aggregate, optimizer)
+}
+
+/// The aggregate of `msgs` (block order) applied to `parent_state`: the state after a block.
+///
+/// # Errors
+/// Aggregation errors (too few updates for the rule, a zero sample total) or a non-finite
+/// resulting state: the block is invalid.
+pub fn apply_updates(
+    genesis: &Genesis,
+    parent_state: &ModelState,
+    msgs: &[UpdateMsg],
+) -> Result<ModelState, ChainError> {
+    let views: Vec<UpdateView<'_>> = msgs
+        .iter()
+        .map(|m| UpdateView {
+            values: m.update(),
+            samples: m.samples(),
+        })
+        .collect();
+    let cfg = genesis.config();
+    let g_bar = aggregate(cfg.aggregation, &views)?;
+    apply(parent_state, &g_bar, &cfg.server_optimizer)
 }
 
 #[allow(clippy::arithmetic_side_effects)] // f32 only

@@ -24,12 +24,6 @@
 //! * `invalid`: hash -> reason: headers that broke a rule (never a `Mutated` copy);
 //! * `meta`: `genesis`, `tip`, `format`.
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use std::path::Path;
 
 use redb::{Database, ReadableDatabase, ReadableTable, ReadableTableMetadata, TableDefinition};

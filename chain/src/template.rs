@@ -1,56 +1,27 @@
-//! The block template: the one pure function the miner uses to build a block, and the
-//! state transition validation replays, so the two cannot drift.
+//! The block template: the one pure function the miner uses to build a block.
 //!
-//! [`apply_updates`] is `apply(parent_state, aggregate(updates))` with the genesis rule and
-//! optimizer; validation rule 7 calls exactly it. [`build_template`] picks the candidates
-//! that pass every per-message rule (the same `validate::check_msg` and
-//! `validate::BaseWindow` base and no-replay checks that validation applies), in a canonical order (ascending MsgId, first message per pseudonym
-//! kept, up to `max_updates` and the block size limit), and returns a header (nonce 0)
-//! with the target the difficulty rule demands and a timestamp the time rule accepts.
-
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
+//! [`build_template`] picks the candidates that pass every per-message rule (the same
+//! `validate::check_msg` and `validate::BaseWindow` base and no-replay checks that
+//! validation applies), in a canonical order (ascending MsgId, first message per pseudonym
+//! kept, up to `max_updates` and the block size limit), computes the state they imply
+//! with [`crate::state::apply_updates`] (the state transition validation rule 7 replays,
+//! so the two cannot drift), and returns a header (nonce 0) with the target the difficulty
+//! rule demands and a timestamp the time rule accepts.
 
 use std::collections::HashSet;
 
-use crate::aggregate::{UpdateView, aggregate};
 use crate::block::body_encoded_len;
 use crate::encode::Encode;
 use crate::error::ChainError;
 use crate::genesis::Genesis;
 use crate::header::{HEADER_LEN, HEADER_VERSION, Header, SealedHeader};
 use crate::merkle::msgs_root;
-use crate::state::ModelState;
+use crate::state::{ModelState, apply_updates};
 use crate::update::UpdateMsg;
 use crate::validate::{
     BaseWindow, ChainView, check_msg, l2_norm, median_time_past, next_target_for,
     relative_norm_bound,
 };
-
-/// The aggregate of `msgs` (block order) applied to `parent_state`: the state after a block.
-///
-/// # Errors
-/// Aggregation errors (too few updates for the rule, a zero sample total) or a non-finite
-/// resulting state: the block is invalid.
-pub fn apply_updates(
-    genesis: &Genesis,
-    parent_state: &ModelState,
-    msgs: &[UpdateMsg],
-) -> Result<ModelState, ChainError> {
-    let views: Vec<UpdateView<'_>> = msgs
-        .iter()
-        .map(|m| UpdateView {
-            values: m.update(),
-            samples: m.samples(),
-        })
-        .collect();
-    let cfg = genesis.config();
-    let g_bar = aggregate(cfg.aggregation, &views)?;
-    crate::state::apply(parent_state, &g_bar, &cfg.server_optimizer)
-}
 
 /// What the miner hashes: the header (nonce 0), the body, and the state it implies.
 #[derive(Debug, Clone)]

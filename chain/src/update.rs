@@ -20,12 +20,6 @@
 //! pseudonym whose bytes are not the canonical encoding of its curve point (so one key has
 //! one pseudonym, and "no pseudonym twice" cannot be dodged).
 
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-
 use ed25519_dalek::{Signature, Signer, SigningKey, VerifyingKey};
 use sha2::{Digest, Sha256};
 

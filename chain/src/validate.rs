@@ -23,19 +23,13 @@
 //!    median of the block's update norms ([`relative_norm_bound`]; checked after rule 6,
 //!    so every norm is of a finite vector within the absolute bound);
 //! 7. `model_root == apply(parent_state, aggregate(updates)).model_root()`, through
-//!    `template::apply_updates`, the same code the miner runs.
+//!    `state::apply_updates`, the same code the miner runs.
 //!
 //! Norm. `sqrt(sum x_i^2)` is computed in f64 (each f32 is exact in f64), summing element
 //! `i` into accumulator `i mod 16` in index order, then adding the 16 accumulators left to
 //! right, then one correctly rounded `sqrt`. Every step is an IEEE 754 basic operation in
 //! a fixed order, so every machine gets the same bits and the same verdict; the lanes only
 //! let the compiler vectorise.
-
-#![deny(
-    clippy::unwrap_used,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
 
 use std::collections::{HashMap, HashSet};
 
@@ -48,7 +42,7 @@ use crate::hash::{BlockHash, MsgId};
 use crate::header::{HEADER_LEN, HEADER_VERSION, SealedHeader};
 use crate::merkle::msgs_root;
 use crate::state::ModelState;
-use crate::template::apply_updates;
+use crate::state::apply_updates;
 use crate::update::{Pseudonym, UpdateMsg};
 
 /// What validation needs to know about already accepted blocks.

@@ -11,34 +11,13 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use kit::{NOW, adam, genesis, genesis_with, mine_on};
+use kit::{NOW, adam, genesis, genesis_with, grow, mine_on, replay_best};
+use swarm_chain::ChainError;
 use swarm_chain::aggregate::AggregationRule;
-use swarm_chain::state::ModelState;
+use swarm_chain::blocktree::{Accepted, Chain};
 use swarm_chain::store::DB_FILE;
-use swarm_chain::tree::{Accepted, Chain};
-use swarm_chain::{ChainError, apply_updates};
 
 const CHILD_ENV: &str = "SWARM_CRASH_CHILD_DIR";
-
-/// The state the best chain implies, replayed from genesis out of the stored blocks.
-fn replay_best(c: &Chain) -> ModelState {
-    let mut s = c.genesis().state().clone();
-    for h in 1..=c.tip().height {
-        let b = c.block_at(h).unwrap().unwrap();
-        s = apply_updates(c.genesis(), &s, b.msgs()).unwrap();
-    }
-    s
-}
-
-fn grow(c: &mut Chain, n: u64, seed: u64) {
-    for i in 0..n {
-        let b = mine_on(c, c.tip().hash, seed + i);
-        assert!(matches!(
-            c.accept_block(b, NOW).unwrap(),
-            Accepted::NewTip { .. }
-        ));
-    }
-}
 
 #[test]
 fn dropped_write_transaction_leaves_the_previous_tip() {

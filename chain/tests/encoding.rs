@@ -4,11 +4,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::type_complexity)]
 
-mod support_d;
-
 use proptest::prelude::*;
-use support_d::{DIM, key, tiny};
 use swarm_chain::encode::{Decode, DecodeLimits, Encode};
+use swarm_chain::testkit::{DIM, key, tiny};
 use swarm_chain::{
     Block, BlockHash, ChainId, CompactBlock, Header, ModelRoot, MsgId, MsgsRoot, SealedHeader,
     Unchecked, UpdateMsg, UpdateParts, UpdateStats,
@@ -192,7 +190,7 @@ proptest! {
 #[test]
 fn message_id_commits_to_every_byte() {
     let g = tiny();
-    let m = support_d::msg(&g, g.header().hash(), 1);
+    let m = swarm_chain::testkit::msg(&g, g.header().hash(), 1);
     let bytes = m.encode();
     // Flip one bit in each byte (skipping the pseudonym, whose flips mostly fail to decode,
     // and the length prefix, which must equal param_count): every accepted variant has a
@@ -242,15 +240,20 @@ fn fuzz_corpus_seeds_decode_canonically() {
 #[ignore = "writes into fuzz/corpus; run by hand to regenerate the seeds"]
 fn write_fuzz_corpus() {
     let g = tiny();
-    let mut view = support_d::MemView::new(&g);
-    let b1 = support_d::block_on(
+    let mut view = swarm_chain::testkit::MemView::new(&g);
+    let b1 = swarm_chain::testkit::block_on(
         &g,
         &view,
         g.header(),
-        support_d::msgs(&g, g.chain_id().into(), 2),
+        swarm_chain::testkit::msgs(&g, g.chain_id().into(), 2),
     );
-    let h1 = support_d::accept(&g, &mut view, b1.clone());
-    let b2 = support_d::block_on(&g, &view, &h1, support_d::msgs(&g, h1.hash(), 4));
+    let h1 = swarm_chain::testkit::accept(&g, &mut view, b1.clone());
+    let b2 = swarm_chain::testkit::block_on(
+        &g,
+        &view,
+        &h1,
+        swarm_chain::testkit::msgs(&g, h1.hash(), 4),
+    );
     let write = |target: &str, name: &str, bytes: &[u8]| {
         let dir = corpus_dir(target);
         std::fs::create_dir_all(&dir).unwrap();

@@ -3,11 +3,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::type_complexity)]
 
-mod support_d;
-
 use serde_json::Value;
-use support_d::{TINY, initial_params, tiny, tiny_config};
 use swarm_chain::state::{ModelState, ServerOptimizer};
+use swarm_chain::testkit::{DIM, TINY, initial_params, tiny, tiny_config};
 use swarm_chain::{ChainError, Genesis, GenesisConfig};
 
 fn edited(edit: impl FnOnce(&mut Value)) -> String {
@@ -45,7 +43,7 @@ fn tiny_genesis_loads_and_builds_block_zero() {
     // Loading from the file gives the same chain.
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/genesis-tiny.json");
-    let g2 = Genesis::new(GenesisConfig::load(&path).unwrap(), initial_params()).unwrap();
+    let g2 = Genesis::new(GenesisConfig::load(&path).unwrap(), initial_params(DIM)).unwrap();
     assert_eq!(g2.chain_id(), g.chain_id());
 }
 
@@ -126,7 +124,7 @@ fn out_of_range_is_named() {
 
 #[test]
 fn model_root_and_param_count_are_checked() {
-    let mut params = initial_params();
+    let mut params = initial_params(DIM);
     params[3] += 1.0;
     match Genesis::new(tiny_config(), params) {
         Err(ChainError::GenesisModelRoot { got, expected }) => {
@@ -143,7 +141,7 @@ fn model_root_and_param_count_are_checked() {
         other => panic!("expected GenesisParamCount, got {other:?}"),
     }
     // The file's check value is the root of the documented initial parameters.
-    let root = ModelState::genesis(initial_params(), &ServerOptimizer::Sgd { lr: 1.0 })
+    let root = ModelState::genesis(initial_params(DIM), &ServerOptimizer::Sgd { lr: 1.0 })
         .unwrap()
         .model_root();
     assert_eq!(root, tiny_config().model.model_root);
@@ -161,7 +159,7 @@ fn chain_id_commits_to_every_field_and_not_to_key_order() {
     ];
     for edit in edits {
         let c = GenesisConfig::from_json(&edited(edit)).unwrap();
-        let g = Genesis::new(c, initial_params()).unwrap();
+        let g = Genesis::new(c, initial_params(DIM)).unwrap();
         assert_ne!(g.chain_id(), base);
     }
     // Same content, different key order and whitespace: same chain.
@@ -174,6 +172,10 @@ fn chain_id_commits_to_every_field_and_not_to_key_order() {
         reordered.insert(k.clone(), obj[k].clone());
     }
     let text = serde_json::to_string_pretty(&Value::Object(reordered)).unwrap();
-    let g = Genesis::new(GenesisConfig::from_json(&text).unwrap(), initial_params()).unwrap();
+    let g = Genesis::new(
+        GenesisConfig::from_json(&text).unwrap(),
+        initial_params(DIM),
+    )
+    .unwrap();
     assert_eq!(g.chain_id(), base);
 }

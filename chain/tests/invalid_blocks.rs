@@ -5,12 +5,10 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::type_complexity)]
 
-mod support_d;
-
-use support_d::*;
 use swarm_chain::block::body_encoded_len;
+use swarm_chain::blocktree::{Accepted, Chain};
 use swarm_chain::encode::{Decode, Encode};
-use swarm_chain::tree::{Accepted, Chain};
+use swarm_chain::testkit::*;
 use swarm_chain::validate::validate_block;
 use swarm_chain::{
     Block, BlockHash, ChainError, ChainId, Disposition, Genesis, SealedHeader, Unchecked, UpdateMsg,
@@ -818,7 +816,7 @@ fn template_picks_valid_candidates_in_canonical_order() {
     let mut want = vec![k10, good[1].id(), good[2].id()];
     want.sort();
     assert_eq!(ids, want);
-    let b = Block::new(mine(t.header), t.msgs);
+    let b = Block::new(seal_with_pow(t.header), t.msgs);
     let v = validate_block(&g, &view, b, NOW)
         .map_err(|r| r.error)
         .unwrap();
@@ -958,6 +956,6 @@ fn template_skips_candidates_already_in_the_parent() {
     let mut want = vec![late.id(), fresh.id()];
     want.sort();
     assert_eq!(ids, want);
-    let b = Block::new(mine(t.header), t.msgs);
+    let b = Block::new(seal_with_pow(t.header), t.msgs);
     assert!(validate_block(&g, &view, b, NOW).is_ok());
 }

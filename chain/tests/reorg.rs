@@ -9,8 +9,8 @@ use swarm_chain::testkit as kit;
 
 use std::collections::HashSet;
 
-use kit::{BLOCK_MS, NOW, genesis, mine_on, replay, seal_with_pow};
-use swarm_chain::tree::{Accepted, Chain, ChainOptions};
+use kit::{BLOCK_MS, NOW, genesis, mine_on, replay, replay_best, seal_with_pow};
+use swarm_chain::blocktree::{Accepted, Chain, ChainOptions};
 use swarm_chain::{Block, BlockHash, ChainError, Disposition, Header, MsgId};
 
 fn open(dir: &std::path::Path) -> Chain {
@@ -312,18 +312,6 @@ impl Lcg {
             .wrapping_add(1_442_695_040_888_963_407);
         ((self.0 >> 33) % n as u64) as usize
     }
-}
-
-/// The state the chain's best branch implies, replayed from genesis out of stored blocks.
-fn replay_best(c: &Chain) -> swarm_chain::state::ModelState {
-    let mut branch = Vec::new();
-    let mut cur = c.tip().hash;
-    while let Some(h) = c.header(&cur).filter(|h| h.height > 0) {
-        branch.push(c.block(&cur).unwrap().unwrap().into_unchecked());
-        cur = h.parent;
-    }
-    branch.reverse();
-    replay(c.genesis(), &branch)
 }
 
 #[test]

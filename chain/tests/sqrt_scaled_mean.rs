@@ -5,9 +5,9 @@
 #![allow(clippy::unwrap_used, clippy::indexing_slicing)]
 
 use swarm_chain::aggregate::AggregationRule;
+use swarm_chain::blocktree::Chain;
 use swarm_chain::state::ServerOptimizer;
 use swarm_chain::testkit as kit;
-use swarm_chain::tree::Chain;
 use swarm_chain::{Block, ChainError, Header, apply_updates, build_template};
 
 #[test]

@@ -1,10 +1,10 @@
-//! Writes the devnet genesis (`swarm_node::genesis::devnet_spec`) with every derived value
+//! Writes the devnet genesis (`swarm_worker::genesis::devnet_spec`) with every derived value
 //! computed: `cargo run --release -p swarm-node --example devnet_genesis -- genesis.json`.
 //! The timestamp is now unless `--timestamp-ms N` is given.
 
 use std::process::ExitCode;
 
-use swarm_node::genesis::{build_config, devnet_spec};
+use swarm_worker::genesis::{build_config, devnet_spec};
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -23,7 +23,7 @@ fn main() -> ExitCode {
         None => swarm_node::chain_service::now_ms(),
     };
     let result = build_config(&devnet_spec(ts)).and_then(|c| {
-        serde_json::to_string_pretty(&c).map_err(|e| swarm_node::NodeError::Genesis {
+        serde_json::to_string_pretty(&c).map_err(|e| swarm_worker::GenesisError::Field {
             field: "(whole)".to_owned(),
             problem: e.to_string(),
         })

@@ -1,4 +1,4 @@
-//! The chain service: the one owner of [`swarm_chain::tree::Chain`] (store, fork choice,
+//! The chain service: the one owner of [`swarm_chain::blocktree::Chain`] (store, fork choice,
 //! block validation), on a dedicated std thread because all of its work is CPU- and
 //! disk-bound and must never sit on tokio's async threads.
 //!
@@ -18,12 +18,12 @@ use std::thread::JoinHandle;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use swarm_chain::block::{Block, Checked, Unchecked};
+use swarm_chain::blocktree::{Accepted, Chain, TipInfo};
 use swarm_chain::genesis::Genesis;
 use swarm_chain::hash::{BlockHash, MsgId};
 use swarm_chain::header::SealedHeader;
 use swarm_chain::state::ModelState;
 use swarm_chain::template::{Template, build_template};
-use swarm_chain::tree::{Accepted, Chain, TipInfo};
 use swarm_chain::update::UpdateMsg;
 use swarm_chain::validate::{allowed_bases, median_time_past};
 use swarm_chain::{ChainError, Encode};

@@ -16,8 +16,8 @@
 use std::collections::HashMap;
 
 use libp2p::PeerId;
+use swarm_chain::blocktree::Accepted;
 use swarm_chain::merkle::msgs_root;
-use swarm_chain::tree::Accepted;
 use swarm_chain::update::msg_encoded_len;
 use swarm_chain::{
     Block, BlockHash, CompactBlock, Decode, DecodeLimits, Disposition, MsgId, SealedHeader,

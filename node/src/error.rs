@@ -205,3 +205,36 @@ pub enum NodeError {
     #[error("internal error: {0}")]
     Internal(String),
 }
+
+impl From<swarm_worker::GenesisError> for NodeError {
+    /// The same variants (and messages) the node has always reported for a bad genesis.
+    fn from(e: swarm_worker::GenesisError) -> Self {
+        match e {
+            swarm_worker::GenesisError::Chain(e) => Self::Chain(e),
+            swarm_worker::GenesisError::Rl(e) => Self::Rl(e),
+            swarm_worker::GenesisError::Field { field, problem } => {
+                Self::Genesis { field, problem }
+            }
+        }
+    }
+}
+
+impl From<swarm_api::RpcError> for NodeError {
+    /// `NotFound` for a 404 (what `swarm-cli` says was not found), a chain error for a
+    /// bad `/genesis`, `Rpc` with the URL otherwise.
+    fn from(e: swarm_api::RpcError) -> Self {
+        match e {
+            swarm_api::RpcError::NotFound(what) => Self::NotFound(what),
+            swarm_api::RpcError::Genesis(e) => Self::Chain(e),
+            swarm_api::RpcError::Status {
+                url,
+                status,
+                message,
+            } => Self::Rpc {
+                url,
+                reason: format!("HTTP {status}: {message}"),
+            },
+            swarm_api::RpcError::Transport { url, reason } => Self::Rpc { url, reason },
+        }
+    }
+}

@@ -15,16 +15,17 @@
 //!  rpc (axum) --queries--> chain_service, mempool, network, metrics
 //! ```
 //!
-//! [`node::Node`] assembles and supervises them ([`supervisor`]); [`genesis`] turns
-//! genesis.json into the chain's `Genesis` plus rl's configs.
+//! [`node::Node`] assembles and supervises them ([`supervisor`]). What the node shares
+//! with the simulation lives below it, without libp2p: `swarm_worker` (genesis.json into
+//! the chain's `Genesis` plus rl's configs; the worker's local model) and `swarm_api` (the
+//! RPC's JSON views and the one client of the RPC, which `swarm-cli` uses). Arrows:
+//! node -> worker, api, chain, consensus, rl.
 
 pub mod chain_service;
 pub mod cli;
 mod error;
-pub mod genesis;
 pub mod identity;
 pub mod inspect;
-pub mod local_model;
 pub mod mempool;
 pub mod miner;
 pub mod network;

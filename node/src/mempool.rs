@@ -611,13 +611,13 @@ impl MempoolHandle {
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
-    use swarm_chain::tree::TipInfo;
+    use swarm_chain::blocktree::TipInfo;
     use swarm_chain::update::{UpdateParts, UpdateStats};
     use swarm_consensus::work::Work;
 
     use super::*;
-    use crate::genesis::{NodeGenesis, build_config, devnet_spec};
     use crate::supervisor::Supervisor;
+    use swarm_worker::genesis::{NodeGenesis, build_config, devnet_spec};
 
     fn genesis() -> Arc<Genesis> {
         let mut spec = devnet_spec(1_700_000_000_000);

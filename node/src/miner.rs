@@ -20,10 +20,10 @@ use std::time::{Duration, Instant};
 
 use swarm_chain::Encode;
 use swarm_chain::block::Block;
+use swarm_chain::blocktree::Accepted;
 use swarm_chain::hash::BlockHash;
 use swarm_chain::header::HEADER_LEN;
 use swarm_chain::template::Template;
-use swarm_chain::tree::Accepted;
 use swarm_consensus::pow::SearchOutcome;
 use swarm_consensus::target::Target;
 use tokio::sync::{mpsc, oneshot, watch};

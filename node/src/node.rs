@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use libp2p::Multiaddr;
-use swarm_chain::tree::Chain;
+use swarm_chain::blocktree::Chain;
 use tokio::sync::{mpsc, watch};
 use tracing::{error, info, warn};
 
@@ -25,7 +25,6 @@ use crate::NodeError;
 use crate::chain_service::{ChainHandle, ChainService, Clock};
 use crate::cli::Cli;
 use crate::compact::CompactCtx;
-use crate::genesis::NodeGenesis;
 use crate::mempool::{self, MempoolConfig, MempoolHandle};
 use crate::metrics::Metrics;
 use crate::network::{self, FrameLimits, GossipLimits, NetworkClient, NetworkConfig};
@@ -33,6 +32,7 @@ use crate::router::Router;
 use crate::supervisor::{Exit, Supervisor};
 use crate::worker::{self, WorkerConfig, WorkerLinks};
 use crate::{identity, miner, sync};
+use swarm_worker::genesis::NodeGenesis;
 
 /// Everything that configures one node (the command line, or a test).
 #[derive(Debug, Clone)]

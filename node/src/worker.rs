@@ -29,11 +29,11 @@ use tracing::{info, warn};
 
 use crate::NodeError;
 use crate::chain_service::{ChainHandle, Tip};
-use crate::local_model::LocalModel;
 use crate::mempool::MempoolHandle;
 use crate::metrics::Metrics;
 use crate::network::{NetworkClient, TopicKind};
 use crate::supervisor::Essential;
+use swarm_worker::local_model::LocalModel;
 
 /// What the worker trains and with which seed.
 #[derive(Debug, Clone)]

@@ -549,10 +549,10 @@ async fn run() {
         "honest tip at height {} (attacks began at {start_height})",
         tip.height
     );
-    let (code, body) = support::http_get(h1.rpc_addr().unwrap(), "/status")
+    let h1_rpc = support::client(h1.rpc_addr().unwrap());
+    support::rpc(&h1_rpc, |c| c.status())
         .await
-        .unwrap();
-    assert_eq!(code, 200, "{}", String::from_utf8_lossy(&body));
+        .expect("H1 answers /status");
     assert!(h1.chain().header_at(0).await.unwrap().is_some());
 
     spy.stop();

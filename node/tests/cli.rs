@@ -6,7 +6,6 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod chainkit;
 mod support;
 
 use std::path::{Path, PathBuf};
@@ -15,14 +14,14 @@ use std::sync::Arc;
 
 use ed25519_dalek::SigningKey;
 use serde_json::Value;
+use swarm_chain::blocktree::Chain;
 use swarm_chain::testkit::seal_with_pow;
-use swarm_chain::tree::Chain;
 use swarm_chain::validate::l2_norm;
 use swarm_chain::{Block, BlockHash, UpdateMsg, UpdateParts, UpdateStats, build_template};
 use swarm_node::chain_service::now_ms;
-use swarm_node::genesis::{NodeGenesis, build_config};
 use swarm_node::metrics::Metrics;
 use swarm_node::rpc::{self, RpcCtx};
+use swarm_worker::genesis::{NodeGenesis, build_config};
 
 /// Blocks mined on genesis.
 const HEIGHT: u64 = 6;
@@ -180,7 +179,7 @@ fn strs(v: &[&str]) -> Vec<String> {
 struct Server {
     url: String,
     dir: PathBuf,
-    _svc: chainkit::Services,
+    _svc: support::Services,
     _rt: tokio::runtime::Runtime,
 }
 
@@ -193,7 +192,7 @@ fn serve(f: &Fixture) -> Server {
         .unwrap();
     let chain = Chain::open(&dir, f.genesis.genesis.clone()).unwrap();
     let _enter = rt.enter();
-    let svc = chainkit::services(chain);
+    let svc = support::services(chain);
     let ctx = RpcCtx {
         chain: svc.chain.clone(),
         mempool: svc.mempool.clone(),
@@ -606,7 +605,8 @@ fn errors_name_what_was_not_found() {
 #[test]
 fn malformed_arguments_fail_at_parse_time() {
     use clap::Parser;
-    use swarm_node::inspect::{Args, BlockId, Command};
+    use swarm_api::BlockId;
+    use swarm_node::inspect::{Args, Command};
     let parse =
         |a: &[&str]| Args::try_parse_from(std::iter::once("swarm-cli").chain(a.iter().copied()));
     let a = parse(&["verify", "--data-dir", "d", "--json"]).unwrap();

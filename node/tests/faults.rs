@@ -21,6 +21,7 @@ mod support;
 use std::time::{Duration, Instant};
 
 use support::procs::{Proc, free_port};
+use swarm_chain::{BlockHash, ModelRoot};
 use swarm_node::node::Node;
 
 const BUDGET: Duration = Duration::from_secs(200);
@@ -32,24 +33,18 @@ const WINDOW: u64 = 20;
 
 /// Waits until every node answers with the same tip at height `min` or more; returns
 /// (height, tip, model_root).
-async fn agree(nodes: &[&Proc], min: u64, limit: Duration) -> (u64, String, String) {
+async fn agree(nodes: &[&Proc], min: u64, limit: Duration) -> (u64, BlockHash, ModelRoot) {
     let start = Instant::now();
     loop {
         let mut views = Vec::new();
         for n in nodes {
-            views.push(n.status().await.map(|s| {
-                (
-                    s["height"].as_u64().unwrap(),
-                    s["tip"].as_str().unwrap().to_owned(),
-                    s["model_root"].as_str().unwrap().to_owned(),
-                )
-            }));
+            views.push(n.status().await.map(|s| (s.height, s.tip, s.model_root)));
         }
         if let Some(Some(first)) = views.first()
             && first.0 >= min
             && views.iter().all(|v| v.as_ref() == Some(first))
         {
-            return first.clone();
+            return *first;
         }
         if start.elapsed() > limit {
             let logs: Vec<String> = nodes
@@ -151,11 +146,7 @@ async fn kill9_run() {
         let grew: Vec<usize> = (0..4).filter(|i| now[*i] > counts[*i]).collect();
         if let [v] = grew[..] {
             let s = nodes[v].status().await.unwrap();
-            break (
-                v,
-                s["height"].as_u64().unwrap(),
-                s["tip"].as_str().unwrap().to_owned(),
-            );
+            break (v, s.height, s.tip);
         }
     };
     nodes[victim].kill9();
@@ -221,7 +212,7 @@ async fn kill9_run() {
         "restarted at height {resumed}, below the {kill_height} it had committed"
     );
     assert!(
-        v.has_block(&kill_tip).await,
+        v.has_block(kill_tip).await,
         "the restarted node lost its committed tip {kill_tip}"
     );
     let (h, tip, root) = agree(

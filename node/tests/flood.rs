@@ -207,7 +207,11 @@ async fn run() {
     let start = Instant::now();
     let h_start = h1.chain().tip().height;
     let mut peaks = Peaks::default();
-    let rpc = h1.rpc_addr().unwrap();
+    // The whole request within 10 s, under flood.
+    let client = swarm_api::RpcClient::with_timeout(
+        &format!("http://{}", h1.rpc_addr().unwrap()),
+        Duration::from_secs(10),
+    );
     while start.elapsed() < FLOOD {
         let pool = h1.mempool().status();
         peaks.pool_count = peaks.pool_count.max(pool.count);
@@ -224,12 +228,9 @@ async fn run() {
         peaks.orphans = peaks.orphans.max(orphans);
         assert!(orphans <= DEFAULT_MAX_ORPHANS, "{orphans} orphans held");
         let t = Instant::now();
-        let (code, _) =
-            tokio::time::timeout(Duration::from_secs(10), support::http_get(rpc, "/status"))
-                .await
-                .expect("/status did not answer within 10 s under flood")
-                .unwrap();
-        assert_eq!(code, 200);
+        support::rpc(&client, |c| c.status())
+            .await
+            .expect("/status did not answer within 10 s under flood");
         peaks.status_ms = peaks.status_ms.max(t.elapsed().as_millis());
         peaks.polls += 1;
         tokio::time::sleep(Duration::from_millis(100)).await;

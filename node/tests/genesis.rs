@@ -7,7 +7,7 @@ mod support;
 
 use std::path::Path;
 
-use swarm_node::genesis::{NodeGenesis, build_config, compute_values};
+use swarm_worker::genesis::{NodeGenesis, build_config, compute_values};
 
 fn repo_genesis() -> String {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../genesis.json");

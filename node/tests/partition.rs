@@ -147,7 +147,7 @@ async fn run() {
     );
 
     // One branch won by work.
-    let on_final = |t: &swarm_chain::tree::TipInfo| {
+    let on_final = |t: &swarm_chain::blocktree::TipInfo| {
         let chain = all[0].chain().clone();
         let (h, hash) = (t.height, t.hash);
         async move { chain.header_at(h).await.unwrap().map(|x| x.hash()) == Some(hash) }

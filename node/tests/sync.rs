@@ -5,15 +5,15 @@
 
 #![allow(clippy::unwrap_used)]
 
-mod chainkit;
-use chainkit as support;
+mod support;
+use swarm_chain::testkit as kit;
 
 use std::collections::HashSet;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use swarm_chain::tree::Chain;
+use swarm_chain::blocktree::Chain;
 use swarm_chain::{Block, BlockHash, Header, ModelRoot, MsgsRoot, SealedHeader};
 use swarm_consensus::pow::{SearchOutcome, search};
 use swarm_consensus::work::Work;
@@ -492,14 +492,14 @@ async fn late_joiner_syncs_a_stored_chain_and_foreign_genesis_is_dropped() {
         tempfile::tempdir().unwrap(),
         tempfile::tempdir().unwrap(),
     );
-    let mut chain_a = open(da.path(), support::genesis());
-    support::grow(&mut chain_a, 24, 1);
+    let mut chain_a = open(da.path(), kit::genesis());
+    kit::grow(&mut chain_a, 24, 1);
     let tip_a = chain_a.tip();
     let a = TestNode::start(chain_a, None).await;
 
     // The late joiner starts at genesis and dials A.
     let started = Instant::now();
-    let b = TestNode::start(open(db.path(), support::genesis()), Some(a.addr.clone())).await;
+    let b = TestNode::start(open(db.path(), kit::genesis()), Some(a.addr.clone())).await;
     let mut tip_rx = b.svc.chain.watch_tip();
     tokio::time::timeout(WAIT, async {
         while tip_rx.borrow().info.hash != tip_a.hash {
@@ -518,10 +518,10 @@ async fn late_joiner_syncs_a_stored_chain_and_foreign_genesis_is_dropped() {
 
     // A node of another genesis dials A: it is disconnected (it speaks another chain's
     // sync protocol, so its status never arrives) and does not stay connected.
-    let other = support::genesis_with(
+    let other = kit::genesis_with(
         "another-chain",
         swarm_chain::aggregate::AggregationRule::Mean,
-        support::adam(),
+        kit::adam(),
     );
     let c = TestNode::start(open(dc.path(), other), Some(a.addr.clone())).await;
     let c_id = c.net.local_peer_id();
@@ -565,17 +565,17 @@ async fn sync_throughput_full_size_blocks() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(100);
     let g = || {
-        support::genesis_dim(
+        kit::genesis_dim(
             "swarm-sync-bench",
             swarm_chain::aggregate::AggregationRule::Mean,
-            support::adam(),
+            kit::adam(),
             DIM,
         )
     };
     let (da, db) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let mut chain_a = open(da.path(), g());
     let built = Instant::now();
-    support::grow(&mut chain_a, blocks, 1);
+    kit::grow(&mut chain_a, blocks, 1);
     let build_secs = built.elapsed().as_secs_f64();
     let tip_a = chain_a.tip();
     let block_bytes = chain_a.block_bytes(&tip_a.hash).unwrap().unwrap().len();
@@ -606,21 +606,21 @@ async fn sync_throughput_full_size_blocks() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn restarted_node_catches_up_and_compact_blocks_fetch_missing_updates() {
     let (da, db) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
-    let mut chain_a = open(da.path(), support::genesis());
-    support::grow(&mut chain_a, 12, 40);
+    let mut chain_a = open(da.path(), kit::genesis());
+    kit::grow(&mut chain_a, 12, 40);
     // B stored the first 5 blocks before it went down.
     {
-        let mut chain_b = open(db.path(), support::genesis());
+        let mut chain_b = open(db.path(), kit::genesis());
         for h in 1..=5 {
             let blk = chain_a.block_at(h).unwrap().unwrap().into_unchecked();
-            chain_b.accept_block(blk, support::NOW).unwrap();
+            chain_b.accept_block(blk, kit::NOW).unwrap();
         }
     }
     // One more block that only A has, to be relayed compactly after the sync.
-    let extra = support::mine_on(&chain_a, chain_a.tip().hash, 99);
+    let extra = kit::mine_on(&chain_a, chain_a.tip().hash, 99);
     let tip_before_extra = chain_a.tip();
     let a = TestNode::start(chain_a, None).await;
-    let chain_b = open(db.path(), support::genesis());
+    let chain_b = open(db.path(), kit::genesis());
     assert_eq!(chain_b.tip().height, 5, "resumes from its store");
     let b = TestNode::start(chain_b, Some(a.addr.clone())).await;
     let mut tip_rx = b.svc.chain.watch_tip();

@@ -4,8 +4,8 @@
 
 #![allow(clippy::unwrap_used)]
 
-mod chainkit;
-use chainkit as support;
+mod support;
+use swarm_chain::testkit as kit;
 
 use proptest::prelude::*;
 use swarm_chain::{
@@ -20,7 +20,7 @@ use swarm_node::wire::{
 
 fn genesis() -> &'static Genesis {
     static G: std::sync::OnceLock<Genesis> = std::sync::OnceLock::new();
-    G.get_or_init(support::genesis)
+    G.get_or_init(kit::genesis)
 }
 
 fn limits() -> DecodeLimits {
@@ -28,7 +28,7 @@ fn limits() -> DecodeLimits {
 }
 
 fn msgs(seed: u64, n: usize) -> Vec<UpdateMsg> {
-    support::updates(genesis(), BlockHash::from_bytes([seed as u8; 32]), seed, n)
+    kit::updates(genesis(), BlockHash::from_bytes([seed as u8; 32]), seed, n)
 }
 
 prop_compose! {
@@ -219,16 +219,16 @@ fn oversized_counts_are_rejected_before_allocating() {
 // ------------------------------------------------------------------ compact blocks
 
 mod compact {
-    use super::chainkit as support;
-    use swarm_chain::tree::Chain;
+    use super::kit;
+    use swarm_chain::blocktree::Chain;
     use swarm_chain::{Disposition, Encode};
     use swarm_node::NodeError;
     use swarm_node::compact::{Partial, check};
 
     fn block() -> (swarm_chain::Block, swarm_chain::DecodeLimits) {
         let dir = tempfile::tempdir().unwrap();
-        let mut chain = Chain::open(dir.path(), support::genesis()).unwrap();
-        support::grow(&mut chain, 2, 5);
+        let mut chain = Chain::open(dir.path(), kit::genesis()).unwrap();
+        kit::grow(&mut chain, 2, 5);
         let b = chain.block_at(2).unwrap().unwrap().into_unchecked();
         (b, chain.genesis().decode_limits())
     }
@@ -254,7 +254,7 @@ mod compact {
         let mut p = Partial::new(c);
         assert_eq!(p.missing().len(), msgs.len());
         // The "mempool" has the first message, plus one that is not in the block.
-        let stranger = support::updates(&support::genesis(), b.header().parent, 999, 1);
+        let stranger = kit::updates(&kit::genesis(), b.header().parent, 999, 1);
         assert_eq!(p.fill(msgs[..1].iter().cloned().chain(stranger)), 1);
         assert_eq!(p.missing(), b.msg_ids()[1..].to_vec());
         assert!(p.take_block().is_none());

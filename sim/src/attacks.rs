@@ -92,7 +92,7 @@ fn window_mean(curve: &[crate::run::CurvePoint], from_round: u64) -> f32 {
 /// # Errors
 /// As [`Swarm::new`], [`Swarm::round`] and [`Swarm::evaluate`].
 pub fn success_window(
-    genesis: &swarm_node::genesis::NodeGenesis,
+    genesis: &swarm_worker::genesis::NodeGenesis,
     net: &NetworkConfig,
     rounds: u64,
     eval_at: &[u64],

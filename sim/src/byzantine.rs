@@ -9,7 +9,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use swarm_chain::validate::{l2_norm, relative_norm_bound};
-use swarm_node::local_model::scale_to_norm;
+use swarm_worker::local_model::scale_to_norm;
 
 /// What a Byzantine worker sends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

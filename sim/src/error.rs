@@ -1,8 +1,8 @@
 //! The crate's one error type: what can stop a simulation, an experiment or a node run.
 
 use swarm_chain::ChainError;
-use swarm_node::NodeError;
 use swarm_rl::RlError;
+use swarm_worker::GenesisError;
 
 /// Everything that can go wrong in this crate.
 #[derive(Debug, thiserror::Error)]
@@ -15,7 +15,7 @@ pub enum SimError {
     Chain(#[from] ChainError),
     /// Genesis could not be built or loaded.
     #[error(transparent)]
-    Node(#[from] NodeError),
+    Genesis(#[from] GenesisError),
     /// A knob out of range or a JSON override that does not parse.
     #[error("{field}: {problem}")]
     Config {
@@ -38,14 +38,9 @@ pub enum SimError {
     /// The SVG plot could not be drawn.
     #[error("plot: {0}")]
     Plot(String),
-    /// A node's RPC answered something unexpected (`--nodes` mode).
-    #[error("rpc {url}: {problem}")]
-    Rpc {
-        /// The request.
-        url: String,
-        /// What went wrong.
-        problem: String,
-    },
+    /// A node's RPC failed or answered something unexpected (`--nodes` mode).
+    #[error(transparent)]
+    Rpc(#[from] swarm_api::RpcError),
 }
 
 impl SimError {

@@ -12,7 +12,7 @@ use std::fs::{File, OpenOptions};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
-use swarm_node::genesis::NodeGenesis;
+use swarm_worker::genesis::NodeGenesis;
 
 use crate::error::SimError;
 use crate::run::{RunResult, StopRule, run_until};

@@ -1,4 +1,4 @@
-//! The genesis a simulation runs on: the devnet's (`swarm_node::genesis::devnet_spec`,
+//! The genesis a simulation runs on: the devnet's (`swarm_worker::genesis::devnet_spec`,
 //! what genesis.json holds) or a file, with optional overrides of the learning values
 //! for tuning runs. Built through the node's own `build_config` and `NodeGenesis`, so the
 //! model, its initial state and every limit are exactly what a node would load.
@@ -8,8 +8,8 @@ use std::path::Path;
 use serde_json::Value;
 use swarm_chain::aggregate::AggregationRule;
 use swarm_chain::state::ServerOptimizer;
-use swarm_node::genesis::{GenesisSpec, NodeGenesis, build_config, devnet_spec};
 use swarm_rl::config::PpoConfig;
+use swarm_worker::genesis::{GenesisSpec, NodeGenesis, build_config, devnet_spec};
 
 use crate::error::SimError;
 

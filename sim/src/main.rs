@@ -170,7 +170,7 @@ impl GenesisArgs {
         })
     }
 
-    fn load(&self) -> Result<swarm_node::genesis::NodeGenesis, SimError> {
+    fn load(&self) -> Result<swarm_worker::genesis::NodeGenesis, SimError> {
         match &self.genesis {
             Some(path) => genesis::from_file(path),
             None => genesis::devnet(&self.overrides()?),
@@ -451,7 +451,7 @@ fn nodes(args: &NodesArgs) -> Result<(), SimError> {
     Ok(())
 }
 
-fn genesis_note(g: &swarm_node::genesis::NodeGenesis) -> String {
+fn genesis_note(g: &swarm_worker::genesis::NodeGenesis) -> String {
     let c = g.genesis.config();
     format!(
         "aggregation {}, server optimizer {}, PPO {} envs x {} steps, {} epochs, minibatch {}, lr {}, model {:?}",

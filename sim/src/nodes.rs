@@ -4,8 +4,8 @@
 //! One fresh genesis (the devnet spec, timestamped now) in a temp dir; N nodes on
 //! 127.0.0.1 with their own data dirs and ports (`--solo` for N = 1), each given the
 //! others as `--peer`s and `--seed seed*1000+i` (the simulation's worker seeds). The tip
-//! is polled over RPC (`/status`); every `eval_every` blocks its model
-//! (`/model/{height}`, raw f32 LE) is evaluated with rl's deterministic `evaluate`
+//! is polled over RPC (`/status`, through swarm-api's `RpcClient`); every `eval_every`
+//! blocks its model (`/model/{height}`) is evaluated with rl's deterministic `evaluate`
 //! exactly as the simulation does, and training episodes are summed from the blocks'
 //! update stats (`/blocks/{height}`). The processes are killed when the run ends, on
 //! every path (a drop guard).
@@ -15,11 +15,11 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use serde_json::Value;
-use swarm_node::genesis::{NodeGenesis, build_config, devnet_spec};
+use swarm_api::{BlockId, RpcClient};
 use swarm_rl::arm::ArmEnv;
 use swarm_rl::policy::Policy;
 use swarm_rl::round::evaluate;
+use swarm_worker::genesis::{NodeGenesis, build_config, devnet_spec};
 
 use crate::error::SimError;
 use crate::run::{CurvePoint, RunResult, StopRule};
@@ -66,35 +66,6 @@ fn free_port() -> Result<u16, SimError> {
     Ok(port)
 }
 
-/// Bodies the runner reads: a status or block JSON, or a model (72 714 f32 = 290 KB).
-const MAX_BODY: u64 = 16 << 20;
-
-/// `GET path` on `127.0.0.1:port` with the workspace's HTTP client; the body of a 200.
-fn get(port: u16, path: &str) -> Result<Vec<u8>, SimError> {
-    let url = format!("http://127.0.0.1:{port}{path}");
-    let rpc = |problem: String| SimError::Rpc {
-        url: url.clone(),
-        problem,
-    };
-    let agent: ureq::Agent = ureq::Agent::config_builder()
-        .timeout_global(Some(Duration::from_secs(10)))
-        .build()
-        .into();
-    let mut resp = agent.get(&url).call().map_err(|e| rpc(e.to_string()))?;
-    resp.body_mut()
-        .with_config()
-        .limit(MAX_BODY)
-        .read_to_vec()
-        .map_err(|e| rpc(e.to_string()))
-}
-
-fn get_json(port: u16, path: &str) -> Result<Value, SimError> {
-    serde_json::from_slice(&get(port, path)?).map_err(|e| SimError::Rpc {
-        url: format!("http://127.0.0.1:{port}{path}"),
-        problem: e.to_string(),
-    })
-}
-
 /// Runs the nodes until the tip model reaches the threshold or the timeout; the result in
 /// the simulation's shape (chain time is not measured here: `chain_s` is 0).
 ///
@@ -108,7 +79,9 @@ pub fn run_nodes(
         return Err(SimError::config("workers", "at least one"));
     }
     let dir = tempfile::tempdir().map_err(|e| SimError::io("creating a temp dir", e))?;
-    let now = swarm_node::chain_service::now_ms();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
     let config = build_config(&devnet_spec(now))?;
     let genesis = NodeGenesis::from_config(config.clone())?;
     let genesis_path = dir.path().join("genesis.json");
@@ -157,7 +130,11 @@ pub fn run_nodes(
     let policy = Policy::new(&genesis.spec, &genesis.model)?;
     let mut env = ArmEnv::new(genesis.arm)?;
     let stop = StopRule::default();
-    let port = rpc[0];
+    let client = RpcClient::with_timeout(
+        &format!("http://127.0.0.1:{}", rpc[0]),
+        Duration::from_secs(10),
+    );
+    let param_count = u64::from(genesis.genesis.config().model.param_count);
     let started = Instant::now();
     let (mut seen, mut episodes, mut env_steps, mut last_eval) = (0u64, 0u64, 0u64, 0u64);
     let mut curve = Vec::new();
@@ -165,20 +142,14 @@ pub fn run_nodes(
     let mut final_success = 0.0;
     while started.elapsed() < cfg.timeout {
         std::thread::sleep(Duration::from_millis(500));
-        let Ok(status) = get_json(port, "/status") else {
+        let Ok(status) = client.status() else {
             continue; // not up yet
         };
-        let height = status.get("height").and_then(Value::as_u64).unwrap_or(0);
+        let height = status.height;
         for h in seen + 1..=height {
-            let block = get_json(port, &format!("/blocks/{h}"))?;
-            for m in block
-                .get("msgs")
-                .and_then(Value::as_array)
-                .into_iter()
-                .flatten()
-            {
-                episodes += m.get("episodes").and_then(Value::as_u64).unwrap_or(0);
-                env_steps += m.get("samples").and_then(Value::as_u64).unwrap_or(0);
+            for m in client.block(BlockId::Height(h))?.msgs {
+                episodes += u64::from(m.episodes);
+                env_steps += m.samples;
             }
         }
         seen = seen.max(height);
@@ -186,11 +157,7 @@ pub fn run_nodes(
             continue;
         }
         last_eval = height;
-        let bytes = get(port, &format!("/model/{height}"))?;
-        let params: Vec<f32> = bytes
-            .chunks_exact(4)
-            .map(|c| <[u8; 4]>::try_from(c).map_or(f32::NAN, f32::from_le_bytes))
-            .collect();
+        let params = client.model(BlockId::Height(height), param_count)?;
         let e = evaluate(
             &policy,
             &params,

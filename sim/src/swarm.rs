@@ -4,9 +4,9 @@
 //! A round, exactly as DESIGN.md §2 and the node's worker and miner run it, minus the
 //! wires and the proof of work:
 //!
-//! 1. every honest worker rebases its local model on the tip (the node's
-//!    `swarm_node::local_model`) and runs `Worker::run_round` from it (at most `threads`
-//!    at a time, std scoped threads);
+//! 1. every honest worker rebases its local model on the tip (`swarm_worker::local_model`,
+//!    the node's own) and runs `Worker::run_round` from it (at most `threads` at a time,
+//!    std scoped threads);
 //! 2. each worker's progress since its last update is signed as an `UpdateMsg` on the tip
 //!    by a fresh ed25519 key (a new pseudonym every round); Byzantine workers sign their
 //!    crafted vectors the same way; then every worker trains `rounds_per_block - 1` more
@@ -30,11 +30,11 @@ use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::{ChaCha8Rng, ChaCha20Rng};
 use swarm_chain::update::{UpdateMsg, UpdateParts, UpdateStats};
 use swarm_chain::{BlockHash, ChainId, build_template};
-use swarm_node::genesis::NodeGenesis;
-use swarm_node::local_model::LocalModel;
 use swarm_rl::arm::ArmEnv;
 use swarm_rl::policy::Policy;
 use swarm_rl::round::{EvalStats, RoundOutput, Worker, evaluate};
+use swarm_worker::genesis::NodeGenesis;
+use swarm_worker::local_model::LocalModel;
 
 use crate::byzantine::Attack;
 use crate::error::SimError;

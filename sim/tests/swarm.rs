@@ -13,7 +13,7 @@ use swarm_sim::swarm::worker_seed;
 use swarm_sim::{NetworkConfig, Swarm};
 
 /// A tiny, fast genesis: one hidden layer of 16, short rollouts, one epoch.
-fn tiny(rule: AggregationRule) -> swarm_node::genesis::NodeGenesis {
+fn tiny(rule: AggregationRule) -> swarm_worker::genesis::NodeGenesis {
     let ppo = json!({"num_envs": 2, "rollout_steps": 16, "minibatch_size": 32, "epochs": 1});
     genesis::devnet(&Overrides {
         aggregation: Some(rule),
@@ -33,7 +33,7 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// The worker a lone node with `seed` trains, outside any swarm.
-fn solo_worker(g: &swarm_node::genesis::NodeGenesis, seed: u64) -> Worker<ArmEnv> {
+fn solo_worker(g: &swarm_worker::genesis::NodeGenesis, seed: u64) -> Worker<ArmEnv> {
     let envs = (0..g.ppo.num_envs)
         .map(|_| ArmEnv::new(g.arm.clone()))
         .collect::<Result<Vec<_>, _>>()

@@ -24,9 +24,9 @@ use swarm_rl::env::{ActionSpace, Env, EnvSpec};
 use swarm_rl::nn::Activation;
 use swarm_rl::policy::Policy;
 
-use crate::NodeError;
+use crate::GenesisError;
 
-/// Genesis as the node uses it.
+/// Genesis as the node (and the simulation) uses it.
 #[derive(Debug, Clone)]
 pub struct NodeGenesis {
     /// The consensus genesis (limits, rules, block 0, initial state).
@@ -57,8 +57,8 @@ pub struct GenesisValues {
     pub min_msg_bytes: u64,
 }
 
-fn bad(field: impl Into<String>, problem: impl Into<String>) -> NodeError {
-    NodeError::Genesis {
+fn bad(field: impl Into<String>, problem: impl Into<String>) -> GenesisError {
+    GenesisError::Field {
         field: field.into(),
         problem: problem.into(),
     }
@@ -68,7 +68,7 @@ fn bad(field: impl Into<String>, problem: impl Into<String>) -> NodeError {
 fn parse_section<T: serde::de::DeserializeOwned>(
     section: &'static str,
     value: &serde_json::Value,
-) -> Result<T, NodeError> {
+) -> Result<T, GenesisError> {
     serde_path_to_error::deserialize(value.clone()).map_err(|e| {
         let path = e.path().to_string();
         let field = if path == "." {
@@ -82,7 +82,7 @@ fn parse_section<T: serde::de::DeserializeOwned>(
 
 /// rl's config errors name a field without (arm) or with (ppo, model) the section; the
 /// node's error always carries the full path.
-fn rl_err(section: &str, e: RlError) -> NodeError {
+fn rl_err(section: &str, e: RlError) -> GenesisError {
     match e {
         RlError::Config { field, problem } => {
             let field = if field.starts_with(section) {
@@ -92,13 +92,13 @@ fn rl_err(section: &str, e: RlError) -> NodeError {
             };
             bad(field, problem)
         }
-        other => NodeError::Rl(other),
+        other => GenesisError::Rl(other),
     }
 }
 
 /// rl's model config for the chain's model section. `init_log_std` is not in genesis
 /// (rl's default applies; it only matters for continuous actions).
-fn rl_model(config: &GenesisConfig) -> Result<ModelConfig, NodeError> {
+fn rl_model(config: &GenesisConfig) -> Result<ModelConfig, GenesisError> {
     let m = &config.model;
     let hidden = m
         .hidden
@@ -118,7 +118,7 @@ fn rl_model(config: &GenesisConfig) -> Result<ModelConfig, NodeError> {
     Ok(model)
 }
 
-fn spec_matches(config: &GenesisConfig, spec: &EnvSpec) -> Result<(), NodeError> {
+fn spec_matches(config: &GenesisConfig, spec: &EnvSpec) -> Result<(), GenesisError> {
     let m = &config.model;
     if usize::try_from(m.obs_dim).ok() != Some(spec.obs_dim) {
         return Err(bad(
@@ -156,7 +156,7 @@ fn spec_matches(config: &GenesisConfig, spec: &EnvSpec) -> Result<(), NodeError>
 /// The sections rl owns, parsed and validated, and the policy they describe.
 fn rl_parts(
     config: &GenesisConfig,
-) -> Result<(ArmConfig, PpoConfig, ModelConfig, EnvSpec, Policy), NodeError> {
+) -> Result<(ArmConfig, PpoConfig, ModelConfig, EnvSpec, Policy), GenesisError> {
     let arm: ArmConfig = parse_section("arm", &config.arm)?;
     arm.validate().map_err(|e| rl_err("arm", e))?;
     let ppo: PpoConfig = parse_section("ppo", &config.ppo)?;
@@ -174,7 +174,7 @@ fn rl_parts(
 ///
 /// # Errors
 /// A section that does not parse, or a model rl cannot build.
-pub fn compute_values(config: &GenesisConfig) -> Result<GenesisValues, NodeError> {
+pub fn compute_values(config: &GenesisConfig) -> Result<GenesisValues, GenesisError> {
     let (_, _, _, spec, policy) = rl_parts(config)?;
     let params = policy.init(config.model.init_seed);
     let state = ModelState::genesis(params, &config.server_optimizer)?;
@@ -195,7 +195,7 @@ pub fn compute_values(config: &GenesisConfig) -> Result<GenesisValues, NodeError
 ///
 /// # Errors
 /// As `GenesisConfig::load`.
-pub fn load_config(path: &Path) -> Result<GenesisConfig, NodeError> {
+pub fn load_config(path: &Path) -> Result<GenesisConfig, GenesisError> {
     Ok(GenesisConfig::load(path)?)
 }
 
@@ -204,8 +204,8 @@ impl NodeGenesis {
     ///
     /// # Errors
     /// `Chain(GenesisIo | GenesisParse | GenesisField | GenesisModelRoot ...)` or
-    /// `Genesis { field, .. }` naming the inconsistent field.
-    pub fn load(path: &Path) -> Result<Self, NodeError> {
+    /// `Field { field, .. }` naming the inconsistent field.
+    pub fn load(path: &Path) -> Result<Self, GenesisError> {
         Self::from_config(GenesisConfig::load(path)?)
     }
 
@@ -213,7 +213,7 @@ impl NodeGenesis {
     ///
     /// # Errors
     /// As [`NodeGenesis::load`].
-    pub fn from_json(text: &str) -> Result<Self, NodeError> {
+    pub fn from_json(text: &str) -> Result<Self, GenesisError> {
         Self::from_config(GenesisConfig::from_json(text)?)
     }
 
@@ -221,7 +221,7 @@ impl NodeGenesis {
     ///
     /// # Errors
     /// As [`NodeGenesis::load`].
-    pub fn from_config(config: GenesisConfig) -> Result<Self, NodeError> {
+    pub fn from_config(config: GenesisConfig) -> Result<Self, GenesisError> {
         let (arm, ppo, model, spec, policy) = rl_parts(&config)?;
         spec_matches(&config, &spec)?;
         let m = &config.model;
@@ -260,12 +260,12 @@ impl NodeGenesis {
     /// keys and bands rl allows; each checked against the genesis value).
     ///
     /// # Errors
-    /// `Genesis { field: "--env KEY", .. }` for a key that may not be overridden or a value
+    /// `Field { field: "--env KEY", .. }` for a key that may not be overridden or a value
     /// out of its band.
-    pub fn local_arm(&self, overrides: &[(String, String)]) -> Result<ArmConfig, NodeError> {
+    pub fn local_arm(&self, overrides: &[(String, String)]) -> Result<ArmConfig, GenesisError> {
         self.arm.with_overrides(overrides).map_err(|e| match e {
             RlError::Config { field, problem } => bad(format!("--env {field}"), problem),
-            other => NodeError::Rl(other),
+            other => GenesisError::Rl(other),
         })
     }
 }
@@ -321,7 +321,7 @@ pub struct GenesisSpec {
 ///
 /// # Errors
 /// A section rl rejects, or a value chain's range checks reject.
-pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, NodeError> {
+pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, GenesisError> {
     use swarm_chain::genesis::{DifficultyConfig, LimitsConfig, ModelConfig as ChainModel};
     let env = ArmEnv::new(spec.arm.clone()).map_err(|e| rl_err("arm", e))?;
     let env_spec = env.spec();
@@ -396,7 +396,7 @@ pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, NodeError> {
 
 /// A section as JSON. Through text, not `to_value`: an f32 then keeps its shortest form
 /// (`0.1`, not the f64 widening `0.10000000149011612`), which parses back to the same f32.
-fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value, NodeError> {
+fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value, GenesisError> {
     let text = serde_json::to_string(v).map_err(|e| bad("(section)", e.to_string()))?;
     serde_json::from_str(&text).map_err(|e| bad("(section)", e.to_string()))
 }
@@ -407,7 +407,7 @@ fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value, NodeError> {
 /// mean does not, see sim/ and results/experiment.md), a 1 s block interval (rl's default
 /// round trains in ~0.1 s; a shorter interval would grow the store by ~1 MB per block
 /// several times a second), a 10 s ASERT half-life, 6 s future drift, a difficulty floor of
-/// 2^18 expected hashes (~0.1 s of one core), min 1 update (a lone node progresses), max 8,
+/// 2^20 expected hashes (`0x1e100000` = 2^236; ~0.1 s of one core), min 1 update (a lone node progresses), max 8,
 /// staleness 2.
 #[must_use]
 pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {

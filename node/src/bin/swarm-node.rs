@@ -8,9 +8,9 @@ use clap::Parser;
 use swarm_node::{
     NodeError,
     cli::Cli,
-    genesis,
     node::{Node, NodeOptions},
 };
+use swarm_worker::genesis;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();

@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use clap::{Parser, Subcommand};
 use swarm_chain::MsgId;
 
-use super::view::BlockId;
 use crate::NodeError;
+use swarm_api::view::BlockId;
 
 /// How many blocks `blocks` lists without `--from`.
 pub const DEFAULT_BLOCKS: u64 = 20;

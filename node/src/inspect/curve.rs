@@ -11,8 +11,8 @@ use serde::{Deserialize, Serialize};
 
 use super::export::write;
 use super::source::Source;
-use super::view::BlockSummary;
 use crate::NodeError;
+use swarm_api::view::BlockSummary;
 
 /// CSV header line (also the column order of [`csv`]).
 pub const CSV_HEADER: &str = "height,time_s,timestamp_ms,updates,env_steps,total_env_steps,episodes,mean_return,success_rate";

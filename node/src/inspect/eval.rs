@@ -9,8 +9,8 @@ use swarm_rl::policy::Policy;
 use swarm_rl::round::evaluate;
 
 use super::source::Source;
-use super::view::{BlockId, f32_short};
 use crate::NodeError;
+use swarm_api::view::{BlockId, f32_short};
 
 /// The result of an evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

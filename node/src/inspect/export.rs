@@ -10,8 +10,8 @@ use swarm_chain::genesis::{ActionSpace, Activation};
 use swarm_chain::{BlockHash, ChainId, ModelRoot};
 
 use super::source::Source;
-use super::view::BlockId;
 use crate::NodeError;
+use swarm_api::view::BlockId;
 
 /// `FILE.json`: the parameter file's layout and provenance.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -14,7 +14,7 @@
 //! ```
 //!
 //! Every command reads the chain only through [`source::Source`], so the two back ends
-//! cannot drift apart: both fill the same [`view`] types.
+//! cannot drift apart: both fill the same `swarm_api::view` types (the RPC's own JSON).
 
 pub mod args;
 pub mod curve;
@@ -23,14 +23,13 @@ pub mod export;
 pub mod render;
 pub mod source;
 pub mod verify;
-pub mod view;
 
 use crate::NodeError;
 use serde::Serialize;
 use serde_json::Value;
+use swarm_api::view::BlockId;
 
 pub use args::{Args, Command};
-pub use view::BlockId;
 
 /// What a command produced: the `--json` form, the human form, and whether the command
 /// found what it was asked to check (`verify` on a bad chain is not a failure to run,

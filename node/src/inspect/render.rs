@@ -8,7 +8,7 @@ use super::curve::CurveRow;
 use super::eval::EvalView;
 use super::export::{ModelLayout, layout_path};
 use super::verify::VerifyReport;
-use super::view::{BlockSummary, BlockView, FoundMsg, HeaderView, MsgView, Status};
+use swarm_api::view::{BlockSummary, BlockView, FoundMsg, HeaderView, MsgView, Status};
 
 /// Appends `key value` with the keys aligned.
 fn kv(out: &mut String, key: &str, value: impl std::fmt::Display) {

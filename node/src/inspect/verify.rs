@@ -1,12 +1,12 @@
 //! `verify`: re-validates the stored best chain from genesis. Every stored best-chain
 //! block is read as its stored bytes, decoded, and replayed into a fresh
-//! `swarm_chain::tree::Chain` in a temporary directory, which applies every block rule
+//! `swarm_chain::blocktree::Chain` in a temporary directory, which applies every block rule
 //! (proof of work, difficulty, timestamps, body, signatures, norms, replay, and the state
 //! rule: `model_root` equals the hash of the model the block's updates produce). The
 //! first block that fails is reported with the rule it broke.
 
 use serde::{Deserialize, Serialize};
-use swarm_chain::tree::{Accepted, Chain};
+use swarm_chain::blocktree::{Accepted, Chain};
 use swarm_chain::{Block, BlockHash, Decode, ModelRoot, Unchecked};
 
 use super::source::Source;

@@ -3,7 +3,8 @@
 //!
 //! Data flow: HTTP request -> [`routes`] handler -> [`ChainHandle`] / [`MempoolHandle`] /
 //! [`NetworkClient`] queries (values over channels; the RPC never holds chain state) ->
-//! JSON view ([`views`]) or raw bytes (`/model/{id}`, little-endian f32).
+//! JSON view (`swarm_api::view`, the structs swarm-api's `RpcClient` decodes) or raw bytes
+//! (`/model/{id}`, little-endian f32).
 //!
 //! | route | answer |
 //! |---|---|
@@ -24,7 +25,6 @@
 //! (400); a stopped service is 503.
 
 pub mod routes;
-pub mod views;
 
 use std::net::SocketAddr;
 use std::sync::Arc;

@@ -7,14 +7,17 @@ use axum::http::header::CONTENT_TYPE;
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use serde::Deserialize;
-use serde_json::{Value, json};
+use serde_json::Value;
 use swarm_chain::block::Block;
 use swarm_chain::{BlockHash, Checked, MsgId, UpdateMsg};
 
-use super::{ApiError, RpcCtx, views};
-use crate::inspect::view::BlockSummary;
+use super::{ApiError, RpcCtx};
 use crate::metrics::LiveGauges;
 use crate::wire::MAX_HEADERS;
+use swarm_api::view::{
+    BlockId, BlockSummary, BlockView, FoundMsg, HeaderView, LastRound, Live, MempoolIds,
+    MempoolView, MsgView, ParamSummary, PeerView, StatusView,
+};
 
 /// How many best-chain blocks `/msg/{id}` searches after the mempool.
 const MSG_SEARCH_BLOCKS: u64 = 64;
@@ -44,51 +47,23 @@ pub fn router(ctx: RpcCtx) -> Router {
         .with_state(ctx)
 }
 
-/// A block named by height (decimal) or hash (64 hex characters).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BlockRef {
-    /// Best-chain height.
-    Height(u64),
-    /// Block hash (any branch).
-    Hash(BlockHash),
+/// Parses a path segment naming a block (a height or a hash).
+///
+/// # Errors
+/// 400 naming the segment when it is neither form.
+fn block_id(s: &str) -> ApiResult<BlockId> {
+    s.parse().map_err(ApiError::bad_request)
 }
 
-impl BlockRef {
-    /// Parses a path segment.
-    ///
-    /// # Errors
-    /// 400 naming the segment when it is neither form.
-    pub fn parse(s: &str) -> ApiResult<Self> {
-        if s.len() == 64 {
-            return s
-                .parse()
-                .map(Self::Hash)
-                .map_err(|e| ApiError::bad_request(format!("block id {s:?}: {e}")));
-        }
-        s.parse().map(Self::Height).map_err(|_| {
-            ApiError::bad_request(format!(
-                "block id {s:?}: expected a height or a 64-hex-character block hash"
-            ))
-        })
-    }
-
-    fn describe(self) -> String {
-        match self {
-            Self::Height(h) => format!("block at height {h}"),
-            Self::Hash(h) => format!("block {h}"),
-        }
-    }
-}
-
-async fn find_block(ctx: &RpcCtx, r: BlockRef) -> ApiResult<Block<Checked>> {
+async fn find_block(ctx: &RpcCtx, r: BlockId) -> ApiResult<Block<Checked>> {
     let found = match r {
-        BlockRef::Height(h) => ctx.chain.block_at(h).await?,
-        BlockRef::Hash(h) => ctx.chain.block(h).await?,
+        BlockId::Height(h) => ctx.chain.block_at(h).await?,
+        BlockId::Hash(h) => ctx.chain.block(h).await?,
     };
-    found.ok_or_else(|| ApiError::not_found(r.describe()))
+    found.ok_or_else(|| ApiError::not_found(r.to_string()))
 }
 
-async fn status(State(ctx): State<RpcCtx>) -> ApiResult<Json<Value>> {
+async fn status(State(ctx): State<RpcCtx>) -> ApiResult<Json<StatusView>> {
     let tip = ctx.chain.tip();
     let genesis = ctx.chain.genesis();
     let pool = ctx.mempool.status();
@@ -97,31 +72,37 @@ async fn status(State(ctx): State<RpcCtx>) -> ApiResult<Json<Value>> {
         None => 0,
     };
     let m = &ctx.metrics;
-    Ok(Json(json!({
-        "chain_id": genesis.chain_id().to_hex(),
-        "chain_name": genesis.config().chain_name,
-        "genesis": genesis.header().hash().to_hex(),
-        "tip": tip.hash.to_hex(),
-        "height": tip.height,
-        "total_work": tip.work.to_string(),
-        "model_root": tip.model_root.to_hex(),
-        "peers": peers,
-        "mempool": { "count": pool.count, "bytes": pool.bytes, "for_tip": pool.for_tip },
-        "rounds": m.rounds.get(),
-        "hash_rate": m.hash_rate.get(),
-        "last_round": {
-            "mean_return": m.mean_return.get(),
-            "success_rate": m.success_rate.get(),
-            "train_seconds": m.round_train_seconds.get(),
-            "wait_seconds": m.round_wait_seconds.get(),
-            "mine_seconds": m.round_mine_seconds.get(),
-            "validate_seconds": m.round_validate_seconds.get(),
+    Ok(Json(StatusView {
+        chain_id: genesis.chain_id(),
+        chain_name: genesis.config().chain_name.clone(),
+        genesis: genesis.header().hash(),
+        tip: tip.hash,
+        height: tip.height,
+        total_work: tip.work.to_string(),
+        model_root: tip.model_root,
+        live: Live {
+            peers: peers as u64,
+            mempool: MempoolView {
+                count: pool.count as u64,
+                bytes: pool.bytes as u64,
+                for_tip: pool.for_tip as u64,
+            },
+            rounds: m.rounds.get(),
+            hash_rate: Some(m.hash_rate.get()),
+            last_round: LastRound {
+                mean_return: Some(m.mean_return.get()),
+                success_rate: Some(m.success_rate.get()),
+                train_seconds: Some(m.round_train_seconds.get()),
+                wait_seconds: Some(m.round_wait_seconds.get()),
+                mine_seconds: Some(m.round_mine_seconds.get()),
+                validate_seconds: Some(m.round_validate_seconds.get()),
+            },
         },
-    })))
+    }))
 }
 
-async fn block(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
-    let b = find_block(&ctx, BlockRef::parse(&id)?).await?;
+async fn block(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Json<BlockView>> {
+    let b = find_block(&ctx, block_id(&id)?).await?;
     let hash = b.hash();
     let best = ctx
         .chain
@@ -129,45 +110,40 @@ async fn block(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<J
         .await?
         .map(|h| h.hash())
         == Some(hash);
-    let msgs: Vec<Value> = b.msgs().iter().map(views::msg).collect();
-    Ok(Json(json!({
-        "header": views::header(b.header()),
-        "best_chain": best,
-        "msgs": msgs,
-    })))
+    Ok(Json(BlockView::from_block(&b, best)))
 }
 
 /// The hash a block reference names (a height on the best chain, or the hash itself).
-async fn resolve(ctx: &RpcCtx, r: BlockRef) -> ApiResult<BlockHash> {
+async fn resolve(ctx: &RpcCtx, r: BlockId) -> ApiResult<BlockHash> {
     match r {
-        BlockRef::Hash(h) => Ok(h),
-        BlockRef::Height(h) => ctx
+        BlockId::Hash(h) => Ok(h),
+        BlockId::Height(h) => ctx
             .chain
             .header_at(h)
             .await?
             .map(|hd| hd.hash())
-            .ok_or_else(|| ApiError::not_found(r.describe())),
+            .ok_or_else(|| ApiError::not_found(r.to_string())),
     }
 }
 
 /// The block's canonical encoding, as stored (what `swarm-cli verify` replays).
 async fn block_raw(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Response> {
-    let r = BlockRef::parse(&id)?;
+    let r = block_id(&id)?;
     let hash = resolve(&ctx, r).await?;
     let bytes = ctx
         .chain
         .block_bytes(hash)
         .await?
-        .ok_or_else(|| ApiError::not_found(r.describe()))?;
+        .ok_or_else(|| ApiError::not_found(r.to_string()))?;
     Ok(([(CONTENT_TYPE, "application/octet-stream")], bytes).into_response())
 }
 
 /// Per-block learning-curve summaries of best-chain heights `from..from+count` (see
-/// `inspect::view::BlockSummary`).
+/// `swarm_api::view::BlockSummary`).
 async fn summaries(
     State(ctx): State<RpcCtx>,
     Query(q): Query<HeadersQuery>,
-) -> ApiResult<Json<Value>> {
+) -> ApiResult<Json<Vec<BlockSummary>>> {
     let heights = best_heights(&ctx, &q, DEFAULT_SUMMARIES, MAX_SUMMARIES)?;
     let mut out = Vec::new();
     // One block per request to the chain service, so other requests interleave.
@@ -177,7 +153,7 @@ async fn summaries(
             None => break, // the best chain moved under us
         }
     }
-    Ok(Json(json!(out)))
+    Ok(Json(out))
 }
 
 /// The genesis config (genesis.json's content), so a client can rebuild the task.
@@ -224,16 +200,16 @@ fn best_heights(
 async fn headers(
     State(ctx): State<RpcCtx>,
     Query(q): Query<HeadersQuery>,
-) -> ApiResult<Json<Value>> {
+) -> ApiResult<Json<Vec<HeaderView>>> {
     let heights = best_heights(&ctx, &q, DEFAULT_HEADERS, u64::from(MAX_HEADERS))?;
     let mut out = Vec::new();
     for h in heights {
         match ctx.chain.header_at(h).await? {
-            Some(hd) => out.push(views::header(&hd)),
+            Some(hd) => out.push(HeaderView::from_header(&hd)),
             None => break, // the best chain moved under us
         }
     }
-    Ok(Json(Value::Array(out)))
+    Ok(Json(out))
 }
 
 async fn find_msg(ctx: &RpcCtx, id: MsgId) -> ApiResult<Option<(UpdateMsg, Option<BlockHash>)>> {
@@ -251,7 +227,7 @@ async fn find_msg(ctx: &RpcCtx, id: MsgId) -> ApiResult<Option<(UpdateMsg, Optio
     Ok(None)
 }
 
-async fn msg(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+async fn msg(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Json<FoundMsg>> {
     let id: MsgId = id
         .parse()
         .map_err(|e| ApiError::bad_request(format!("message id {id:?}: {e}")))?;
@@ -260,24 +236,23 @@ async fn msg(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Jso
             "message {id} (searched the mempool and the last {MSG_SEARCH_BLOCKS} blocks)"
         ))
     })?;
-    let mut v = views::msg(&m);
-    if let Some(obj) = v.as_object_mut() {
-        obj.insert("block".into(), json!(block.map(|b| b.to_hex())));
-    }
-    Ok(Json(v))
+    Ok(Json(FoundMsg {
+        msg: MsgView::from_msg(&m),
+        block,
+    }))
 }
 
 async fn model_state(
     ctx: &RpcCtx,
     id: &str,
 ) -> ApiResult<(BlockHash, swarm_chain::state::ModelState)> {
-    let r = BlockRef::parse(id)?;
+    let r = block_id(id)?;
     let hash = resolve(ctx, r).await?;
     let state = ctx
         .chain
         .state_at(hash)
         .await?
-        .ok_or_else(|| ApiError::not_found(r.describe()))?;
+        .ok_or_else(|| ApiError::not_found(r.to_string()))?;
     Ok((hash, state))
 }
 
@@ -291,52 +266,43 @@ async fn model(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<R
 async fn model_summary(
     State(ctx): State<RpcCtx>,
     Path(id): Path<String>,
-) -> ApiResult<Json<Value>> {
+) -> ApiResult<Json<ParamSummary>> {
     let (hash, state) = model_state(&ctx, &id).await?;
-    let mut v = views::param_summary(state.params());
-    if let Some(obj) = v.as_object_mut() {
-        obj.insert("block".into(), json!(hash.to_hex()));
-        obj.insert("model_root".into(), json!(state.model_root().to_hex()));
-    }
-    Ok(Json(v))
+    Ok(Json(ParamSummary::of(
+        state.params(),
+        hash,
+        state.model_root(),
+    )))
 }
 
-async fn mempool(State(ctx): State<RpcCtx>) -> ApiResult<Json<Value>> {
+async fn mempool(State(ctx): State<RpcCtx>) -> ApiResult<Json<MempoolIds>> {
     let s = ctx.mempool.status();
-    let ids: Vec<String> = ctx
-        .mempool
-        .ids_for(s.tip)
-        .await?
-        .iter()
-        .map(MsgId::to_hex)
-        .collect();
-    Ok(Json(json!({
-        "tip": s.tip.to_hex(),
-        "count": s.count,
-        "bytes": s.bytes,
-        "for_tip": s.for_tip,
-        "ids_on_tip": ids,
-    })))
+    let ids = ctx.mempool.ids_for(s.tip).await?;
+    Ok(Json(MempoolIds {
+        tip: s.tip,
+        count: s.count as u64,
+        bytes: s.bytes as u64,
+        for_tip: s.for_tip as u64,
+        ids_on_tip: ids,
+    }))
 }
 
-async fn peers(State(ctx): State<RpcCtx>) -> ApiResult<Json<Value>> {
+async fn peers(State(ctx): State<RpcCtx>) -> ApiResult<Json<Vec<PeerView>>> {
     let Some(net) = &ctx.net else {
-        return Ok(Json(json!([])));
+        return Ok(Json(Vec::new()));
     };
-    let list: Vec<Value> = net
+    let list = net
         .peers()
         .await?
         .iter()
-        .map(|p| {
-            json!({
-                "peer": p.peer.to_string(),
-                "addresses": p.addresses.iter().map(ToString::to_string).collect::<Vec<_>>(),
-                "outbound": p.outbound,
-                "score": p.score,
-            })
+        .map(|p| PeerView {
+            peer: p.peer.to_string(),
+            addresses: p.addresses.iter().map(ToString::to_string).collect(),
+            outbound: p.outbound,
+            score: p.score,
         })
         .collect();
-    Ok(Json(Value::Array(list)))
+    Ok(Json(list))
 }
 
 async fn metrics(State(ctx): State<RpcCtx>) -> ApiResult<Response> {

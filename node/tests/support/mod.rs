@@ -1,6 +1,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 //! Shared by the node's integration tests: a small, fast test genesis and node options on
-//! 127.0.0.1.
+//! 127.0.0.1, in-process nodes ([`setup`]) or only a chain service and mempool over a
+//! stored chain ([`services`]; the chain itself from `swarm_chain::testkit`), child
+//! processes of the node's binaries ([`procs`]), and a raw libp2p peer ([`raw`]).
 
 #![allow(dead_code, unreachable_pub)]
 
@@ -11,15 +13,15 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use swarm_api::RpcClient;
 use swarm_chain::block::{Block, Checked};
-use swarm_chain::tree::TipInfo;
+use swarm_chain::blocktree::{Chain, TipInfo};
 use swarm_node::chain_service::ChainHandle;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 use swarm_chain::genesis::Activation;
 use swarm_node::chain_service::now_ms;
-use swarm_node::genesis::{GenesisSpec, build_config, devnet_spec};
 use swarm_node::node::{Node, NodeOptions};
+use swarm_worker::genesis::{GenesisSpec, build_config, devnet_spec};
 
 /// A genesis with a tiny model and short rounds; `pow_limit` sets the hashing per block.
 pub fn test_spec(pow_limit: u32) -> GenesisSpec {
@@ -182,25 +184,22 @@ pub fn assert_unique_msgs(blocks: &[Block<Checked>]) -> usize {
     ids.len()
 }
 
-/// A bare HTTP/1.1 GET: (status, body).
-pub async fn http_get(addr: SocketAddr, path: &str) -> std::io::Result<(u16, Vec<u8>)> {
-    let mut s = tokio::net::TcpStream::connect(addr).await?;
-    let req = format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
-    s.write_all(req.as_bytes()).await?;
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await?;
-    let bad = || std::io::Error::new(std::io::ErrorKind::InvalidData, "not an HTTP answer");
-    let split = buf
-        .windows(4)
-        .position(|w| w == b"\r\n\r\n")
-        .ok_or_else(bad)?;
-    let head = std::str::from_utf8(&buf[..split]).map_err(|_| bad())?;
-    let status = head
-        .split(' ')
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .ok_or_else(bad)?;
-    Ok((status, buf[split + 4..].to_vec()))
+/// swarm-api's client of the RPC at `addr` (5 s per request). Its calls block: make them
+/// through [`rpc`] from async code.
+pub fn client(addr: SocketAddr) -> RpcClient {
+    RpcClient::with_timeout(&format!("http://{addr}"), Duration::from_secs(5))
+}
+
+/// Runs the blocking RPC call `f` on `client` off the async threads (the node under test
+/// may be serving on them).
+pub async fn rpc<T: Send + 'static>(
+    client: &RpcClient,
+    f: impl FnOnce(&RpcClient) -> T + Send + 'static,
+) -> T {
+    let c = client.clone();
+    tokio::task::spawn_blocking(move || f(&c))
+        .await
+        .expect("RPC call panicked")
 }
 
 /// Peak resident set of this process (`VmHWM`), in KiB.
@@ -220,4 +219,37 @@ pub fn vm_hwm_kib() -> Option<u64> {
 pub async fn serial() -> tokio::sync::MutexGuard<'static, ()> {
     static LOCK: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
     LOCK.lock().await
+}
+
+/// A chain service and mempool over an opened chain.
+pub struct Services {
+    pub chain: swarm_node::chain_service::ChainHandle,
+    pub mempool: swarm_node::mempool::MempoolHandle,
+    pub service: swarm_node::chain_service::ChainService,
+    pub supervisor: swarm_node::supervisor::Supervisor,
+    pub _exits: tokio::sync::mpsc::UnboundedReceiver<swarm_node::supervisor::Exit>,
+}
+
+/// Starts the chain service and the mempool over `chain` (inside a runtime).
+pub fn services(chain: Chain) -> Services {
+    use std::sync::Arc;
+    use swarm_node::{chain_service::ChainService, mempool, supervisor::Supervisor};
+    let (supervisor, exits) = Supervisor::new();
+    let genesis = Arc::new(chain.genesis().clone());
+    let (service, events) = ChainService::spawn(chain, supervisor.guard("chain")).unwrap();
+    let handle = service.handle();
+    let pool = mempool::spawn(
+        Arc::clone(&genesis),
+        mempool::MempoolConfig::for_genesis(&genesis),
+        handle.watch_tip(),
+        events,
+        supervisor.guard("mempool"),
+    );
+    Services {
+        chain: handle,
+        mempool: pool,
+        service,
+        supervisor,
+        _exits: exits,
+    }
 }

@@ -6,9 +6,10 @@
 use std::net::{SocketAddr, TcpListener};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::Duration;
 
-use serde_json::Value;
+use swarm_api::view::StatusView;
+use swarm_api::{BlockId, RpcClient};
+use swarm_chain::BlockHash;
 
 /// A free TCP port on 127.0.0.1 (bound, then released for the child to take).
 pub fn free_port() -> u16 {
@@ -109,54 +110,44 @@ impl Proc {
         all[all.len().saturating_sub(lines)..].join("\n")
     }
 
-    /// `GET /status`, or `None` while the RPC is not up (or the process is down).
-    pub async fn status(&self) -> Option<Value> {
-        get_json(self.rpc, "/status").await
+    /// swarm-api's client of the node's RPC.
+    pub fn client(&self) -> RpcClient {
+        super::client(self.rpc)
+    }
+
+    /// `/status`, or `None` while the RPC is not up (or the process is down).
+    pub async fn status(&self) -> Option<StatusView> {
+        super::rpc(&self.client(), |c| c.status()).await.ok()
     }
 
     /// Height of the tip by `/status`.
     pub async fn height(&self) -> Option<u64> {
-        self.status().await?.get("height")?.as_u64()
-    }
-
-    /// (tip, model_root) by `/status`.
-    pub async fn tip(&self) -> Option<(String, String)> {
-        let s = self.status().await?;
-        Some((
-            s.get("tip")?.as_str()?.to_owned(),
-            s.get("model_root")?.as_str()?.to_owned(),
-        ))
+        Some(self.status().await?.height)
     }
 
     /// A counter or gauge from `/metrics` (`swarm_<name>`).
     pub async fn metric(&self, name: &str) -> Option<f64> {
-        let (code, body) = super::http_get(self.rpc, "/metrics").await.ok()?;
-        if code != 200 {
-            return None;
-        }
-        let text = String::from_utf8(body).ok()?;
-        text.lines().find_map(|l| {
-            let (k, v) = l.split_once(' ')?;
-            (k == name).then(|| v.trim().parse().ok()).flatten()
-        })
+        let name = name.to_owned();
+        super::rpc(&self.client(), move |c| c.metric(&name))
+            .await
+            .ok()
+            .flatten()
     }
 
     /// Header timestamps (ms) of best-chain heights `from..=to`.
     pub async fn timestamps(&self, from: u64, to: u64) -> Option<Vec<u64>> {
         let count = to.checked_sub(from)? + 1;
-        let v = get_json(self.rpc, &format!("/headers?from={from}&count={count}")).await?;
-        v.as_array()?
-            .iter()
-            .map(|h| h.get("timestamp_ms")?.as_u64())
-            .collect()
+        let headers = super::rpc(&self.client(), move |c| c.headers(from, count))
+            .await
+            .ok()?;
+        Some(headers.iter().map(|h| h.timestamp_ms).collect())
     }
 
     /// Whether the node's store holds block `hash` (any branch).
-    pub async fn has_block(&self, hash: &str) -> bool {
-        matches!(
-            super::http_get(self.rpc, &format!("/blocks/{hash}")).await,
-            Ok((200, _))
-        )
+    pub async fn has_block(&self, hash: BlockHash) -> bool {
+        super::rpc(&self.client(), move |c| c.block(BlockId::Hash(hash)))
+            .await
+            .is_ok()
     }
 }
 
@@ -164,15 +155,4 @@ impl Drop for Proc {
     fn drop(&mut self) {
         self.kill9();
     }
-}
-
-async fn get_json(addr: SocketAddr, path: &str) -> Option<Value> {
-    let (code, body) = tokio::time::timeout(Duration::from_secs(5), super::http_get(addr, path))
-        .await
-        .ok()?
-        .ok()?;
-    if code != 200 {
-        return None;
-    }
-    serde_json::from_slice(&body).ok()
 }

@@ -9,9 +9,9 @@ pub mod store;
 use swarm_chain::{BlockHash, MsgId};
 
 use super::args::SourceArgs;
-use super::view::{BlockId, BlockSummary, BlockView, FoundMsg, HeaderView, Status};
 use crate::NodeError;
-use crate::genesis::NodeGenesis;
+use swarm_api::view::{BlockId, BlockSummary, BlockView, FoundMsg, HeaderView, Status};
+use swarm_worker::genesis::NodeGenesis;
 
 /// The genesis file data-dir mode reads when `--genesis` is not given (the store records
 /// only the genesis hash, not the file).

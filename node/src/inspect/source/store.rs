@@ -7,16 +7,15 @@
 
 use std::path::{Path, PathBuf};
 
+use swarm_chain::blocktree::Chain;
 use swarm_chain::store::DB_FILE;
-use swarm_chain::tree::Chain;
 use swarm_chain::{BlockHash, ChainError, MsgId};
 
 use super::Source;
 use crate::NodeError;
-use crate::genesis::NodeGenesis;
-use crate::inspect::view::{
-    BlockId, BlockSummary, BlockView, FoundMsg, HeaderView, MsgView, Status,
-};
+use swarm_api::view::{BlockId, BlockSummary, BlockView, FoundMsg, HeaderView, MsgView, Status};
+use swarm_worker::GenesisError;
+use swarm_worker::genesis::NodeGenesis;
 
 /// A data dir's chain.
 #[derive(Debug)]
@@ -40,10 +39,10 @@ impl StoreSource {
             });
         }
         let genesis = NodeGenesis::load(genesis_file).map_err(|e| match e {
-            NodeError::Chain(ChainError::GenesisIo { .. }) => NodeError::Usage(format!(
+            GenesisError::Chain(ChainError::GenesisIo { .. }) => NodeError::Usage(format!(
                 "{e} (pass the chain's genesis with --genesis FILE)"
             )),
-            other => other,
+            other => other.into(),
         })?;
         let chain = Chain::open(dir, genesis.genesis.clone())
             .map_err(|e| open_error(e, dir, genesis_file))?;

@@ -1,0 +1,26 @@
+//! # swarm-worker: the learning side of a node, without networking
+//!
+//! Where it sits: between `swarm-rl` (environments, PPO) and `swarm-chain` (what a block
+//! means), below both the node and the simulation, which share it so that a simulated
+//! worker is the node's worker minus the wires. No libp2p, no threads, no clocks.
+//!
+//! ```text
+//!  genesis.json --chain's GenesisConfig--> genesis::NodeGenesis (rl's arm, PPO, model
+//!     checked against the chain's model section; initial params from rl's init)
+//!  tip's global params --> local_model::LocalModel (+ own progress not yet on chain)
+//!     --> Worker::run_round (rl) --> LocalModel::trained --> pending_update (norm-bounded)
+//!     --> UpdateMsg::sign (the node's worker, the simulation's swarm)
+//!  new tip --> LocalModel::rebase (carry the unsent progress onto it)
+//! ```
+//!
+//! Modules: [`genesis`] (genesis.json into the chain's `Genesis` plus rl's configs, and
+//! building consistent genesis files), [`local_model`] (the pipelining bookkeeping,
+//! DESIGN.md §5), [`error`].
+
+pub mod error;
+pub mod genesis;
+pub mod local_model;
+
+pub use error::GenesisError;
+pub use genesis::NodeGenesis;
+pub use local_model::LocalModel;
