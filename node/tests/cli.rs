@@ -8,8 +8,9 @@
 
 mod support;
 
+use support::procs::{self, Run};
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::Arc;
 
 use ed25519_dalek::SigningKey;
@@ -135,28 +136,12 @@ impl Fixture {
     }
 }
 
-struct Run {
-    code: i32,
-    stdout: String,
-    stderr: String,
-}
-
 fn cli_in(dir: Option<&Path>, args: &[String]) -> Run {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_swarm-cli"));
-    cmd.args(args);
-    if let Some(d) = dir {
-        cmd.current_dir(d);
-    }
-    let out = cmd.output().unwrap();
-    Run {
-        code: out.status.code().unwrap_or(-1),
-        stdout: String::from_utf8(out.stdout).unwrap(),
-        stderr: String::from_utf8(out.stderr).unwrap(),
-    }
+    procs::run(procs::SWARM_CLI, args, dir, &[])
 }
 
 fn cli(args: &[String]) -> Run {
-    cli_in(None, args)
+    procs::cli(args)
 }
 
 fn ok(args: &[String]) -> String {

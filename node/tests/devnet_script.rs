@@ -9,10 +9,12 @@
 
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+use support::procs::{self, Run};
+
+mod support;
 
 /// How long the nodes may take to agree on a tip at height >= 5.
 const AGREE_WITHIN: Duration = Duration::from_secs(180);
@@ -57,25 +59,30 @@ impl Devnet {
         self.tmp.path().join("devnet")
     }
 
-    fn script(&self, args: &[&str]) -> Output {
-        let bin_dir = Path::new(env!("CARGO_BIN_EXE_swarm-node"))
-            .parent()
-            .unwrap();
-        Command::new("bash")
-            .arg(repo().join("scripts/devnet.sh"))
-            .args(args)
-            .env("DEVNET_DIR", self.dir())
-            .env("DEVNET_PORT_BASE", self.port_base.to_string())
-            .env("SWARM_BIN_DIR", bin_dir)
-            .env("RUST_LOG", "info")
-            .output()
-            .unwrap()
+    fn script(&self, args: &[&str]) -> Run {
+        let bin_dir = Path::new(procs::SWARM_NODE).parent().unwrap();
+        let script = repo().join("scripts/devnet.sh");
+        let mut argv = vec![script.as_os_str()];
+        argv.extend(args.iter().map(std::ffi::OsStr::new));
+        let dir = self.dir();
+        let port_base = self.port_base.to_string();
+        procs::run(
+            "bash",
+            &argv,
+            None,
+            &[
+                ("DEVNET_DIR", dir.as_os_str()),
+                ("DEVNET_PORT_BASE", port_base.as_ref()),
+                ("SWARM_BIN_DIR", bin_dir.as_os_str()),
+                ("RUST_LOG", "info".as_ref()),
+            ],
+        )
     }
 
     fn rpc_url(&self, i: usize) -> String {
         let out = self.script(&["rpc", &i.to_string()]);
-        assert!(out.status.success());
-        String::from_utf8(out.stdout).unwrap().trim().to_owned()
+        assert!(out.success());
+        out.stdout.trim().to_owned()
     }
 
     fn log_tail(&self) -> String {
@@ -100,18 +107,10 @@ impl Drop for Devnet {
     }
 }
 
-fn cli(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_swarm-cli"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
 fn status(url: &str) -> Option<Value> {
-    let out = cli(&["--rpc", url, "status", "--json"]);
-    out.status
-        .success()
-        .then(|| serde_json::from_slice(&out.stdout).ok())
+    let out = procs::cli(&["--rpc", url, "status", "--json"]);
+    out.success()
+        .then(|| serde_json::from_str(&out.stdout).ok())
         .flatten()
 }
 
@@ -142,24 +141,20 @@ fn wait_for_agreement(net: &Devnet, urls: &[String]) -> Value {
 fn devnet_script_runs_three_nodes_that_agree_and_verify() {
     let net = Devnet::new();
     let refused = net.script(&["up", "9"]);
-    assert!(!refused.status.success());
-    assert!(String::from_utf8_lossy(&refused.stderr).contains("N must be 3 to 8"));
+    assert!(!refused.success());
+    assert!(refused.stderr.contains("N must be 3 to 8"));
 
     let up = net.script(&["up", "3"]);
-    let text = String::from_utf8_lossy(&up.stdout).into_owned();
-    assert!(
-        up.status.success(),
-        "up failed: {text}{}",
-        String::from_utf8_lossy(&up.stderr)
-    );
+    let text = &up.stdout;
+    assert!(up.success(), "up failed: {text}{}", up.stderr);
     assert_eq!(
         text.lines().filter(|l| l.starts_with("node ")).count(),
         3,
         "{text}"
     );
     let again = net.script(&["up", "3"]);
-    assert!(!again.status.success());
-    assert!(String::from_utf8_lossy(&again.stderr).contains("already running"));
+    assert!(!again.success());
+    assert!(again.stderr.contains("already running"));
 
     let urls: Vec<String> = (0..3).map(|i| net.rpc_url(i)).collect();
     assert_eq!(urls[1], format!("http://127.0.0.1:{}", net.port_base + 101));
@@ -174,23 +169,18 @@ fn devnet_script_runs_three_nodes_that_agree_and_verify() {
     assert!(s["live"]["peers"].as_u64().unwrap() >= 1, "{s}");
 
     let st = net.script(&["status"]);
-    assert!(st.status.success());
-    let table = String::from_utf8_lossy(&st.stdout).into_owned();
+    assert!(st.success());
+    let table = &st.stdout;
     assert_eq!(table.lines().count(), 4, "header + 3 nodes:\n{table}");
 
     let down = net.script(&["down"]);
-    assert!(down.status.success());
-    assert_eq!(
-        String::from_utf8_lossy(&down.stdout)
-            .matches("stopped pid")
-            .count(),
-        3
-    );
+    assert!(down.success());
+    assert_eq!(down.stdout.matches("stopped pid").count(), 3);
 
     // The stopped node's store re-validates from genesis.
     let node0 = net.dir().join("node-0");
     let genesis = repo().join("genesis.json");
-    let out = cli(&[
+    let out = procs::cli(&[
         "--data-dir",
         node0.to_str().unwrap(),
         "--genesis",
@@ -198,13 +188,8 @@ fn devnet_script_runs_three_nodes_that_agree_and_verify() {
         "verify",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "verify: {}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(out.success(), "verify: {}{}", out.stdout, out.stderr);
+    let v: Value = serde_json::from_str(&out.stdout).unwrap();
     assert_eq!(v["ok"], true);
     assert!(
         v["blocks"].as_u64().unwrap() >= agreed["height"].as_u64().unwrap(),

@@ -1,11 +1,65 @@
-//! Nodes as child processes of the real `swarm-node` binary, for faults an in-process node
-//! cannot play (kill -9). Each listens on ports the test picks on 127.0.0.1, logs to a file
-//! in its data dir's parent, and is killed when dropped, so a failing test leaves no
-//! process behind.
+//! The tests' one harness for child processes of the workspace's binaries (and the
+//! scripts that start them): [`run`] runs one to its end and returns its exit code and
+//! output ([`cli`] for `swarm-cli`); [`Proc`] is a long-running `swarm-node`, for faults
+//! an in-process node cannot play (kill -9). A node listens on ports the test picks on
+//! 127.0.0.1, logs to a file in its data dir's parent, is read through swarm-api's RPC
+//! client, and is killed when dropped, so a failing test leaves no process behind.
 
 use std::net::{SocketAddr, TcpListener};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+
+/// The `swarm-node` binary cargo built for these tests.
+pub const SWARM_NODE: &str = env!("CARGO_BIN_EXE_swarm-node");
+/// The `swarm-cli` binary cargo built for these tests.
+pub const SWARM_CLI: &str = env!("CARGO_BIN_EXE_swarm-cli");
+
+/// A finished child process.
+#[derive(Debug)]
+pub struct Run {
+    /// Its exit code (-1: killed by a signal).
+    pub code: i32,
+    /// What it printed.
+    pub stdout: String,
+    /// What it logged.
+    pub stderr: String,
+}
+
+impl Run {
+    /// Whether it exited 0.
+    pub fn success(&self) -> bool {
+        self.code == 0
+    }
+}
+
+/// Runs `program` with `args` to its end, in `dir` (the test's working directory when
+/// `None`), with `env` added to the environment.
+pub fn run<S: AsRef<std::ffi::OsStr>>(
+    program: impl AsRef<std::ffi::OsStr>,
+    args: &[S],
+    dir: Option<&Path>,
+    env: &[(&str, &std::ffi::OsStr)],
+) -> Run {
+    let mut cmd = Command::new(program);
+    cmd.args(args).stdin(Stdio::null());
+    if let Some(d) = dir {
+        cmd.current_dir(d);
+    }
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let out = cmd.output().unwrap();
+    Run {
+        code: out.status.code().unwrap_or(-1),
+        stdout: String::from_utf8(out.stdout).unwrap(),
+        stderr: String::from_utf8(out.stderr).unwrap(),
+    }
+}
+
+/// Runs `swarm-cli` with `args`.
+pub fn cli<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Run {
+    run(SWARM_CLI, args, None, &[])
+}
 
 use swarm_api::view::StatusView;
 use swarm_api::{BlockId, RpcClient};
@@ -81,7 +135,7 @@ impl Proc {
             .append(true)
             .open(&self.log)
             .unwrap();
-        let child = Command::new(env!("CARGO_BIN_EXE_swarm-node"))
+        let child = Command::new(SWARM_NODE)
             .args(&self.args)
             .env(
                 "RUST_LOG",
