@@ -370,27 +370,12 @@ mod tests {
         for (m, n) in [(256, 128), (5, 4), (64, 1), (17, 129)] {
             let k = 20;
             let (a, b, bias) = (values(m * k, 1), values(n * k, 2), values(n, 3));
-            let (mut cpu, mut modeled) = (vec![0.0; m * n], vec![0.0; m * n]);
-            abt_on(
-                Some(Own::Cpu),
-                m,
-                k,
-                n,
-                &a,
-                &b,
-                Start::Bias(&bias),
-                &mut cpu,
-            );
-            abt_on(
-                Some(Own::Model),
-                m,
-                k,
-                n,
-                &a,
-                &b,
-                Start::Bias(&bias),
-                &mut modeled,
-            );
+            let run = |own| {
+                let mut c = vec![0.0; m * n];
+                abt_on(Some(own), m, k, n, &a, &b, Start::Bias(&bias), &mut c);
+                c
+            };
+            let (cpu, modeled) = (run(Own::Cpu), run(Own::Model));
             assert!(
                 cpu.iter()
                     .zip(&modeled)
