@@ -355,7 +355,7 @@ pub enum ChainError {
         expected: crate::hash::ModelRoot,
     },
 
-    // -- aggregation, state, store, fork choice (aggregate.rs, state.rs, store.rs, tree.rs)
+    // -- aggregation, state, store, fork choice (aggregate.rs, state.rs, store.rs, blocktree.rs)
     /// An aggregation was asked to combine zero updates.
     #[error("aggregation needs at least one update, got none")]
     NoUpdates,

@@ -1,7 +1,7 @@
 //! The orphan pool: blocks whose parent this node does not have yet, held in memory (never in
 //! the store) until the parent arrives, indexed by parent hash.
 //!
-//! Sits in front of `tree.rs`: `Chain::accept_block` parks a block here when its parent is
+//! Sits in front of `blocktree.rs`: `Chain::accept_block` parks a block here when its parent is
 //! unknown and, after connecting a block, takes the orphans waiting on it. The pool is
 //! bounded by count and by bytes (a peer can send any number of blocks that claim unknown
 //! parents); when full, the oldest arrival is evicted first. Orphans are unvalidated, so

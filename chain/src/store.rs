@@ -1,7 +1,7 @@
 //! The block store: checked blocks, the block index, the best chain, model states and the
 //! tip, in one redb file (`chain.redb`) in the node's data directory.
 //!
-//! Only `tree.rs` writes here, and it writes each accepted block with ONE write transaction
+//! Only `blocktree.rs` writes here, and it writes each accepted block with ONE write transaction
 //! ([`Store::commit`]): the block, its index record, its state (if kept), the best-chain
 //! height index changes, the dropped states and the tip. redb commits are atomic and
 //! durable (copy-on-write B-trees, `Durability::Immediate`), so a kill -9 at any instant
@@ -11,7 +11,7 @@
 //! States: with Adam a state is ~3 x 280 KB, too much per block. The store keeps the state
 //! of every block at a height that is a multiple of the snapshot interval K (default 32,
 //! genesis always) plus the current best tip's; any other block's state is rebuilt by
-//! replaying at most K - 1 blocks from the nearest kept ancestor (tree.rs). Float updates
+//! replaying at most K - 1 blocks from the nearest kept ancestor (blocktree.rs). Float updates
 //! cannot be subtracted back exactly, so a reorg always reloads a kept state and replays.
 //!
 //! Tables (keys are raw 32-byte hashes):
