@@ -9,8 +9,11 @@ use std::fmt;
 use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
+use swarm_chain::blocktree::TipInfo;
 use swarm_chain::validate::l2_norm;
-use swarm_chain::{Block, BlockHash, ChainId, Checked, ModelRoot, MsgId, SealedHeader, UpdateMsg};
+use swarm_chain::{
+    Block, BlockHash, ChainId, Checked, Genesis, ModelRoot, MsgId, SealedHeader, UpdateMsg,
+};
 
 /// Serialises an f32 as the shortest decimal that reads back as it (`0.66`, not the f64
 /// widening `0.6600000262260437`), so JSON output shows what the chain holds.
@@ -300,9 +303,9 @@ pub struct Live {
     pub last_round: LastRound,
 }
 
-/// Chain status.
+/// Where a chain stands: what a running node and a data dir both know.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Status {
+pub struct ChainStatus {
     /// The chain id (genesis hash).
     pub chain_id: ChainId,
     /// Genesis' chain name.
@@ -317,6 +320,30 @@ pub struct Status {
     pub total_work: String,
     /// Model root after it.
     pub model_root: ModelRoot,
+}
+
+impl ChainStatus {
+    /// The status of the chain of `genesis` at best tip `tip`.
+    #[must_use]
+    pub fn of(genesis: &Genesis, tip: &TipInfo) -> Self {
+        Self {
+            chain_id: genesis.chain_id(),
+            chain_name: genesis.config().chain_name.clone(),
+            genesis: genesis.header().hash(),
+            tip: tip.hash,
+            height: tip.height,
+            total_work: tip.work.to_string(),
+            model_root: tip.model_root,
+        }
+    }
+}
+
+/// Chain status, as `swarm-cli status` shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    /// Where the chain stands.
+    #[serde(flatten)]
+    pub chain: ChainStatus,
     /// A running node's live figures (`None` from a data dir).
     pub live: Option<Live>,
 }
@@ -324,20 +351,9 @@ pub struct Status {
 /// `/status` as the node sends it: the chain fields and the live figures side by side.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StatusView {
-    /// The chain id (genesis hash).
-    pub chain_id: ChainId,
-    /// Genesis' chain name.
-    pub chain_name: String,
-    /// The genesis block hash.
-    pub genesis: BlockHash,
-    /// Best tip.
-    pub tip: BlockHash,
-    /// Its height.
-    pub height: u64,
-    /// Cumulative work through it (decimal).
-    pub total_work: String,
-    /// Model root after it.
-    pub model_root: ModelRoot,
+    /// Where the chain stands.
+    #[serde(flatten)]
+    pub chain: ChainStatus,
     /// Peers, mempool, rounds.
     #[serde(flatten)]
     pub live: Live,
@@ -346,13 +362,7 @@ pub struct StatusView {
 impl From<StatusView> for Status {
     fn from(s: StatusView) -> Self {
         Self {
-            chain_id: s.chain_id,
-            chain_name: s.chain_name,
-            genesis: s.genesis,
-            tip: s.tip,
-            height: s.height,
-            total_work: s.total_work,
-            model_root: s.model_root,
+            chain: s.chain,
             live: Some(s.live),
         }
     }

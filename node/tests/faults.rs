@@ -38,7 +38,11 @@ async fn agree(nodes: &[&Proc], min: u64, limit: Duration) -> (u64, BlockHash, M
     loop {
         let mut views = Vec::new();
         for n in nodes {
-            views.push(n.status().await.map(|s| (s.height, s.tip, s.model_root)));
+            views.push(
+                n.status()
+                    .await
+                    .map(|s| (s.chain.height, s.chain.tip, s.chain.model_root)),
+            );
         }
         if let Some(Some(first)) = views.first()
             && first.0 >= min
@@ -146,7 +150,7 @@ async fn kill9_run() {
         let grew: Vec<usize> = (0..4).filter(|i| now[*i] > counts[*i]).collect();
         if let [v] = grew[..] {
             let s = nodes[v].status().await.unwrap();
-            break (v, s.height, s.tip);
+            break (v, s.chain.height, s.chain.tip);
         }
     };
     nodes[victim].kill9();

@@ -40,10 +40,10 @@ async fn rpc_serves_a_stored_chain() {
     let c = support::client(addr);
 
     let s = support::rpc(&c, |c| c.status()).await.unwrap();
-    assert_eq!(s.height, 5);
-    assert_eq!(s.tip, tip.hash);
-    assert_eq!(s.total_work, tip.work.to_string());
-    assert_eq!(s.chain_id, svc.chain.genesis().chain_id());
+    assert_eq!(s.chain.height, 5);
+    assert_eq!(s.chain.tip, tip.hash);
+    assert_eq!(s.chain.total_work, tip.work.to_string());
+    assert_eq!(s.chain.chain_id, svc.chain.genesis().chain_id());
     assert_eq!(s.live.mempool.count, 0);
 
     // Block by height and by hash: the same block.

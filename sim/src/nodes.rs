@@ -145,7 +145,7 @@ pub fn run_nodes(
         let Ok(status) = client.status() else {
             continue; // not up yet
         };
-        let height = status.height;
+        let height = status.chain.height;
         for h in seen + 1..=height {
             for m in client.block(BlockId::Height(h))?.msgs {
                 episodes += u64::from(m.episodes);

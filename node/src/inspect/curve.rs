@@ -45,7 +45,7 @@ pub struct CurveRow {
 /// # Errors
 /// The source failed.
 pub fn rows(src: &dyn Source) -> Result<Vec<CurveRow>, NodeError> {
-    let tip = src.status()?.height;
+    let tip = src.status()?.chain.height;
     if tip == 0 {
         return Ok(Vec::new());
     }

@@ -68,7 +68,7 @@ pub fn run(args: &Args) -> Result<Output, NodeError> {
             Output::new(&s, render::status(&s))
         }
         Command::Head => {
-            let tip = src.status()?.tip;
+            let tip = src.status()?.chain.tip;
             let h = src.header(BlockId::Hash(tip))?;
             Output::new(&h, render::header(&h))
         }
@@ -77,7 +77,7 @@ pub fn run(args: &Args) -> Result<Output, NodeError> {
             Output::new(&b, render::block(&b))
         }
         Command::Blocks { from, to } => {
-            let tip = src.status()?.height;
+            let tip = src.status()?.chain.height;
             let (from, to) = args::block_range(*from, *to, tip)?;
             let rows = src.summaries(from, to)?;
             Output::new(&rows, render::summaries(&rows))

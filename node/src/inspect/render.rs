@@ -51,13 +51,13 @@ pub fn utc(ms: u64) -> String {
 #[must_use]
 pub fn status(s: &Status) -> String {
     let mut o = String::new();
-    kv(&mut o, "chain", &s.chain_name);
-    kv(&mut o, "chain id", s.chain_id);
-    kv(&mut o, "genesis", s.genesis);
-    kv(&mut o, "tip", s.tip);
-    kv(&mut o, "height", s.height);
-    kv(&mut o, "total work", &s.total_work);
-    kv(&mut o, "model root", s.model_root);
+    kv(&mut o, "chain", &s.chain.chain_name);
+    kv(&mut o, "chain id", s.chain.chain_id);
+    kv(&mut o, "genesis", s.chain.genesis);
+    kv(&mut o, "tip", s.chain.tip);
+    kv(&mut o, "height", s.chain.height);
+    kv(&mut o, "total work", &s.chain.total_work);
+    kv(&mut o, "model root", s.chain.model_root);
     if let Some(l) = &s.live {
         kv(&mut o, "peers", l.peers);
         kv(

@@ -53,7 +53,7 @@ impl VerifyReport {
 /// The source failed to answer, or the temporary chain could not be created. A block
 /// that breaks a rule is not an error: it is the report's `bad`.
 pub fn verify(src: &dyn Source) -> Result<VerifyReport, NodeError> {
-    let height = src.status()?.height;
+    let height = src.status()?.chain.height;
     let hashes = src.best_hashes(0, height)?;
     let genesis = src.genesis().genesis.clone();
     let limits = genesis.decode_limits();

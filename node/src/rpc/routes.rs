@@ -15,8 +15,8 @@ use super::{ApiError, RpcCtx};
 use crate::metrics::LiveGauges;
 use crate::wire::MAX_HEADERS;
 use swarm_api::view::{
-    BlockId, BlockSummary, BlockView, FoundMsg, HeaderView, LastRound, Live, MempoolIds,
-    MempoolView, MsgView, ParamSummary, PeerView, StatusView,
+    BlockId, BlockSummary, BlockView, ChainStatus, FoundMsg, HeaderView, LastRound, Live,
+    MempoolIds, MempoolView, MsgView, ParamSummary, PeerView, StatusView,
 };
 
 /// How many best-chain blocks `/msg/{id}` searches after the mempool.
@@ -73,13 +73,7 @@ async fn status(State(ctx): State<RpcCtx>) -> ApiResult<Json<StatusView>> {
     };
     let m = &ctx.metrics;
     Ok(Json(StatusView {
-        chain_id: genesis.chain_id(),
-        chain_name: genesis.config().chain_name.clone(),
-        genesis: genesis.header().hash(),
-        tip: tip.hash,
-        height: tip.height,
-        total_work: tip.work.to_string(),
-        model_root: tip.model_root,
+        chain: ChainStatus::of(genesis, &tip),
         live: Live {
             peers: peers as u64,
             mempool: MempoolView {

@@ -176,7 +176,7 @@ impl Proc {
 
     /// Height of the tip by `/status`.
     pub async fn height(&self) -> Option<u64> {
-        Some(self.status().await?.height)
+        Some(self.status().await?.chain.height)
     }
 
     /// A counter or gauge from `/metrics` (`swarm_<name>`).

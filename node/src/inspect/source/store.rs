@@ -13,7 +13,9 @@ use swarm_chain::{BlockHash, ChainError, MsgId};
 
 use super::Source;
 use crate::NodeError;
-use swarm_api::view::{BlockId, BlockSummary, BlockView, FoundMsg, HeaderView, MsgView, Status};
+use swarm_api::view::{
+    BlockId, BlockSummary, BlockView, ChainStatus, FoundMsg, HeaderView, MsgView, Status,
+};
 use swarm_worker::GenesisError;
 use swarm_worker::genesis::NodeGenesis;
 
@@ -83,16 +85,8 @@ impl Source for StoreSource {
     }
 
     fn status(&self) -> Result<Status, NodeError> {
-        let g = &self.genesis.genesis;
-        let tip = self.chain.tip();
         Ok(Status {
-            chain_id: g.chain_id(),
-            chain_name: g.config().chain_name.clone(),
-            genesis: g.header().hash(),
-            tip: tip.hash,
-            height: tip.height,
-            total_work: tip.work.to_string(),
-            model_root: tip.model_root,
+            chain: ChainStatus::of(&self.genesis.genesis, &self.chain.tip()),
             live: None,
         })
     }
