@@ -18,11 +18,12 @@ use std::sync::Arc;
 
 use libp2p::Multiaddr;
 use swarm_chain::blocktree::Chain;
+use swarm_rl::arm::ArmConfig;
 use tokio::sync::{mpsc, watch};
 use tracing::{error, info, warn};
 
 use crate::NodeError;
-use crate::chain_service::{ChainHandle, ChainService, Clock};
+use crate::chain_service::{ChainEvent, ChainHandle, ChainService, Clock};
 use crate::cli::Cli;
 use crate::compact::CompactCtx;
 use crate::mempool::{self, MempoolConfig, MempoolHandle};
@@ -146,6 +147,144 @@ fn network_config(opts: &NodeOptions, genesis: &NodeGenesis) -> Result<NetworkCo
     Ok(cfg)
 }
 
+/// The handles every task after the chain service and the mempool is given (the network
+/// client once it runs; none in `--solo`).
+struct Links {
+    chain: ChainHandle,
+    mempool: MempoolHandle,
+    net: Option<NetworkClient>,
+    metrics: Arc<Metrics>,
+    stop: watch::Receiver<bool>,
+}
+
+/// Creates the data dir, opens the chain (the store refuses another genesis) off the
+/// async threads, and starts the chain service thread.
+async fn open_chain(
+    opts: &NodeOptions,
+    genesis: &NodeGenesis,
+    tuning: NodeTuning,
+    supervisor: &Supervisor,
+) -> Result<(ChainService, mpsc::Receiver<ChainEvent>), NodeError> {
+    std::fs::create_dir_all(&opts.data_dir).map_err(|source| NodeError::Io {
+        context: format!("creating data dir {}", opts.data_dir.display()),
+        source,
+    })?;
+    let chain = {
+        let dir = opts.data_dir.clone();
+        let g = genesis.genesis.clone();
+        tokio::task::spawn_blocking(move || Chain::open(&dir, g))
+            .await
+            .map_err(|_| NodeError::ServiceStopped("chain open"))??
+    };
+    let clock = Clock {
+        offset_ms: tuning.clock_offset_ms,
+    };
+    ChainService::spawn_with_clock(chain, clock, supervisor.guard("chain"))
+}
+
+/// The network event loop (metered), sync and the router; returns the network client and
+/// the event loop's task.
+fn start_network(
+    opts: &NodeOptions,
+    genesis: &NodeGenesis,
+    links: &Links,
+    supervisor: &Supervisor,
+) -> Result<(NetworkClient, tokio::task::JoinHandle<()>), NodeError> {
+    let cfg = network_config(opts, genesis)?;
+    let (client, net_events, event_loop) = links
+        .metrics
+        .with_registry(|registry| network::new_metered(cfg, registry))?;
+    let task = tokio::spawn(event_loop.run());
+    let sync = sync::spawn(
+        links.chain.clone(),
+        links.mempool.clone(),
+        client.clone(),
+        Arc::clone(&links.metrics),
+        supervisor.guard("sync"),
+    );
+    let router = Router {
+        ctx: CompactCtx {
+            chain: links.chain.clone(),
+            mempool: links.mempool.clone(),
+            net: client.clone(),
+            metrics: Arc::clone(&links.metrics),
+        },
+        sync,
+    };
+    tokio::spawn(router.run(net_events, links.stop.clone(), supervisor.guard("router")));
+    info!(peer_id = %client.local_peer_id(), "network started");
+    Ok((client, task))
+}
+
+/// The RPC server on `addr`; returns the bound address and its task.
+async fn start_rpc(
+    addr: SocketAddr,
+    links: &Links,
+) -> Result<(SocketAddr, tokio::task::JoinHandle<()>), NodeError> {
+    let (bound, task) = crate::rpc::serve(
+        addr,
+        crate::rpc::RpcCtx {
+            chain: links.chain.clone(),
+            mempool: links.mempool.clone(),
+            net: links.net.clone(),
+            metrics: Arc::clone(&links.metrics),
+        },
+    )
+    .await?;
+    info!(rpc = %bound, "rpc listening");
+    Ok((bound, task))
+}
+
+/// The miner task (and its hash thread).
+fn start_miner(links: &Links, supervisor: &Supervisor) {
+    let miner_links = miner::MinerLinks {
+        chain: links.chain.clone(),
+        mempool: links.mempool.clone(),
+        net: links.net.clone(),
+        metrics: Arc::clone(&links.metrics),
+        stop: links.stop.clone(),
+    };
+    let (e1, e2) = (supervisor.guard("miner"), supervisor.guard("hash"));
+    tokio::spawn(async move {
+        if let Err(e) = miner::run(miner_links, e1, e2).await {
+            warn!(error = %e, "miner stopped");
+        }
+    });
+}
+
+/// The PPO worker thread on the local arm (`--seed`, or one from the OS).
+fn start_worker(
+    opts: &NodeOptions,
+    genesis: &NodeGenesis,
+    arm: ArmConfig,
+    links: &Links,
+    supervisor: &Supervisor,
+) -> Result<(), NodeError> {
+    let seed = match opts.seed {
+        Some(s) => s,
+        None => worker::random_seed()?,
+    };
+    let cfg = WorkerConfig {
+        arm,
+        ppo: genesis.ppo.clone(),
+        model: genesis.model.clone(),
+        seed,
+    };
+    worker::spawn(
+        &cfg,
+        WorkerLinks {
+            chain: links.chain.clone(),
+            mempool: links.mempool.clone(),
+            net: links.net.clone(),
+            metrics: Arc::clone(&links.metrics),
+            stop: links.stop.clone(),
+        },
+        tokio::runtime::Handle::current(),
+        supervisor.guard("worker"),
+    )?;
+    Ok(())
+}
+
 impl Node {
     /// Builds and starts every service (module docs).
     ///
@@ -163,24 +302,9 @@ impl Node {
     pub async fn start_with(opts: NodeOptions, tuning: NodeTuning) -> Result<Self, NodeError> {
         let genesis = NodeGenesis::load(&opts.genesis)?;
         let arm = genesis.local_arm(&opts.env)?;
-        std::fs::create_dir_all(&opts.data_dir).map_err(|source| NodeError::Io {
-            context: format!("creating data dir {}", opts.data_dir.display()),
-            source,
-        })?;
         let (supervisor, exits) = Supervisor::new();
         let metrics = Arc::new(Metrics::default());
-        let chain = {
-            let dir = opts.data_dir.clone();
-            let g = genesis.genesis.clone();
-            tokio::task::spawn_blocking(move || Chain::open(&dir, g))
-                .await
-                .map_err(|_| NodeError::ServiceStopped("chain open"))??
-        };
-        let clock = Clock {
-            offset_ms: tuning.clock_offset_ms,
-        };
-        let (chain_service, events) =
-            ChainService::spawn_with_clock(chain, clock, supervisor.guard("chain"))?;
+        let (chain_service, events) = open_chain(&opts, &genesis, tuning, &supervisor).await?;
         let chain = chain_service.handle();
         let g = Arc::clone(chain.genesis());
         let mempool = mempool::spawn(
@@ -191,91 +315,32 @@ impl Node {
             supervisor.guard("mempool"),
         );
         let (stop, stop_rx) = watch::channel(false);
-
+        let links = Links {
+            chain: chain.clone(),
+            mempool: mempool.clone(),
+            net: None,
+            metrics: Arc::clone(&metrics),
+            stop: stop_rx,
+        };
         let (net, network_task) = if opts.solo {
             (None, None)
         } else {
-            let cfg = network_config(&opts, &genesis)?;
-            let (client, net_events, event_loop) =
-                metrics.with_registry(|registry| network::new_metered(cfg, registry))?;
-            let task = tokio::spawn(event_loop.run());
-            let sync = sync::spawn(
-                chain.clone(),
-                mempool.clone(),
-                client.clone(),
-                Arc::clone(&metrics),
-                supervisor.guard("sync"),
-            );
-            let router = Router {
-                ctx: CompactCtx {
-                    chain: chain.clone(),
-                    mempool: mempool.clone(),
-                    net: client.clone(),
-                    metrics: Arc::clone(&metrics),
-                },
-                sync,
-            };
-            tokio::spawn(router.run(net_events, stop_rx.clone(), supervisor.guard("router")));
-            info!(peer_id = %client.local_peer_id(), "network started");
+            let (client, task) = start_network(&opts, &genesis, &links, &supervisor)?;
             (Some(client), Some(task))
         };
-
+        let links = Links { net, ..links };
         let (rpc_addr, rpc_task) = match opts.rpc {
             Some(addr) => {
-                let (bound, task) = crate::rpc::serve(
-                    addr,
-                    crate::rpc::RpcCtx {
-                        chain: chain.clone(),
-                        mempool: mempool.clone(),
-                        net: net.clone(),
-                        metrics: Arc::clone(&metrics),
-                    },
-                )
-                .await?;
-                info!(rpc = %bound, "rpc listening");
+                let (bound, task) = start_rpc(addr, &links).await?;
                 (Some(bound), Some(task))
             }
             None => (None, None),
         };
-
         if opts.mine {
-            let links = miner::MinerLinks {
-                chain: chain.clone(),
-                mempool: mempool.clone(),
-                net: net.clone(),
-                metrics: Arc::clone(&metrics),
-                stop: stop_rx.clone(),
-            };
-            let (e1, e2) = (supervisor.guard("miner"), supervisor.guard("hash"));
-            tokio::spawn(async move {
-                if let Err(e) = miner::run(links, e1, e2).await {
-                    warn!(error = %e, "miner stopped");
-                }
-            });
+            start_miner(&links, &supervisor);
         }
         if opts.train {
-            let seed = match opts.seed {
-                Some(s) => s,
-                None => worker::random_seed()?,
-            };
-            let cfg = WorkerConfig {
-                arm,
-                ppo: genesis.ppo.clone(),
-                model: genesis.model.clone(),
-                seed,
-            };
-            worker::spawn(
-                &cfg,
-                WorkerLinks {
-                    chain: chain.clone(),
-                    mempool: mempool.clone(),
-                    net: net.clone(),
-                    metrics: Arc::clone(&metrics),
-                    stop: stop_rx,
-                },
-                tokio::runtime::Handle::current(),
-                supervisor.guard("worker"),
-            )?;
+            start_worker(&opts, &genesis, arm, &links, &supervisor)?;
         }
         let tip = chain.tip();
         info!(chain = %g.config().chain_name, genesis = %g.header().hash(), height = tip.height,
@@ -284,7 +349,7 @@ impl Node {
             chain_service,
             chain,
             mempool,
-            net,
+            net: links.net,
             metrics,
             stop,
             exits,

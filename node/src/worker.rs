@@ -2,8 +2,8 @@
 //! threads; rl's `run_round` sets flush-to-zero on it for the round).
 //!
 //! Data flow (DESIGN.md §2, §5): the best tip's global params (chain watch) -> the local
-//! model (`local_model.rs`: the tip's params plus the worker's progress the chain does
-//! not hold yet) -> `Worker::run_round` on the local arm -> at the round's end, when the
+//! model (`swarm_worker::local_model`: the tip's params plus the worker's progress the
+//! chain does not hold yet) -> `Worker::run_round` on the local arm -> at the round's end, when the
 //! tip has moved, the local model is rebased on it -> once per tip, the progress since
 //! the last update becomes an update: a fresh ed25519 pseudonym from the OS RNG ->
 //! `UpdateMsg::sign` on that tip -> own mempool (the same checks as gossip) -> the updates
@@ -163,26 +163,48 @@ pub fn spawn(
         })
 }
 
+/// What the PPO thread keeps between rounds.
+struct Progress {
+    /// Rounds trained.
+    round: u64,
+    /// The tip the local model is based on.
+    tip: Tip,
+    /// The tip's params plus the progress the chain does not hold yet.
+    local: LocalModel,
+    /// Published updates that may still enter a block.
+    pending: OwnUpdates,
+    /// Connected peers, for the progress line (asked once a tip).
+    peers: usize,
+}
+
+/// One round's wall-clock split.
+struct RoundTimes {
+    train: Duration,
+    wait: Duration,
+    publish: Duration,
+}
+
 fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(), NodeError> {
-    let chain = &links.chain;
-    let genesis = Arc::clone(chain.genesis());
+    let genesis = Arc::clone(links.chain.genesis());
     let chain_id = genesis.chain_id();
     let max_norm = genesis.limits().max_update_norm;
-    let m = &links.metrics;
-    let mut tip_rx = chain.watch_tip();
+    let mut tip_rx = links.chain.watch_tip();
     let mut stop = links.stop.clone();
-    let mut round = 0u64;
-    let mut pending = OwnUpdates::default();
-    let mut tip = tip_rx.borrow_and_update().clone();
-    let mut local = LocalModel::new(tip.info.hash, tip.state.params());
-    let mut peers = 0usize;
+    let tip = tip_rx.borrow_and_update().clone();
+    let mut p = Progress {
+        round: 0,
+        local: LocalModel::new(tip.info.hash, tip.state.params()),
+        tip,
+        pending: OwnUpdates::default(),
+        peers: 0,
+    };
     while !*stop.borrow() {
         let validated_before = links.metrics.validate_seconds.get();
         let started = Instant::now();
-        let out = worker.run_round(local.params())?;
+        let out = worker.run_round(p.local.params())?;
         let train = started.elapsed();
-        round = round.saturating_add(1);
-        local.trained(out.params);
+        p.round = p.round.saturating_add(1);
+        p.local.trained(out.params);
         let stats = UpdateStats {
             episodes: u32::try_from(out.episodes.episodes).unwrap_or(u32::MAX),
             mean_return: out.episodes.mean_return,
@@ -192,96 +214,145 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
         // The tip may have moved while we trained, or we may have trained far enough
         // ahead to wait for it (blocks stalled).
         let mut wait = Duration::ZERO;
-        if local.should_wait() {
+        if p.local.should_wait() {
             let wait_started = Instant::now();
-            let moved = rt.block_on(async {
-                tokio::select! {
-                    r = tip_rx.changed() => r.is_ok(),
-                    () = crate::supervisor::stopped(&mut stop) => false,
-                }
-            });
-            if !moved {
+            if !wait_for_tip(rt, &mut tip_rx, &mut stop) {
                 break;
             }
             wait = wait_started.elapsed();
         }
         let publish_started = Instant::now();
-        let moved = {
-            let latest = tip_rx.borrow_and_update();
-            (latest.info.hash != local.base()).then(|| latest.clone())
+        follow_tip(&mut p, links, rt, &mut tip_rx)?;
+        if let Some(update) = p.local.pending_update(max_norm) {
+            let parts = UpdateParts {
+                chain_id,
+                base: p.local.base(),
+                pseudonym: [0; 32],
+                update,
+                samples: out.env_steps,
+                stats,
+            };
+            send_update(&mut p, links, rt, parts)?;
+        }
+        let times = RoundTimes {
+            train,
+            wait,
+            publish: publish_started.elapsed(),
         };
-        if let Some(new_tip) = moved {
-            let included = rt.block_on(pending.settle(chain, &tip, &new_tip))?;
-            m.own_updates_included.add(included);
-            local.rebase(new_tip.info.hash, new_tip.state.params());
-            tip = new_tip;
-            // For the progress line; asked once a tip, not every round.
-            if let Some(net) = &links.net {
-                peers = rt.block_on(net.peers()).map_or(peers, |p| p.len());
-            }
-        }
-        if let Some(update) = local.pending_update(max_norm) {
-            let key = fresh_key()?;
-            let msg = UpdateMsg::sign(
-                UpdateParts {
-                    chain_id,
-                    base: local.base(),
-                    pseudonym: [0; 32],
-                    update,
-                    samples: out.env_steps,
-                    stats,
-                },
-                &key,
-            );
-            drop(key);
-            let own_id = msg.id();
-            let bytes = msg.encode();
-            let sent = msg.update().to_vec();
-            let admission = rt.block_on(links.mempool.insert(msg))?;
-            if admission.is_added() {
-                local.sent(&sent);
-                pending.push(own_id, local.base());
-                if let Some(net) = &links.net
-                    && let Err(e) = rt.block_on(net.publish(TopicKind::Updates, bytes))
-                {
-                    // No peers yet: our miner still has it.
-                    info!(error = %e, "update not published");
-                }
-            } else {
-                // A full pool, or the tip moved on again: the progress stays local and
-                // goes into the next update.
-                info!(?admission, "own update not admitted");
-            }
-        }
-        let publish = publish_started.elapsed();
-
-        let mine = Duration::from_secs_f64(m.round_mine_seconds.get().max(0.0));
-        m.rounds.inc();
-        m.train_seconds.add(train);
-        m.wait_seconds.add(wait);
-        m.publish_seconds.add(publish);
-        m.round_train_seconds.set(train.as_secs_f64());
-        m.round_wait_seconds.set(wait.as_secs_f64());
-        m.round_publish_seconds.set(publish.as_secs_f64());
-        m.round_validate_seconds
-            .set((m.validate_seconds.get() - validated_before).max(0.0));
-        m.mean_return.set(f64::from(stats.mean_return));
-        m.success_rate.set(f64::from(stats.success_rate));
-        info!(
-            height = tip.info.height,
-            round,
-            env_steps = worker.env_steps(),
-            mean_return = format_args!("{:.3}", stats.mean_return),
-            success = format_args!("{:.2}", stats.success_rate),
-            episodes = stats.episodes,
-            peers,
-            updates = tip.header.update_count,
-            train_s = format_args!("{:.2}", train.as_secs_f64()),
-            wait_s = format_args!("{:.2}", wait.as_secs_f64()),
-            publish_s = format_args!("{:.3}", publish.as_secs_f64()),
-            mine_s = format_args!("{:.2}", mine.as_secs_f64()),
-            "round"
-        );
+        record_round(&p, &worker, links, &times, stats, validated_before);
     }
     Ok(())
+}
+
+/// Blocks until the tip moves (true) or the node stops (false).
+fn wait_for_tip(
+    rt: &Handle,
+    tip_rx: &mut watch::Receiver<Tip>,
+    stop: &mut watch::Receiver<bool>,
+) -> bool {
+    rt.block_on(async {
+        tokio::select! {
+            r = tip_rx.changed() => r.is_ok(),
+            () = crate::supervisor::stopped(stop) => false,
+        }
+    })
+}
+
+/// When the best tip has moved: counts our updates it took, rebases the local model on
+/// it, and refreshes the peer count.
+fn follow_tip(
+    p: &mut Progress,
+    links: &WorkerLinks,
+    rt: &Handle,
+    tip_rx: &mut watch::Receiver<Tip>,
+) -> Result<(), NodeError> {
+    let moved = {
+        let latest = tip_rx.borrow_and_update();
+        (latest.info.hash != p.local.base()).then(|| latest.clone())
+    };
+    let Some(new_tip) = moved else {
+        return Ok(());
+    };
+    let included = rt.block_on(p.pending.settle(&links.chain, &p.tip, &new_tip))?;
+    links.metrics.own_updates_included.add(included);
+    p.local.rebase(new_tip.info.hash, new_tip.state.params());
+    p.tip = new_tip;
+    // For the progress line; asked once a tip, not every round.
+    if let Some(net) = &links.net {
+        p.peers = rt
+            .block_on(net.peers())
+            .map_or(p.peers, |peers| peers.len());
+    }
+    Ok(())
+}
+
+/// Signs `parts` with a fresh key, admits it to our mempool and publishes it; the local
+/// model counts it as sent only once the pool took it.
+fn send_update(
+    p: &mut Progress,
+    links: &WorkerLinks,
+    rt: &Handle,
+    parts: UpdateParts,
+) -> Result<(), NodeError> {
+    let key = fresh_key()?;
+    let msg = UpdateMsg::sign(parts, &key);
+    drop(key);
+    let own_id = msg.id();
+    let bytes = msg.encode();
+    let sent = msg.update().to_vec();
+    let admission = rt.block_on(links.mempool.insert(msg))?;
+    if admission.is_added() {
+        p.local.sent(&sent);
+        p.pending.push(own_id, p.local.base());
+        if let Some(net) = &links.net
+            && let Err(e) = rt.block_on(net.publish(TopicKind::Updates, bytes))
+        {
+            // No peers yet: our miner still has it.
+            info!(error = %e, "update not published");
+        }
+    } else {
+        // A full pool, or the tip moved on again: the progress stays local and goes into
+        // the next update.
+        info!(?admission, "own update not admitted");
+    }
+    Ok(())
+}
+
+/// The round's counters, gauges and progress line.
+fn record_round(
+    p: &Progress,
+    worker: &Worker<ArmEnv>,
+    links: &WorkerLinks,
+    t: &RoundTimes,
+    stats: UpdateStats,
+    validated_before: f64,
+) {
+    let m = &links.metrics;
+    let mine = Duration::from_secs_f64(m.round_mine_seconds.get().max(0.0));
+    m.rounds.inc();
+    m.train_seconds.add(t.train);
+    m.wait_seconds.add(t.wait);
+    m.publish_seconds.add(t.publish);
+    m.round_train_seconds.set(t.train.as_secs_f64());
+    m.round_wait_seconds.set(t.wait.as_secs_f64());
+    m.round_publish_seconds.set(t.publish.as_secs_f64());
+    m.round_validate_seconds
+        .set((m.validate_seconds.get() - validated_before).max(0.0));
+    m.mean_return.set(f64::from(stats.mean_return));
+    m.success_rate.set(f64::from(stats.success_rate));
+    info!(
+        height = p.tip.info.height,
+        round = p.round,
+        env_steps = worker.env_steps(),
+        mean_return = format_args!("{:.3}", stats.mean_return),
+        success = format_args!("{:.2}", stats.success_rate),
+        episodes = stats.episodes,
+        peers = p.peers,
+        updates = p.tip.header.update_count,
+        train_s = format_args!("{:.2}", t.train.as_secs_f64()),
+        wait_s = format_args!("{:.2}", t.wait.as_secs_f64()),
+        publish_s = format_args!("{:.3}", t.publish.as_secs_f64()),
+        mine_s = format_args!("{:.2}", mine.as_secs_f64()),
+        "round"
+    );
 }

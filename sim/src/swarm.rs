@@ -29,7 +29,7 @@ use ed25519_dalek::SigningKey;
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::{ChaCha8Rng, ChaCha20Rng};
 use swarm_chain::update::{UpdateMsg, UpdateParts, UpdateStats};
-use swarm_chain::{BlockHash, ChainId, build_template};
+use swarm_chain::{BlockHash, ChainId, SealedHeader, build_template};
 use swarm_rl::arm::ArmEnv;
 use swarm_rl::policy::Policy;
 use swarm_rl::round::{EvalStats, RoundOutput, Worker, evaluate};
@@ -228,8 +228,37 @@ impl Swarm {
         let mut outputs = train_all(&mut self.workers, &mut self.locals, self.threads)?;
         let mut train_s = started.elapsed().as_secs_f64();
 
-        // 2. Sign: honest updates, then the Byzantine ones crafted from them.
+        // 2.-3. Sign, and let some updates miss this block.
         let started = Instant::now();
+        let (on_time, late) = self.sign_updates(base, &outputs);
+        let mut chain_s = started.elapsed().as_secs_f64();
+
+        // The rounds trained while the block is on its way (pipelining).
+        let started = Instant::now();
+        for _ in 1..self.rounds_per_block {
+            outputs.extend(train_all(
+                &mut self.workers,
+                &mut self.locals,
+                self.threads,
+            )?);
+        }
+        train_s += started.elapsed().as_secs_f64();
+
+        // 4.-5. The block, if the candidates make one.
+        let started = Instant::now();
+        let block = self.seal_block(&tip, on_time, late)?;
+        chain_s += started.elapsed().as_secs_f64();
+        Ok(report(&outputs, block, tip.height, train_s, chain_s))
+    }
+
+    /// The round's messages on `base`: each honest worker's progress since its last update,
+    /// then the Byzantine ones crafted from them; split into those that make this block and
+    /// the late ones that reach the next.
+    fn sign_updates(
+        &mut self,
+        base: BlockHash,
+        outputs: &[RoundOutput],
+    ) -> (Vec<UpdateMsg>, Vec<UpdateMsg>) {
         let max_norm = self.genesis.genesis.limits().max_update_norm;
         let mut on_time = Vec::with_capacity(outputs.len());
         let mut late = Vec::new();
@@ -263,23 +292,21 @@ impl Swarm {
                 on_time.push(self.sign(base, v, samples, stats));
             }
         }
+        (on_time, late)
+    }
 
-        let mut chain_s = started.elapsed().as_secs_f64();
-
-        // The rounds trained while the block is on its way (pipelining).
-        let started = Instant::now();
-        for _ in 1..self.rounds_per_block {
-            outputs.extend(train_all(
-                &mut self.workers,
-                &mut self.locals,
-                self.threads,
-            )?);
-        }
-        train_s += started.elapsed().as_secs_f64();
-
-        // 4. The block template: the validators' rules, the genesis aggregation and
-        //    server optimizer.
-        let started = Instant::now();
+    /// Steps 4 and 5: the block template over the waiting and on-time messages (the
+    /// validators' rules, the genesis aggregation and server optimizer), and the block
+    /// joins the ledger as the new tip. What the block did, or `None` when too few updates
+    /// were left (rule 6c dropped some): as a miner would, wait a round for more, everything
+    /// stays a candidate.
+    fn seal_block(
+        &mut self,
+        tip: &SealedHeader,
+        on_time: Vec<UpdateMsg>,
+        late: Vec<UpdateMsg>,
+    ) -> Result<Option<Sealed>, SimError> {
+        let base = tip.hash();
         let mut candidates = std::mem::take(&mut self.pending);
         candidates.extend(on_time);
         let now_ms = tip.timestamp_ms.saturating_add(
@@ -293,29 +320,16 @@ impl Swarm {
         let template = match build_template(
             &self.genesis.genesis,
             &self.ledger,
-            &tip,
+            tip,
             self.ledger.tip_state(),
             candidates.iter().cloned(),
             now_ms,
         ) {
             Ok(t) => t,
-            // Too few updates left (rule 6c dropped some): as a miner would, wait a round
-            // for more; everything stays a candidate.
             Err(swarm_chain::ChainError::TooFewUpdates { .. }) => {
                 self.pending = candidates;
                 self.pending.extend(late);
-                let episodes: usize = outputs.iter().map(|o| o.episodes.episodes).sum();
-                return Ok(RoundReport {
-                    height: tip.height,
-                    updates: 0,
-                    stale: 0,
-                    env_steps: outputs.iter().map(|o| o.env_steps).sum(),
-                    episodes: episodes as u64,
-                    mean_return: 0.0,
-                    success_rate: 0.0,
-                    train_s,
-                    chain_s: chain_s + started.elapsed().as_secs_f64(),
-                });
+                return Ok(None);
             }
             Err(e) => return Err(e.into()),
         };
@@ -329,37 +343,13 @@ impl Swarm {
                 .into_iter()
                 .filter(|m| m.base() == base && !included.contains(&m.id())),
         );
-        let updates = template.header.update_count;
-        let height = template.header.height;
-
-        // 5. The block is the new tip.
-        self.ledger.push(template);
-        chain_s += started.elapsed().as_secs_f64();
-
-        let episodes: usize = outputs.iter().map(|o| o.episodes.episodes).sum();
-        let weighted = |f: fn(&RoundOutput) -> f32| {
-            if episodes == 0 {
-                return 0.0;
-            }
-            let total: f64 = outputs
-                .iter()
-                .map(|o| f64::from(f(o)) * o.episodes.episodes as f64)
-                .sum();
-            #[allow(clippy::cast_possible_truncation)] // a mean of f32 values
-            let mean = (total / episodes as f64) as f32;
-            mean
-        };
-        Ok(RoundReport {
-            height,
-            updates,
+        let sealed = Sealed {
+            height: template.header.height,
+            updates: template.header.update_count,
             stale: u32::try_from(stale).unwrap_or(u32::MAX),
-            env_steps: outputs.iter().map(|o| o.env_steps).sum(),
-            episodes: episodes as u64,
-            mean_return: weighted(|o| o.episodes.mean_return),
-            success_rate: weighted(|o| o.episodes.success_rate),
-            train_s,
-            chain_s,
-        })
+        };
+        self.ledger.push(template);
+        Ok(Some(sealed))
     }
 
     /// An `UpdateMsg` on `base`, signed by a fresh key (a new pseudonym every message).
@@ -394,6 +384,63 @@ fn stats_of(out: &RoundOutput) -> UpdateStats {
         episodes: u32::try_from(out.episodes.episodes).unwrap_or(u32::MAX),
         mean_return: out.episodes.mean_return,
         success_rate: out.episodes.success_rate,
+    }
+}
+
+/// What a round's block was.
+#[derive(Debug, Clone, Copy)]
+struct Sealed {
+    height: u64,
+    updates: u32,
+    stale: u32,
+}
+
+/// The round's report: the block (`None`: no block this round, the tip stays at
+/// `tip_height`) and the honest workers' training, episode-weighted.
+fn report(
+    outputs: &[RoundOutput],
+    block: Option<Sealed>,
+    tip_height: u64,
+    train_s: f64,
+    chain_s: f64,
+) -> RoundReport {
+    let episodes: usize = outputs.iter().map(|o| o.episodes.episodes).sum();
+    let env_steps = outputs.iter().map(|o| o.env_steps).sum();
+    let Some(block) = block else {
+        return RoundReport {
+            height: tip_height,
+            updates: 0,
+            stale: 0,
+            env_steps,
+            episodes: episodes as u64,
+            mean_return: 0.0,
+            success_rate: 0.0,
+            train_s,
+            chain_s,
+        };
+    };
+    let weighted = |f: fn(&RoundOutput) -> f32| {
+        if episodes == 0 {
+            return 0.0;
+        }
+        let total: f64 = outputs
+            .iter()
+            .map(|o| f64::from(f(o)) * o.episodes.episodes as f64)
+            .sum();
+        #[allow(clippy::cast_possible_truncation)] // a mean of f32 values
+        let mean = (total / episodes as f64) as f32;
+        mean
+    };
+    RoundReport {
+        height: block.height,
+        updates: block.updates,
+        stale: block.stale,
+        env_steps,
+        episodes: episodes as u64,
+        mean_return: weighted(|o| o.episodes.mean_return),
+        success_rate: weighted(|o| o.episodes.success_rate),
+        train_s,
+        chain_s,
     }
 }
 
