@@ -1,7 +1,8 @@
 //! The genesis a simulation runs on: the devnet's (`swarm_worker::genesis::devnet_spec`,
 //! what genesis.json holds) or a file, with optional overrides of the learning values
-//! for tuning runs. Built through the node's own `build_config` and `NodeGenesis`, so the
-//! model, its initial state and every limit are exactly what a node would load.
+//! for tuning runs. Built through swarm-worker's `build_config` and `NodeGenesis`, which
+//! the node loads genesis with, so the model, its initial state and every limit are
+//! exactly what a node would load.
 
 use std::path::Path;
 

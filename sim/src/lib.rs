@@ -6,6 +6,11 @@
 //! aggregation and server optimizer, and the resulting `ModelState`. So the simulation's
 //! learning curves are the chain's.
 //!
+//! Where it sits: a tool on top of the workspace (nothing depends on it), beside the node
+//! rather than on it: it shares the node's learning side through `swarm-worker` (genesis,
+//! the local model), reads real nodes only through `swarm-api`'s RPC client (`--nodes`),
+//! and has no libp2p under it.
+//!
 //! ```text
 //! genesis (devnet spec | file, + overrides)                          genesis
 //!    |
