@@ -77,6 +77,11 @@ impl RpcClient {
     /// # Errors
     /// As above; `Transport` when the node does not answer or the body is over `limit`.
     pub fn get_bytes(&self, path: &str, limit: u64) -> Result<Vec<u8>, RpcError> {
+        self.get(path, limit).map(|(_, body)| body)
+    }
+
+    /// As [`Self::get_bytes`], with the answer's Content-Type (empty when it has none).
+    fn get(&self, path: &str, limit: u64) -> Result<(String, Vec<u8>), RpcError> {
         let full = format!("{}{path}", self.url);
         let mut resp = self
             .agent
@@ -84,6 +89,12 @@ impl RpcClient {
             .call()
             .map_err(|e| self.err(path, format!("no answer ({e}); is the node running?")))?;
         let status = resp.status().as_u16();
+        let content_type = resp
+            .headers()
+            .get("content-type")
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or_default()
+            .to_owned();
         let body = resp
             .body_mut()
             .with_config()
@@ -91,7 +102,7 @@ impl RpcClient {
             .read_to_vec()
             .map_err(|e| self.err(path, format!("reading the answer: {e}")))?;
         if status == 200 {
-            return Ok(body);
+            return Ok((content_type, body));
         }
         let message = serde_json::from_slice::<ErrorBody>(&body)
             .map(|e| e.error)
@@ -236,8 +247,17 @@ impl RpcClient {
     /// # Errors
     /// As [`Self::get_bytes`]; `Transport` for a body that is not UTF-8.
     pub fn metrics(&self) -> Result<String, RpcError> {
-        let body = self.get_bytes("/metrics", MAX_JSON_BYTES)?;
-        String::from_utf8(body).map_err(|_| self.err("/metrics", "not UTF-8"))
+        Ok(self.metrics_scrape()?.1)
+    }
+
+    /// `/metrics` as a scraper reads it: the Content-Type it was sent with, and the text.
+    ///
+    /// # Errors
+    /// As [`Self::metrics`].
+    pub fn metrics_scrape(&self) -> Result<(String, String), RpcError> {
+        let (content_type, body) = self.get("/metrics", MAX_JSON_BYTES)?;
+        let text = String::from_utf8(body).map_err(|_| self.err("/metrics", "not UTF-8"))?;
+        Ok((content_type, text))
     }
 
     /// The value of the counter or gauge `name` (a whole `/metrics` line `name value`).

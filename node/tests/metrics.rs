@@ -7,36 +7,17 @@
 mod support;
 
 use std::collections::HashMap;
-use std::net::SocketAddr;
 use std::time::Duration;
 
 use openmetrics_parser::{MetricsExposition, OpenMetricsType, OpenMetricsValue};
-use serde_json::Value;
+use swarm_api::RpcClient;
+use swarm_api::view::StatusView;
 use swarm_node::node::Node;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 type Exposition = MetricsExposition<OpenMetricsType, OpenMetricsValue>;
 
-/// `GET path` on an RPC address that must answer 200: (Content-Type, body).
-async fn fetch(rpc: SocketAddr, path: &str) -> (String, String) {
-    let mut s = tokio::net::TcpStream::connect(rpc).await.unwrap();
-    let req = format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
-    s.write_all(req.as_bytes()).await.unwrap();
-    let mut raw = String::new();
-    s.read_to_string(&mut raw).await.unwrap();
-    let (head, body) = raw.split_once("\r\n\r\n").unwrap();
-    assert!(head.starts_with("HTTP/1.1 200"), "{path}: {head}");
-    let content_type = head
-        .lines()
-        .filter_map(|l| l.split_once(':'))
-        .find(|(k, _)| k.eq_ignore_ascii_case("content-type"))
-        .map(|(_, v)| v.trim().to_owned())
-        .unwrap_or_default();
-    (content_type, body.to_owned())
-}
-
-async fn status(rpc: SocketAddr) -> Value {
-    serde_json::from_str(&fetch(rpc, "/status").await.1).unwrap()
+async fn status(rpc: &RpcClient) -> StatusView {
+    support::rpc(rpc, |c| c.status()).await.unwrap()
 }
 
 /// Every sample of `family` as (labels, value).
@@ -91,7 +72,7 @@ async fn a_running_nodes_metrics_parse_and_agree_with_what_it_did() {
     let addr = support::listen_addr(&a).await;
     let peer_opts = support::options(&genesis, &dir.path().join("b"), vec![addr], 2);
     let b = Node::start(peer_opts).await.unwrap();
-    let rpc = a.rpc_addr().unwrap();
+    let rpc = support::client(a.rpc_addr().unwrap());
     support::eventually(
         Duration::from_secs(90),
         "a round, 2 blocks and a peer",
@@ -108,10 +89,10 @@ async fn a_running_nodes_metrics_parse_and_agree_with_what_it_did() {
     // Blocks keep coming: take a scrape between two /status answers at the same height.
     let mut scrape = None;
     for _ in 0..50 {
-        let before = status(rpc).await;
-        let (content_type, text) = fetch(rpc, "/metrics").await;
-        let after = status(rpc).await;
-        if before["height"] == after["height"] {
+        let before = status(&rpc).await;
+        let (content_type, text) = support::rpc(&rpc, |c| c.metrics_scrape()).await.unwrap();
+        let after = status(&rpc).await;
+        if before.chain.height == after.chain.height {
             scrape = Some((after, content_type, text));
             break;
         }
@@ -162,9 +143,12 @@ async fn a_running_nodes_metrics_parse_and_agree_with_what_it_did() {
 
     // The gauges read live agree with /status, taken at the same height.
     let height = single(&e, "swarm_height");
-    assert_eq!(Some(height), status["height"].as_f64(), "{status}");
+    assert_eq!(Some(height), Some(status.chain.height as f64), "{status:?}");
     assert_eq!(single(&e, "swarm_peers"), 1.0);
-    assert_eq!(Some(single(&e, "swarm_peers")), status["peers"].as_f64());
+    assert_eq!(
+        Some(single(&e, "swarm_peers")),
+        Some(status.live.peers as f64)
+    );
     // Every best-chain block was mined here or accepted from the peer.
     let blocks = single(&e, "swarm_blocks_mined") + single(&e, "swarm_blocks_accepted");
     assert!(blocks >= height, "{blocks} blocks counted, height {height}");
