@@ -13,10 +13,12 @@
 //! ```
 //!
 //! Modules: [`view`] (every JSON value of the RPC, and the block ids routes take),
-//! [`client`] (the blocking client), [`error`] (what a call fails with).
+//! [`client`] (the blocking client), [`error`] (what a call fails with), [`launch`] (the
+//! command line of a node on 127.0.0.1, for whoever starts one as a process).
 
 pub mod client;
 pub mod error;
+pub mod launch;
 pub mod view;
 
 pub use client::RpcClient;

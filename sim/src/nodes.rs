@@ -10,11 +10,11 @@
 //! update stats (`/blocks/{height}`). The processes are killed when the run ends, on
 //! every path (a drop guard).
 
-use std::net::TcpListener;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use swarm_api::launch::{self, LocalNode};
 use swarm_api::{BlockId, RpcClient};
 use swarm_rl::arm::ArmEnv;
 use swarm_rl::policy::Policy;
@@ -58,12 +58,7 @@ impl Drop for Nodes {
 
 /// A free loopback port (bound then released; the node binds it right after).
 fn free_port() -> Result<u16, SimError> {
-    let l = TcpListener::bind("127.0.0.1:0").map_err(|e| SimError::io("finding a free port", e))?;
-    let port = l
-        .local_addr()
-        .map_err(|e| SimError::io("finding a free port", e))?
-        .port();
-    Ok(port)
+    launch::free_port().map_err(|e| SimError::io("finding a free port", e))
 }
 
 /// Runs the nodes until the tip model reaches the threshold or the timeout; the result in
@@ -99,27 +94,18 @@ pub fn run_nodes(
     for i in 0..cfg.workers {
         let log = std::fs::File::create(dir.path().join(format!("node-{i}.log")))
             .map_err(|e| SimError::io("creating a node log", e))?;
-        let mut cmd = Command::new(&cfg.node_bin);
-        cmd.arg("--genesis")
-            .arg(&genesis_path)
-            .arg("--data-dir")
-            .arg(dir.path().join(format!("node-{i}")))
-            .arg("--listen")
-            .arg(format!("/ip4/127.0.0.1/tcp/{}", p2p[i]))
-            .arg("--rpc")
-            .arg(format!("127.0.0.1:{}", rpc[i]))
-            .arg("--no-mdns")
-            .arg("--seed")
-            .arg(worker_seed(cfg.seed, i).to_string());
-        if cfg.workers == 1 {
-            cmd.arg("--solo");
-        }
-        for (j, port) in p2p.iter().enumerate() {
-            if j != i {
-                cmd.arg("--peer").arg(format!("/ip4/127.0.0.1/tcp/{port}"));
-            }
-        }
-        let child = cmd
+        let data_dir = dir.path().join(format!("node-{i}"));
+        let node = LocalNode {
+            genesis: &genesis_path,
+            data_dir: &data_dir,
+            p2p_port: p2p[i],
+            rpc_port: rpc[i],
+            peers: &p2p,
+            seed: worker_seed(cfg.seed, i),
+            solo: cfg.workers == 1,
+        };
+        let child = Command::new(&cfg.node_bin)
+            .args(node.args())
             .stdout(Stdio::null())
             .stderr(log)
             .spawn()

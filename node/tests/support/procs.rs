@@ -5,9 +5,14 @@
 //! 127.0.0.1, logs to a file in its data dir's parent, is read through swarm-api's RPC
 //! client, and is killed when dropped, so a failing test leaves no process behind.
 
-use std::net::{SocketAddr, TcpListener};
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+
+use swarm_api::launch::LocalNode;
+use swarm_api::view::StatusView;
+use swarm_api::{BlockId, RpcClient};
+use swarm_chain::BlockHash;
 
 /// The `swarm-node` binary cargo built for these tests.
 pub const SWARM_NODE: &str = env!("CARGO_BIN_EXE_swarm-node");
@@ -61,17 +66,9 @@ pub fn cli<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Run {
     run(SWARM_CLI, args, None, &[])
 }
 
-use swarm_api::view::StatusView;
-use swarm_api::{BlockId, RpcClient};
-use swarm_chain::BlockHash;
-
 /// A free TCP port on 127.0.0.1 (bound, then released for the child to take).
 pub fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    swarm_api::launch::free_port().unwrap()
 }
 
 /// One `swarm-node` process and how to start it again on the same data dir.
@@ -97,23 +94,16 @@ impl Proc {
     ) -> Self {
         let rpc_port = free_port();
         let data_dir = root.join(name);
-        let mut args = vec![
-            "--genesis".to_owned(),
-            genesis.display().to_string(),
-            "--data-dir".to_owned(),
-            data_dir.display().to_string(),
-            "--listen".to_owned(),
-            format!("/ip4/127.0.0.1/tcp/{p2p_port}"),
-            "--rpc".to_owned(),
-            format!("127.0.0.1:{rpc_port}"),
-            "--no-mdns".to_owned(),
-            "--seed".to_owned(),
-            seed.to_string(),
-        ];
-        for p in peers.iter().filter(|p| **p != p2p_port) {
-            args.push("--peer".to_owned());
-            args.push(format!("/ip4/127.0.0.1/tcp/{p}"));
+        let args = LocalNode {
+            genesis,
+            data_dir: &data_dir,
+            p2p_port,
+            rpc_port,
+            peers,
+            seed,
+            solo: false,
         }
+        .args();
         let mut proc = Self {
             name: name.to_owned(),
             rpc: SocketAddr::from(([127, 0, 0, 1], rpc_port)),
