@@ -6,7 +6,7 @@
 
 use proptest::prelude::*;
 use swarm_chain::encode::{Decode, DecodeLimits, Encode};
-use swarm_chain::testkit::{DIM, key, tiny};
+use swarm_chain::testkit::{DIM, key, tiny, tiny_config};
 use swarm_chain::{
     Block, BlockHash, ChainId, CompactBlock, Header, ModelRoot, MsgId, MsgsRoot, SealedHeader,
     Unchecked, UpdateMsg, UpdateParts, UpdateStats,
@@ -20,6 +20,11 @@ const LIMITS: DecodeLimits = DecodeLimits {
     max_msg_bytes: 440,
     max_block_bytes: 1900,
 };
+
+#[test]
+fn fuzz_limits_are_the_tiny_genesis() {
+    assert_eq!(LIMITS, tiny_config().decode_limits());
+}
 
 fn arb_hash() -> impl Strategy<Value = [u8; 32]> {
     prop::array::uniform32(any::<u8>())
