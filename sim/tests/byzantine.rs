@@ -4,18 +4,18 @@
 //!
 //! Each figure is the mean success of four evaluations between rounds 130 and 160 (50
 //! deterministic episodes each), where honest-only runs have reached their plateau. The
-//! bounds come from seeds 1-4 on both gemm paths (`SWARM_RL_KERNEL=portable` and
-//! `avx512-model`), results/byzantine_seeds.md:
+//! bounds come from seeds 1-4 on the portable gemm path and 1-2 on the AVX-512 path
+//! (`SWARM_RL_KERNEL=portable` and `avx512-model`), results/byzantine_seeds.md:
 //!
-//! - defended runs reached 0.725-0.975; the floor of 0.6 leaves every measured run at
-//!   least 12 points clear (the at-bound sign flip under rule 6c: 0.795-0.975, the same
-//!   as honest-only on every measured seed, since the template never admits it);
-//! - plain `mean` at rounds 30-40 reached 0.39-0.47 honest-only (bound 0.2) and 0.00
+//! - the 23 defended runs reached 0.725-0.980; the floor of 0.6 leaves every one at
+//!   least 12 points clear (the at-bound sign flip under rule 6c gave exactly the
+//!   honest-only figure wherever both ran, since the template never admits it);
+//! - plain `mean` at rounds 30-40 reached 0.39-0.55 honest-only (bound 0.2) and 0.00
 //!   under one sign flipper (bound 0.1).
 //!
 //! What is NOT asserted, because it does not hold with margin: "within 10 points of
 //! honest-only" for the adaptive flip at rule 6c's edge (`sign_flip_edge`). Paired with
-//! its own seed's honest-only run it cost 0 to 25 points at 1 of 4, and about 20 at 2 of
+//! its own seed's honest-only run it moved success by -25 to +13 points at 1 of 4, and cost about 20 at 2 of
 //! 7 (results/byzantine_rule6c.md); the test asserts only that the model keeps learning
 //! under it. Without rule 6c the coordinate-wise rules lose ~25 points to an at-bound sign
 //! flip (results/byzantine.md).
