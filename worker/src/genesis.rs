@@ -81,7 +81,7 @@ fn parse_section<T: serde::de::DeserializeOwned>(
 }
 
 /// rl's config errors name a field without (arm) or with (ppo, model) the section; the
-/// node's error always carries the full path.
+/// genesis error always carries the full path.
 fn rl_err(section: &str, e: RlError) -> GenesisError {
     match e {
         RlError::Config { field, problem } => {
