@@ -8,12 +8,10 @@
 //! integration step) is refused, because a model trained on a different task is not an
 //! update of the same model.
 
-mod decimal;
-
+use rust_decimal::Decimal;
 use serde::{Deserialize, Serialize};
 
 use crate::RlError;
-use decimal::Decimal;
 
 /// Number of joints (and moving links) of the arm.
 pub const NUM_JOINTS: usize = 3;
@@ -417,7 +415,8 @@ impl ArmConfig {
 /// The factors are decimals, and the band is computed and compared in decimal: its edges
 /// are the exact products of the factors and the genesis value's shortest decimal (as
 /// genesis.json shows it), so the edge a user computes by hand, e.g.
-/// `link_lengths.1=0.3675` for 1.05 x 0.35, is inside.
+/// `link_lengths.1=0.3675` for 1.05 x 0.35, is inside. (In f32, `0.35 * 1.05` rounds to
+/// 0.36749998, and 0.3675, whose nearest f32 is 0.36750001, would fall outside.)
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct OverrideRule {
     /// The field name (indexable fields also accept `name.I`).
@@ -431,18 +430,27 @@ pub struct OverrideRule {
 impl OverrideRule {
     /// The allowed band `[lo, hi]` around the genesis value `base`, exactly.
     fn band(&self, key: &str, base: f32) -> Result<(Decimal, Decimal), RlError> {
-        let factor = |f: &str| {
-            Decimal::parse(f).ok_or_else(|| override_err(key, format!("bad band factor `{f}`")))
-        };
-        let b = Decimal::of_f32(base)
-            .ok_or_else(|| override_err(key, format!("genesis value {base} is not finite")))?;
+        let overflows = || override_err(key, format!("band of the genesis value {base} overflows"));
+        if !base.is_finite() {
+            return Err(override_err(
+                key,
+                format!("genesis value {base} is not finite"),
+            ));
+        }
+        // The shortest decimal that reads back as `base` (`{}` never uses an exponent).
+        let b = Decimal::from_str_exact(&format!("{base}")).map_err(|_| overflows())?;
         let edge = |f: &str| {
-            b.checked_mul(factor(f)?).ok_or_else(|| {
-                override_err(key, format!("band of the genesis value {base} overflows"))
-            })
+            let f = exact_decimal(f)
+                .ok_or_else(|| override_err(key, format!("bad band factor `{f}`")))?;
+            // `Decimal` rounds a product that needs more than 28 decimal places (its
+            // scale, otherwise the sum of the factors' scales): that one is refused.
+            b.checked_mul(f)
+                .filter(|p| p.is_zero() || p.scale() == b.scale() + f.scale())
+                .ok_or_else(overflows)
         };
         let (a, z) = (edge(self.min_factor)?, edge(self.max_factor)?);
-        Ok((a.min(z), a.max(z)))
+        // Without trailing zeros, as a user would type the edges.
+        Ok((a.min(z).normalize(), a.max(z).normalize()))
     }
 
     /// `v` if it lies in the band around `base`, else an error naming the band as a user
@@ -538,8 +546,22 @@ fn split_key(key: &str) -> Result<(&str, Option<usize>), RlError> {
     }
 }
 
+/// The decimal an f32 literal (`[+-]digits[.digits][e[+-]digits]`, as `f32::from_str`
+/// reads it) denotes, exactly; `None` for `inf` and `NaN` and for a number that does not
+/// fit a `Decimal` (a 96-bit magnitude at most 28 decimal places).
+fn exact_decimal(text: &str) -> Option<Decimal> {
+    match text.split_once(['e', 'E']) {
+        // `from_scientific` rounds its mantissa to fit, so that must fit as it is.
+        Some((mantissa, _)) => Decimal::from_str_exact(mantissa)
+            .and_then(|_| Decimal::from_scientific(text))
+            .ok(),
+        None => Decimal::from_str_exact(text).ok(),
+    }
+}
+
 /// One value of an override as typed: its text, the exact decimal it denotes (`None` for
-/// `inf` and `NaN`, which are outside every band) and the f32 it sets.
+/// `inf` and `NaN`, and for a finite number beyond the range of `Decimal`, which are
+/// outside every band) and the f32 it sets.
 #[derive(Debug, Clone, Copy)]
 struct OverrideValue<'a> {
     text: &'a str,
@@ -556,12 +578,16 @@ fn parse_values<'a>(key: &str, value: &'a str) -> Result<Vec<OverrideValue<'a>>,
             let value = text
                 .parse::<f32>()
                 .map_err(|_| override_err(key, format!("`{text}` is not a number")))?;
-            let exact = Decimal::parse(text);
-            if exact.is_none() && value.is_finite() {
-                // A finite f32 literal is a decimal: this one has more digits than a u128.
+            let exact = exact_decimal(text);
+            // 2^96 exceeds `Decimal::MAX`, so a value that large is outside every band.
+            if exact.is_none() && value.is_finite() && value.abs() < 2f32.powi(96) {
+                // A finite f32 literal is a decimal: this one does not fit a `Decimal`.
                 return Err(override_err(
                     key,
-                    format!("`{text}` has too many significant digits (at most 38)"),
+                    format!(
+                        "`{text}` has too many significant digits or decimal places \
+                         (at most 28 of each)"
+                    ),
                 ));
             }
             Ok(OverrideValue { text, exact, value })
@@ -597,10 +623,65 @@ mod tests {
 
     /// `edge` moved outward by a millionth of itself, exactly (`0.3675` -> `0.3675003675`).
     fn just_outside(edge: &str, factor: &str) -> String {
-        Decimal::parse(edge)
-            .and_then(|e| e.checked_mul(Decimal::parse(factor)?))
+        exact_decimal(edge)
+            .and_then(|e| e.checked_mul(exact_decimal(factor)?))
             .unwrap()
+            .normalize()
             .to_string()
+    }
+
+    #[test]
+    fn values_are_read_exactly_in_the_forms_f32_accepts() {
+        for (text, shown) in [
+            ("0.3675", "0.3675"),
+            ("+0.3675", "0.3675"),
+            ("-2.50", "-2.5"),
+            (".5", "0.5"),
+            ("5.", "5"),
+            ("007", "7"),
+            ("1e3", "1000"),
+            ("1e+3", "1000"),
+            ("1E-2", "0.01"),
+            ("36.75e-2", "0.3675"),
+            ("36000", "36000"),
+            ("-0", "0"),
+            ("0.000", "0"),
+        ] {
+            let d = exact_decimal(text).unwrap_or_else(|| panic!("{text} is read"));
+            assert_eq!(d.normalize().to_string(), shown, "{text}");
+            assert_eq!(
+                shown.parse::<f32>().unwrap(),
+                text.parse::<f32>().unwrap(),
+                "{text}: the same number f32 reads"
+            );
+        }
+        let d = |t: &str| exact_decimal(t).unwrap();
+        assert_eq!(d("0.3675"), d("3675e-4"));
+        assert_eq!(d("-0"), d("0"));
+        assert!(d("0.36750001") > d("0.3675"));
+        assert!(d("0.36749999") < d("0.3675"));
+        // Not exact in a `Decimal`: never rounded into a band.
+        for inexact in [
+            "inf",
+            "NaN",
+            "1e-29",
+            "1e30",
+            &format!("0.3675{}1", "0".repeat(30)),
+            &format!("0.3675{}1e0", "0".repeat(30)),
+        ] {
+            assert_eq!(exact_decimal(inexact), None, "{inexact}");
+        }
+        // Beyond the range of `Decimal` is outside every band; too fine is refused as such.
+        assert!(
+            refusal("motor_damping", "1e30")
+                .to_string()
+                .contains("1e30 is outside the allowed band [240, 375]")
+        );
+        assert!(
+            refusal("link_lengths.1", &format!("0.3675{}1", "0".repeat(30)))
+                .to_string()
+                .contains("too many significant digits or decimal places")
+        );
     }
 
     #[test]
