@@ -319,12 +319,15 @@ mod tests {
         abt_on(own, m, k, n, a, b, Start::Scale(beta), c);
     }
 
+    /// The lengths of `A` and `B` for `(m, k, n)`.
+    type OperandLens = fn(usize, usize, usize) -> (usize, usize);
+
     /// Every product shape the MLPs use and the edges of the tiles and depth blocks.
     const SIZES: [usize; 10] = [1, 5, 16, 17, 20, 63, 64, 65, 128, 256];
 
     /// Runs `f` over shapes and betas with inputs (a, b, c0), on `own` and on the model.
     fn each_case(mut f: impl FnMut(&str, Run, usize, usize, usize, f32, [Vec<f32>; 3])) {
-        let runs: [(&str, Run, fn(usize, usize, usize) -> (usize, usize)); 3] = [
+        let runs: [(&str, Run, OperandLens); 3] = [
             ("abt", abt_scaled, |m, k, n| (m * k, n * k)),
             ("atb", atb_on, |m, k, n| (k * m, k * n)),
             ("ab", ab_on, |m, k, n| (m * k, k * n)),
