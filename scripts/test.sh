@@ -16,10 +16,9 @@ cargo test --workspace --release 2>&1 | tee -a "$log"
 
 if grep -qw avx512f /proc/cpuinfo 2>/dev/null; then other=portable; else other=avx512-model; fi
 echo "learning tests again with SWARM_RL_KERNEL=$other"
-for target in "swarm-rl arm_learning" "swarm-rl cartpole" "swarm-sim byzantine" "swarm-node devnet3"; do
-  set -- $target
-  SWARM_RL_KERNEL="$other" cargo test --release -p "$1" --test "$2" 2>&1 | tee -a "$log"
-done
+# --workspace keeps the first run's feature set, so nothing is compiled again.
+SWARM_RL_KERNEL="$other" cargo test --workspace --release \
+  --test arm_learning --test cartpole --test byzantine --test devnet3 2>&1 | tee -a "$log"
 
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --release -- -D warnings
