@@ -10,6 +10,7 @@
 
 use std::collections::HashSet;
 
+use crate::aggregate::AggregationRule;
 use crate::block::body_encoded_len;
 use crate::encode::Encode;
 use crate::error::ChainError;
@@ -77,6 +78,11 @@ pub fn build_template<V: ChainView + ?Sized>(
     let max_body = usize::try_from(limits.max_block_bytes)
         .unwrap_or(usize::MAX)
         .saturating_sub(HEADER_LEN);
+    // weighted_mean divides by the exact u64 sum of the samples: a candidate that would
+    // overflow it, or that carries no weight, is left out, so no message (a peer may send
+    // samples = u64::MAX) can make the miner's own block invalid and stop it mining.
+    let weighted = matches!(genesis.config().aggregation, AggregationRule::WeightedMean);
+    let mut samples = 0u64;
     let mut seen = HashSet::new();
     let mut body_len = body_encoded_len(&[]);
     let mut msgs = Vec::new();
@@ -85,6 +91,10 @@ pub fn build_template<V: ChainView + ?Sized>(
             break;
         }
         let next_len = body_len.saturating_add(m.encoded_len());
+        let next_samples = samples.checked_add(m.samples());
+        if weighted && (m.samples() == 0 || next_samples.is_none()) {
+            continue;
+        }
         if next_len > max_body
             || (!prechecked
                 && (window.check(&m, index).is_err()
@@ -95,6 +105,7 @@ pub fn build_template<V: ChainView + ?Sized>(
         }
         seen.insert(*m.pseudonym());
         body_len = next_len;
+        samples = next_samples.unwrap_or(samples);
         msgs.push(m);
     }
     if let Some(ratio) = limits.max_norm_to_median {

@@ -959,3 +959,50 @@ fn template_skips_candidates_already_in_the_parent() {
     let b = Block::new(seal_with_pow(t.header), t.msgs);
     assert!(validate_block(&g, &view, b, NOW).is_ok());
 }
+
+#[test]
+fn sample_total_overflow_under_weighted_mean() {
+    let g = genesis_with(
+        "weighted",
+        swarm_chain::aggregate::AggregationRule::WeightedMean,
+        swarm_chain::state::ServerOptimizer::Sgd { lr: 1.0 },
+    );
+    let mut view = MemView::new(&g);
+    let parent = *g.header();
+    let base = parent.hash();
+    let claiming = |seed: u64, samples: u64| {
+        let p = swarm_chain::update::UpdateParts {
+            samples,
+            ..parts(&g, base, seed, update_vec(seed))
+        };
+        UpdateMsg::sign(p, &key(seed))
+    };
+    // A block whose sample total overflows u64 is invalid with its own error.
+    let (huge, one) = (claiming(1, u64::MAX), claiming(2, 1));
+    let t =
+        swarm_chain::build_template(&g, &view, &parent, g.state(), vec![one.clone()], NOW).unwrap();
+    let bad = commit_body_and_state(&g, g.state(), t.header, vec![huge.clone(), one.clone()]);
+    let e = reject(&g, &view, bad);
+    assert!(
+        matches!(e, ChainError::BadSampleTotal { got: u64::MAX }),
+        "{e}"
+    );
+    assert_disposition(&e, Disposition::Invalid);
+    // So is one whose updates carry no weight at all.
+    let zero = claiming(3, 0);
+    let bad = commit_body_and_state(&g, g.state(), t.header, vec![zero.clone()]);
+    let e = reject(&g, &view, bad);
+    assert!(matches!(e, ChainError::BadSampleTotal { got: 0 }), "{e}");
+    // The template never builds either: whatever order the ids put them in, it leaves out
+    // what would overflow the total or weighs nothing, and its block is valid.
+    let pool = vec![huge, one, zero, claiming(4, 512), claiming(5, 512)];
+    let t =
+        swarm_chain::build_template(&g, &view, &parent, g.state(), pool, next_ts(&parent)).unwrap();
+    assert!(!t.msgs.is_empty());
+    let total = t
+        .msgs
+        .iter()
+        .try_fold(0u64, |acc, m| acc.checked_add(m.samples()));
+    assert!(total.is_some_and(|s| s > 0), "{total:?}");
+    accept(&g, &mut view, Block::new(seal_with_pow(t.header), t.msgs));
+}
