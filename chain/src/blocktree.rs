@@ -247,7 +247,8 @@ impl Chain {
         let parent = block.header().parent;
         if !self.index.contains_key(&parent) {
             self.check_parent_not_invalid(hash, parent)?;
-            self.check_orphan_pow(block.header())?;
+            // Before it takes pool space: junk without real work never does.
+            crate::validate::check_header_claims(&self.genesis, block.header())?;
             let bytes = block.encoded_len();
             self.orphans.insert(hash, parent, bytes, block);
             return Ok(Accepted::Orphan {
@@ -312,26 +313,6 @@ impl Chain {
         self.store
             .block(hash)?
             .ok_or_else(|| ChainError::StoreCorrupt(format!("indexed block {hash} has no body")))
-    }
-
-    /// What can be checked of a block whose parent is unknown, before it takes pool space:
-    /// its proof of work against its own target, and that target no easier than the floor.
-    fn check_orphan_pow(&self, header: &SealedHeader) -> Result<(), ChainError> {
-        let floor = self.genesis.config().difficulty.asert.pow_limit_target();
-        let target = Target::from_compact(header.target)?;
-        if target > floor {
-            return Err(ChainError::WrongTarget {
-                got: header.target,
-                expected: self.genesis.config().difficulty.asert.pow_limit(),
-            });
-        }
-        if !target.is_met_by(header.hash().as_bytes()) {
-            return Err(ChainError::BadProofOfWork {
-                hash: header.hash(),
-                target: header.target,
-            });
-        }
-        Ok(())
     }
 
     /// Marks every orphan waiting (transitively) on the invalid block `bad` invalid too.

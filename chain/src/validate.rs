@@ -211,6 +211,26 @@ pub fn check_header_alone(genesis: &Genesis, header: &SealedHeader) -> Result<()
     Ok(())
 }
 
+/// What a header claims that can be checked before its parent or body is at hand:
+/// [`check_header_alone`], and a target no easier than the genesis floor (a valid block's
+/// target is the difficulty rule's output, never above `pow_limit`). Cheap, so a node runs
+/// it before it fetches anything for a relayed block or holds one as an orphan: a header
+/// that passes cost its maker real work at no less than the floor's difficulty.
+///
+/// # Errors
+/// As [`check_header_alone`], and `WrongTarget` (expected: the floor) for an easier target.
+pub fn check_header_claims(genesis: &Genesis, header: &SealedHeader) -> Result<(), ChainError> {
+    let floor = genesis.config().difficulty.asert.pow_limit_target();
+    let target = Target::from_compact(header.target)?;
+    if target > floor {
+        return Err(ChainError::WrongTarget {
+            got: header.target,
+            expected: genesis.config().difficulty.asert.pow_limit(),
+        });
+    }
+    check_header_alone(genesis, header)
+}
+
 /// Rule 4's body half: the body is the one the header commits to (count, encoded length,
 /// Merkle root). A failure means this copy was altered, not that the header is bad.
 ///

@@ -11,7 +11,8 @@ use swarm_chain::encode::{Decode, Encode};
 use swarm_chain::testkit::*;
 use swarm_chain::validate::validate_block;
 use swarm_chain::{
-    Block, BlockHash, ChainError, ChainId, Disposition, Genesis, SealedHeader, Unchecked, UpdateMsg,
+    Block, BlockHash, ChainError, ChainId, Disposition, Genesis, Header, SealedHeader, Unchecked,
+    UpdateMsg,
 };
 use swarm_consensus::CompactTarget;
 
@@ -1005,4 +1006,56 @@ fn sample_total_overflow_under_weighted_mean() {
         .try_fold(0u64, |acc, m| acc.checked_add(m.samples()));
     assert!(total.is_some_and(|s| s > 0), "{total:?}");
     accept(&g, &mut view, Block::new(seal_with_pow(t.header), t.msgs));
+}
+
+#[test]
+fn header_claims_are_checked_without_parent_or_body() {
+    use swarm_chain::GenesisConfig;
+    use swarm_chain::validate::check_header_claims;
+    // A floor below the easiest target, so a header can claim an easier one.
+    let floor = CompactTarget(0x2000_ffff);
+    let json = TINY.replace("0x207fffff", "0x2000ffff");
+    let config = GenesisConfig::from_json(&json).unwrap();
+    let dim = config.model.param_count as usize;
+    let g = Genesis::new(config, initial_params(dim)).unwrap();
+    let header = Header {
+        target: floor,
+        ..g.header().unseal()
+    };
+    let header = Header {
+        height: 1,
+        parent: g.header().hash(),
+        timestamp_ms: next_ts(g.header()),
+        body_bytes: 4,
+        ..header
+    };
+    check_header_claims(&g, &seal_with_pow(header)).unwrap();
+    // Each claim a relayed header can get wrong, with its own error.
+    let e = check_header_claims(&g, &unmine(header)).unwrap_err();
+    assert!(matches!(e, ChainError::BadProofOfWork { .. }), "{e}");
+    let easy = CompactTarget(0x207f_ffff);
+    let e = check_header_claims(
+        &g,
+        &seal_with_pow(Header {
+            target: easy,
+            ..header
+        }),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, ChainError::WrongTarget { got, expected } if got == easy && expected == floor),
+        "{e}"
+    );
+    let wrong_version = Header {
+        version: header.version + 1,
+        ..header
+    };
+    let e = check_header_claims(&g, &seal_with_pow(wrong_version)).unwrap_err();
+    assert!(matches!(e, ChainError::HeaderVersion { .. }), "{e}");
+    let too_large = Header {
+        body_bytes: g.limits().max_block_bytes,
+        ..header
+    };
+    let e = check_header_claims(&g, &seal_with_pow(too_large)).unwrap_err();
+    assert!(matches!(e, ChainError::BlockTooLarge { .. }), "{e}");
 }

@@ -4,7 +4,8 @@
 //! thus cross the network once per round.
 //!
 //! Data flow: router (blocks topic) -> [`process_gossip`] -> decode + [`check`] (counts and
-//! sizes from the header, ids against `msgs_root`, before anything is fetched) ->
+//! sizes from the header, ids against `msgs_root`) + proof of work at no less than the
+//! genesis floor, before anything is fetched ->
 //! [`Partial`] filled from [`MempoolHandle::get_many`] -> `GetUpdates` to the relayer for
 //! the rest -> [`ChainHandle::submit_block`] -> a gossip verdict, and an orphan's missing
 //! parent for [`crate::sync`].
@@ -19,6 +20,7 @@ use libp2p::PeerId;
 use swarm_chain::blocktree::Accepted;
 use swarm_chain::merkle::msgs_root;
 use swarm_chain::update::msg_encoded_len;
+use swarm_chain::validate::check_header_claims;
 use swarm_chain::{
     Block, BlockHash, CompactBlock, Decode, DecodeLimits, Disposition, MsgId, SealedHeader,
     UpdateMsg,
@@ -206,15 +208,14 @@ pub async fn rebuild(
     };
     let got = partial.fill(msgs);
     metrics.compact_fetched_updates.add(got as u64);
-    partial.take_block().ok_or_else(|| NodeError::Request {
-        peer: peer.to_string(),
-        reason: format!(
-            "block {}: peer lacks {} of {} missing updates",
-            partial.hash(),
-            partial.missing().len(),
-            missing.len()
-        ),
-    })
+    partial
+        .take_block()
+        .ok_or_else(|| NodeError::PeerLacksUpdates {
+            peer: peer.to_string(),
+            block: partial.hash().to_string(),
+            missing: partial.missing().len(),
+            asked: missing.len(),
+        })
 }
 
 pub(crate) const fn response_kind(r: &Response) -> &'static str {
@@ -280,6 +281,13 @@ pub async fn process_gossip(ctx: &CompactCtx, data: &[u8], source: PeerId) -> Go
         tracing::debug!(%source, error = %e, "compact block rejected");
         return GossipOutcome::verdict(Validation::Reject);
     }
+    // Proof of work at no less than the floor before anything is fetched: without it a
+    // peer could make the node spend a request slot and its timeout on free headers.
+    if let Err(e) = check_header_claims(ctx.chain.genesis(), &compact.header) {
+        ctx.metrics.blocks_rejected.count(&e);
+        tracing::debug!(%source, error = %e, "compact block header rejected");
+        return GossipOutcome::verdict(Validation::Reject);
+    }
     let hash = compact.header.hash();
     match ctx.chain.contains(hash).await {
         Ok(true) => return GossipOutcome::verdict(Validation::Ignore),
@@ -299,7 +307,15 @@ pub async fn process_gossip(ctx: &CompactCtx, data: &[u8], source: PeerId) -> Go
         Ok(b) => b,
         Err(e) => {
             tracing::debug!(%source, block = %hash, error = %e, "compact block not rebuilt");
-            return GossipOutcome::verdict(Validation::Ignore);
+            // A relayer that cannot serve what it announced, or answers garbage, is
+            // penalised; a timeout or a closed connection may be the network's fault.
+            let validation = match e {
+                NodeError::PeerLacksUpdates { .. }
+                | NodeError::Wire { .. }
+                | NodeError::WireLimit { .. } => Validation::Reject,
+                _ => Validation::Ignore,
+            };
+            return GossipOutcome::verdict(validation);
         }
     };
     let started = std::time::Instant::now();

@@ -63,6 +63,21 @@ pub enum NodeError {
         /// Why.
         reason: String,
     },
+    /// A peer relayed a compact block but could not serve the updates it named: it
+    /// announced what it did not have (an honest node relays only blocks it accepted).
+    #[error(
+        "{peer} relayed block {block} but lacks {missing} of the {asked} updates it was asked for"
+    )]
+    PeerLacksUpdates {
+        /// The relayer.
+        peer: String,
+        /// The block.
+        block: String,
+        /// Updates still missing after its answer.
+        missing: usize,
+        /// Updates asked of it.
+        asked: usize,
+    },
     /// A response was sent for an inbound request that is unknown or has already timed out.
     #[error("inbound request {0} is unknown or expired")]
     UnknownRequest(String),
