@@ -146,17 +146,22 @@ async fn run() {
         healed_at.elapsed().as_secs_f64()
     );
 
-    // One branch won by work.
-    let on_final = |t: &swarm_chain::blocktree::TipInfo| {
+    // One branch won by work. Judged by each branch's first block, not by the tip one
+    // node had when the split ended: the two nodes of a side may race at their tip (a
+    // competing block at the same height), and the final chain may then extend the
+    // other node's block of that side.
+    let on_final = |header: swarm_chain::SealedHeader| {
         let chain = all[0].chain().clone();
-        let (h, hash) = (t.height, t.hash);
-        async move { chain.header_at(h).await.unwrap().map(|x| x.hash()) == Some(hash) }
+        async move { chain.header_at(header.height).await.unwrap() == Some(header) }
     };
-    let won: Vec<bool> = vec![on_final(&side_tips[0]).await, on_final(&side_tips[1]).await];
+    let won: Vec<bool> = vec![
+        on_final(*branches[0][0].header()).await,
+        on_final(*branches[1][0].header()).await,
+    ];
     assert_eq!(
         won.iter().filter(|w| **w).count(),
         1,
-        "exactly one side's tip must be on the final chain: {won:?}"
+        "exactly one side's branch must be on the final chain: {won:?}"
     );
     let final_tip = all[0].chain().tip();
     assert!(final_tip.work >= side_tips[0].work && final_tip.work >= side_tips[1].work);
