@@ -307,12 +307,12 @@ pub async fn process_gossip(ctx: &CompactCtx, data: &[u8], source: PeerId) -> Go
         Ok(b) => b,
         Err(e) => {
             tracing::debug!(%source, block = %hash, error = %e, "compact block not rebuilt");
-            // A relayer that cannot serve what it announced, or answers garbage, is
-            // penalised; a timeout or a closed connection may be the network's fault.
+            // A malformed answer is the relayer's fault and is penalised. A relayer that
+            // lacks some of the announced updates is not: an honest node answers from its
+            // mempool and its last few blocks, and under load or a fast chain it may no
+            // longer hold them (penalising that split honest nodes under a flood).
             let validation = match e {
-                NodeError::PeerLacksUpdates { .. }
-                | NodeError::Wire { .. }
-                | NodeError::WireLimit { .. } => Validation::Reject,
+                NodeError::Wire { .. } | NodeError::WireLimit { .. } => Validation::Reject,
                 _ => Validation::Ignore,
             };
             return GossipOutcome::verdict(validation);

@@ -63,8 +63,8 @@ pub enum NodeError {
         /// Why.
         reason: String,
     },
-    /// A peer relayed a compact block but could not serve the updates it named: it
-    /// announced what it did not have (an honest node relays only blocks it accepted).
+    /// A peer relayed a compact block but could not serve all the updates it named (it may
+    /// no longer hold them: the block is ignored, the peer is not penalised).
     #[error(
         "{peer} relayed block {block} but lacks {missing} of the {asked} updates it was asked for"
     )]
