@@ -274,6 +274,16 @@ pub enum ChainError {
         /// `max_norm_to_median * median norm`.
         max: f64,
     },
+    /// An update claims more env steps than genesis `max_samples` allows.
+    #[error("update {index} claims {got} samples, expected at most {max}")]
+    TooManySamples {
+        /// Position in block order.
+        index: usize,
+        /// The claimed `samples`.
+        got: u64,
+        /// Genesis `max_samples`.
+        max: u64,
+    },
     /// A message's round statistics are out of range.
     #[error("update {index} has {field} = {got}, expected {expected}")]
     BadStats {
@@ -517,6 +527,7 @@ impl ChainError {
             | Self::NonFiniteUpdate { .. }
             | Self::NormTooLarge { .. }
             | Self::NormOutlier { .. }
+            | Self::TooManySamples { .. }
             | Self::BadStats { .. }
             | Self::ModelRootMismatch { .. }
             // Aggregation/state failures on a block's (already checked) updates.
@@ -736,6 +747,14 @@ mod tests {
                     index: 0,
                     got: 2.0,
                     max: 1.0,
+                },
+                Invalid,
+            ),
+            (
+                ChainError::TooManySamples {
+                    index: 0,
+                    got: 2,
+                    max: 1,
                 },
                 Invalid,
             ),

@@ -67,6 +67,18 @@ pub struct LimitsConfig {
     /// JSON when unset, so older genesis files keep their chain id.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_norm_to_median: Option<f64>,
+    /// When set (> 0), the L2 norm of the change one block makes to the model: the
+    /// aggregate is scaled to it before the server optimizer (so Adam's moments cannot be
+    /// poisoned by one block either) and the parameter change after it. Any block, a
+    /// Byzantine miner's included, then moves the model at most this far. Absent in JSON
+    /// when unset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_step_norm: Option<f64>,
+    /// When set (>= 1), the most env steps one update may claim in `samples`, so
+    /// `weighted_mean` cannot hand one update all the weight and the sample total of a
+    /// block cannot overflow. Absent in JSON when unset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_samples: Option<u64>,
 }
 
 /// The policy's action space (`model.action`): `{"discrete":[3,3,3]}` or
@@ -351,6 +363,20 @@ impl GenesisConfig {
                 "limits.max_norm_to_median",
                 &r,
                 "finite and >= 1 (the median update itself must pass)",
+            ));
+        }
+        if let Some(s) = l.max_step_norm
+            && !(s.is_finite() && s > 0.0)
+        {
+            return Err(field("limits.max_step_norm", &s, "finite and > 0"));
+        }
+        if let Some(s) = l.max_samples
+            && (s == 0 || s.checked_mul(u64::from(MAX_UPDATES_CAP)).is_none())
+        {
+            return Err(field(
+                "limits.max_samples",
+                &s,
+                format!(">= 1 and at most u64::MAX / {MAX_UPDATES_CAP} (no block total overflows)"),
             ));
         }
         Ok(())

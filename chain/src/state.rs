@@ -17,6 +17,11 @@
 //! applies here too; the one extra operation is `f32::sqrt`, which IEEE 754 requires to be
 //! correctly rounded (LLVM's `sqrt` intrinsic, `sqrtss` / `fsqrt`).
 //!
+//! With genesis `limits.max_step_norm = S` the block's change is bounded: `g_bar` is scaled
+//! to norm `S` before the optimizer and the parameter change to norm `S` after it
+//! ([`apply_updates`]), so no block, whatever its updates, aggregation or optimizer,
+//! moves the model further than `S`.
+//!
 //! A state with any NaN or infinity is never produced: [`apply`] returns
 //! `ChainError::NonFiniteState` and the block that caused it is invalid.
 //!
@@ -38,6 +43,7 @@ use crate::encode::Reader;
 use crate::genesis::Genesis;
 use crate::hash::ModelRoot;
 use crate::update::UpdateMsg;
+use crate::validate::l2_norm;
 
 /// The server optimizer chosen by genesis (`server_optimizer`). A consensus rule.
 ///
@@ -376,8 +382,48 @@ pub fn apply_updates(
         })
         .collect();
     let cfg = genesis.config();
-    let g_bar = aggregate(cfg.aggregation, &views)?;
-    apply(parent_state, &g_bar, &cfg.server_optimizer)
+    let mut g_bar = aggregate(cfg.aggregation, &views)?;
+    let Some(bound) = cfg.limits.max_step_norm else {
+        return apply(parent_state, &g_bar, &cfg.server_optimizer);
+    };
+    scale_to_norm(&mut g_bar, bound);
+    let mut next = apply(parent_state, &g_bar, &cfg.server_optimizer)?;
+    bound_step(parent_state.params(), &mut next.params, bound)?;
+    Ok(next)
+}
+
+/// Scales `v` by `(bound / |v|) as f32` when its L2 norm (validation's f64 norm) exceeds
+/// `bound`; a shorter vector is left as it is, bit for bit.
+#[allow(clippy::arithmetic_side_effects, clippy::cast_possible_truncation)] // f32/f64 only
+fn scale_to_norm(v: &mut [f32], bound: f64) {
+    let norm = l2_norm(v);
+    if norm > bound {
+        let c = (bound / norm) as f32;
+        for x in v.iter_mut() {
+            *x *= c;
+        }
+    }
+}
+
+/// Rule 7's step bound: the change `d = new - old` (f32, element-wise) is replaced by
+/// `d * c`, `c = (bound / |d|) as f32`, when `|d| > bound`, so `new = old + d * c`.
+///
+/// # Errors
+/// `NonFiniteState` when a difference overflows (two finite f32 can differ by more than
+/// `f32::MAX`): such a block is invalid rather than scaled.
+#[allow(clippy::arithmetic_side_effects, clippy::cast_possible_truncation)] // f32/f64 only
+fn bound_step(old: &[f32], new: &mut [f32], bound: f64) -> Result<(), ChainError> {
+    let mut step: Vec<f32> = new.iter().zip(old).map(|(&n, &o)| n - o).collect();
+    check_finite("step", &step)?;
+    let norm = l2_norm(&step);
+    if norm > bound {
+        scale_to_norm(&mut step, bound);
+        for ((n, &o), &d) in new.iter_mut().zip(old).zip(&step) {
+            *n = o + d;
+        }
+        check_finite("params", new)?;
+    }
+    Ok(())
 }
 
 #[allow(clippy::arithmetic_side_effects)] // f32 only

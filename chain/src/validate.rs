@@ -13,7 +13,8 @@
 //! 5. `min_updates <= count <= max_updates`; no MsgId or pseudonym twice;
 //! 6. per message ([`check_msg`] plus the base rule): chain id, base is the parent or one
 //!    of its `staleness_blocks` nearest ancestors, length, every value finite, L2 norm
-//!    `<= max_update_norm`, stats in range, then the signature (`verify_strict`);
+//!    `<= max_update_norm`, `samples <= max_samples` (when set), stats in range, then the
+//!    signature (`verify_strict`);
 //!
 //!    6b. no replay ([`BaseWindow`]): a message's MsgId, and its pseudonym (single use),
 //!    must not appear in any block on the path from the message's base (exclusive) to
@@ -23,7 +24,8 @@
 //!    median of the block's update norms ([`relative_norm_bound`]; checked after rule 6,
 //!    so every norm is of a finite vector within the absolute bound);
 //! 7. `model_root == apply(parent_state, aggregate(updates)).model_root()`, through
-//!    `state::apply_updates`, the same code the miner runs.
+//!    `state::apply_updates`, the same code the miner runs (with `max_step_norm` set, the
+//!    block's step bounded there).
 //!
 //! Norm. `sqrt(sum x_i^2)` is computed in f64 (each f32 is exact in f64), summing element
 //! `i` into accumulator `i mod 16` in index order, then adding the 16 accumulators left to
@@ -462,6 +464,15 @@ pub fn check_msg(genesis: &Genesis, m: &UpdateMsg, index: usize) -> Result<(), C
         return Err(ChainError::NormTooLarge {
             index,
             got: norm,
+            max,
+        });
+    }
+    if let Some(max) = genesis.limits().max_samples
+        && m.samples() > max
+    {
+        return Err(ChainError::TooManySamples {
+            index,
+            got: m.samples(),
             max,
         });
     }

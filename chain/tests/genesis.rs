@@ -83,7 +83,7 @@ fn wrong_type_is_named() {
 
 #[test]
 fn out_of_range_is_named() {
-    let cases: [(&str, fn(&mut Value)); 10] = [
+    let cases: [(&str, fn(&mut Value)); 14] = [
         ("limits.min_updates", |v| {
             v["limits"]["min_updates"] = 0.into();
         }),
@@ -105,6 +105,19 @@ fn out_of_range_is_named() {
         }),
         ("limits.max_norm_to_median", |v| {
             v["limits"]["max_norm_to_median"] = (-2.0).into();
+        }),
+        ("limits.max_step_norm", |v| {
+            v["limits"]["max_step_norm"] = 0.0.into();
+        }),
+        ("limits.max_step_norm", |v| {
+            v["limits"]["max_step_norm"] = (-1.0).into();
+        }),
+        ("limits.max_samples", |v| {
+            v["limits"]["max_samples"] = 0.into();
+        }),
+        // 4096 updates at this claim would overflow the u64 block total.
+        ("limits.max_samples", |v| {
+            v["limits"]["max_samples"] = (u64::MAX / 4000).into();
         }),
         ("model.actor_params", |v| {
             v["model"]["actor_params"] = 64.into();

@@ -297,6 +297,10 @@ pub struct GenesisSpec {
     pub staleness_blocks: u32,
     /// `limits.max_norm_to_median` (rule 6c; none: off).
     pub max_norm_to_median: Option<f64>,
+    /// `limits.max_step_norm` (none: unbounded).
+    pub max_step_norm: Option<f64>,
+    /// `limits.max_samples` (none: unbounded).
+    pub max_samples: Option<u64>,
     /// `model.hidden`.
     pub hidden: Vec<u32>,
     /// `model.activation`.
@@ -367,6 +371,8 @@ pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, GenesisError> {
             max_update_norm: spec.max_update_norm,
             staleness_blocks: spec.staleness_blocks,
             max_norm_to_median: spec.max_norm_to_median,
+            max_step_norm: spec.max_step_norm,
+            max_samples: spec.max_samples,
         },
         model: placeholder,
         aggregation: spec.aggregation,
@@ -424,6 +430,8 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
         max_update_norm: 100.0,
         staleness_blocks: 2,
         max_norm_to_median: None,
+        max_step_norm: None,
+        max_samples: None,
         hidden: model
             .hidden
             .iter()
