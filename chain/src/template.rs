@@ -2,8 +2,9 @@
 //!
 //! [`build_template`] picks the candidates that pass every per-message rule (the same
 //! `validate::check_msg` and `validate::BaseWindow` base and no-replay checks that
-//! validation applies), in a canonical order (ascending MsgId, first message per pseudonym
-//! kept, up to `max_updates` and the block size limit), computes the state they imply
+//! validation applies) in the caller's priority order (the first message per MsgId and per
+//! pseudonym kept, up to `max_updates` and the block size limit), puts the chosen ones in
+//! ascending MsgId order (the block order), computes the state they imply
 //! with [`crate::state::apply_updates`] (the state transition validation rule 7 replays,
 //! so the two cannot drift), and returns a header (nonce 0) with the target the difficulty
 //! rule demands and a timestamp the time rule accepts.
@@ -56,9 +57,14 @@ pub fn build_template<V: ChainView + ?Sized>(
 ) -> Result<Template, ChainError> {
     let limits = genesis.limits();
     let window = BaseWindow::new(view, parent, limits.staleness_blocks)?;
-    let mut pool: Vec<UpdateMsg> = candidates.into_iter().collect();
-    pool.sort_by_key(UpdateMsg::id);
-    pool.dedup_by_key(|m| m.id());
+    // Selection follows the caller's order (the node's mempool puts its own worker first,
+    // then relaying peers in turn), never the MsgId: an id is free to grind, so choosing by
+    // it would let an attacker with many candidates take every slot.
+    let mut ids = HashSet::new();
+    let mut pool: Vec<UpdateMsg> = candidates
+        .into_iter()
+        .filter(|m| ids.insert(m.id()))
+        .collect();
 
     // With rule 6c every candidate is checked up front (below); the loop then only cuts.
     let prechecked = limits.max_norm_to_median.is_some();
@@ -112,6 +118,7 @@ pub fn build_template<V: ChainView + ?Sized>(
         drop_norm_outliers(&mut msgs, ratio);
         body_len = body_encoded_len(&msgs);
     }
+    msgs.sort_by_key(UpdateMsg::id);
     let count = u32::try_from(msgs.len()).unwrap_or(u32::MAX);
     if count < limits.min_updates {
         return Err(ChainError::TooFewUpdates {

@@ -7,10 +7,14 @@
 //! the chain service -> announced as a compact block (header + MsgIds) on the blocks
 //! topic.
 //!
-//! "Enough" is a local policy, not a consensus rule: one update per connected peer plus
-//! our own (capped by genesis `max_updates`), since every worker trains one round per tip;
-//! the gather window (half the last round's training time, 0.5-10 s) bounds the wait for
-//! peers that are slow or do not train. The hash thread blocks on its job queue when there
+//! "Enough" is a local policy, not a consensus rule: as many updates as the median of the
+//! last [`RECENT_BLOCKS`] best-chain blocks held (within genesis `min_updates..max_updates`),
+//! since every worker sends one update per tip. It counts contributions the chain has seen,
+//! not connected peers: peer ids are free, so counting them would let one client with many
+//! ids make every honest miner wait out its gather window, and a swarm that grows shows in
+//! its blocks within a few of them (a search restarts whenever the pool outgrows its
+//! template, so blocks take what arrives). The gather window (half the last round's
+//! training time, 0.5-10 s) bounds the wait for workers that are slow or stopped. The hash thread blocks on its job queue when there
 //! is nothing to mine (no spinning, so 8 nodes share 2 cores), and a search is cancelled
 //! the moment the tip changes or the pool grows past what the template holds.
 
@@ -22,7 +26,7 @@ use swarm_chain::Encode;
 use swarm_chain::block::Block;
 use swarm_chain::blocktree::Accepted;
 use swarm_chain::hash::BlockHash;
-use swarm_chain::header::HEADER_LEN;
+use swarm_chain::header::{HEADER_LEN, SealedHeader};
 use swarm_chain::template::Template;
 use swarm_consensus::pow::SearchOutcome;
 use swarm_consensus::target::Target;
@@ -92,6 +96,25 @@ fn spawn_hasher(essential: Essential) -> Result<mpsc::UnboundedSender<Job>, Node
     Ok(tx)
 }
 
+/// Blocks whose update counts decide how many updates the miner waits for.
+pub const RECENT_BLOCKS: usize = 16;
+
+/// The upper median of the update counts of `tip` and its ancestors, at most
+/// [`RECENT_BLOCKS`] of them (genesis excluded); 1 on a chain without blocks.
+async fn recent_contributions(chain: &ChainHandle, tip: &SealedHeader) -> Result<usize, NodeError> {
+    let mut counts = Vec::with_capacity(RECENT_BLOCKS);
+    let mut header = Some(*tip);
+    while let Some(h) = header.take() {
+        if h.height == 0 || counts.len() >= RECENT_BLOCKS {
+            break;
+        }
+        counts.push(usize::try_from(h.update_count).unwrap_or(usize::MAX));
+        header = chain.header(h.parent).await?;
+    }
+    counts.sort_unstable();
+    Ok(counts.get(counts.len() / 2).copied().unwrap_or(1))
+}
+
 /// The gather window: half the last training time, within 0.5-10 s (2 s before the first
 /// round is measured).
 fn gather_window(metrics: &Metrics) -> Duration {
@@ -118,7 +141,7 @@ pub async fn run(
     let mut tip_rx = links.chain.watch_tip();
     let mut pool_rx = links.mempool.watch_status();
     let mut stop = links.stop.clone();
-    let mut first_seen: Option<(BlockHash, Instant)> = None;
+    let mut first_seen: Option<(BlockHash, Instant, usize)> = None;
     let max = usize::try_from(limits.max_updates).unwrap_or(usize::MAX);
     let min = usize::try_from(limits.min_updates).unwrap_or(usize::MAX);
     loop {
@@ -132,20 +155,17 @@ pub async fn run(
             wait_change(&mut tip_rx, &mut pool_rx, &mut stop, None).await;
             continue;
         }
-        let first = match first_seen {
-            Some((h, t)) if h == tip_hash => t,
+        let (first, recent) = match first_seen {
+            Some((h, t, n)) if h == tip_hash => (t, n),
             _ => {
                 let t = Instant::now();
-                first_seen = Some((tip_hash, t));
-                t
+                let n = recent_contributions(&links.chain, &tip.header).await?;
+                first_seen = Some((tip_hash, t, n));
+                (t, n)
             }
         };
         if pool.for_tip < max {
-            let peers = match &links.net {
-                Some(net) => net.peers().await?.len(),
-                None => 0,
-            };
-            let want = peers.saturating_add(1).clamp(min, max);
+            let want = recent.clamp(min.max(1), max);
             let window = gather_window(&links.metrics);
             let waited = first.elapsed();
             if pool.for_tip < want && waited < window {
