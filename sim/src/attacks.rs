@@ -85,6 +85,17 @@ fn window_mean(curve: &[crate::run::CurvePoint], from_round: u64) -> f32 {
     }
 }
 
+/// What an attacked run did over the comparison window.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Window {
+    /// Mean deterministic success over the window's evaluations.
+    pub success: f32,
+    /// Honest episodes per honest worker at the end.
+    pub episodes_per_worker: f64,
+    /// Blocks the Byzantine miner built.
+    pub byzantine_blocks: u64,
+}
+
 /// Runs `net` on `genesis` for `rounds` rounds and returns the mean deterministic success
 /// (`episodes` episodes from `eval_seed`) over the evaluations at `eval_at` (rounds in
 /// `1..=rounds`), with the honest episodes per honest worker at the end.
@@ -98,12 +109,15 @@ pub fn success_window(
     eval_at: &[u64],
     episodes: usize,
     eval_seed: u64,
-) -> Result<(f32, f64), SimError> {
+) -> Result<Window, SimError> {
     let mut swarm = Swarm::new(genesis.clone(), net)?;
     let mut total = 0u64;
+    let mut byzantine_blocks = 0u64;
     let mut sum = 0.0f32;
     for round in 1..=rounds {
-        total += swarm.round()?.episodes;
+        let r = swarm.round()?;
+        total += r.episodes;
+        byzantine_blocks += u64::from(r.byzantine_block);
         if eval_at.contains(&round) {
             sum += swarm.evaluate(episodes, eval_seed)?.success_rate;
         }
@@ -112,8 +126,73 @@ pub fn success_window(
         .iter()
         .filter(|&&r| (1..=rounds).contains(&r))
         .count();
-    let mean = if n == 0 { 0.0 } else { sum / n as f32 };
-    Ok((mean, total as f64 / net.workers as f64))
+    Ok(Window {
+        success: if n == 0 { 0.0 } else { sum / n as f32 },
+        episodes_per_worker: total as f64 / net.workers as f64,
+        byzantine_blocks,
+    })
+}
+
+/// The honest-only reference of a comparison: run to the threshold, then `settle` rounds.
+#[derive(Debug, Clone)]
+pub struct Reference {
+    /// The run up to the threshold (or the budget).
+    pub reached: crate::run::RunResult,
+    /// Rounds in all (threshold round + settle).
+    pub total_rounds: u64,
+    /// Mean success over the evaluations after the threshold round.
+    pub honest_only: f32,
+    /// The rounds evaluated in that window (the attacked runs evaluate the same ones).
+    pub eval_at: Vec<u64>,
+    /// The stop rule's evaluation, with the threshold switched off.
+    pub fixed: StopRule,
+}
+
+/// Runs the honest-only reference of `net` on `g` (module docs).
+///
+/// # Errors
+/// As [`run_until`].
+pub fn reference_run(
+    g: &swarm_worker::genesis::NodeGenesis,
+    net: &NetworkConfig,
+    stop: &StopRule,
+    settle: u64,
+) -> Result<Reference, SimError> {
+    let mut reference = Swarm::new(g.clone(), net)?;
+    let reached = run_until(&mut reference, net.seed, stop, |_| {})?;
+    let fixed = StopRule {
+        threshold: 2.0,
+        max_steps_per_worker: u64::MAX,
+        ..*stop
+    };
+    let total_rounds = reached.rounds + settle;
+    let settle_from = reached.rounds;
+    let every = fixed.eval_every.max(1);
+    let mut curve = reached.curve.clone();
+    for round in settle_from + 1..=total_rounds {
+        reference.round()?;
+        if round % every == 0 || round == total_rounds {
+            let e = reference.evaluate(fixed.eval_episodes, fixed.eval_seed)?;
+            curve.push(crate::run::CurvePoint {
+                round,
+                episodes_per_worker: 0.0,
+                env_steps: 0,
+                success_rate: e.success_rate,
+                mean_return: e.mean_return,
+                train_success_rate: 0.0,
+            });
+        }
+    }
+    let eval_at = (settle_from + 1..=total_rounds)
+        .filter(|r| r % every == 0 || *r == total_rounds)
+        .collect();
+    Ok(Reference {
+        honest_only: window_mean(&curve, settle_from),
+        reached,
+        total_rounds,
+        eval_at,
+        fixed,
+    })
 }
 
 /// Runs `grid` for one rule: the reference, then each attack. `progress` sees each row.
@@ -135,60 +214,26 @@ pub fn run_rule(
         threads: grid.threads,
         ..NetworkConfig::honest(grid.honest, grid.seed)
     };
-    // The reference: honest workers alone, to the threshold, then `settle` more rounds.
-    let mut reference = Swarm::new(g.clone(), &net(None))?;
-    let reached = run_until(&mut reference, grid.seed, &grid.stop, |_| {})?;
-    let fixed = StopRule {
-        threshold: 2.0,
-        max_steps_per_worker: u64::MAX,
-        ..grid.stop
-    };
-    let total_rounds = reached.rounds + grid.settle;
-    let settle_from = reached.rounds;
-    let extend = |swarm: &mut Swarm, done: u64| -> Result<Vec<crate::run::CurvePoint>, SimError> {
-        let mut curve = Vec::new();
-        for round in done + 1..=total_rounds {
-            swarm.round()?;
-            if round % fixed.eval_every.max(1) == 0 || round == total_rounds {
-                let e = swarm.evaluate(fixed.eval_episodes, fixed.eval_seed)?;
-                curve.push(crate::run::CurvePoint {
-                    round,
-                    episodes_per_worker: 0.0,
-                    env_steps: 0,
-                    success_rate: e.success_rate,
-                    mean_return: e.mean_return,
-                    train_success_rate: 0.0,
-                });
-            }
-        }
-        Ok(curve)
-    };
-    let mut ref_curve = reached.curve.clone();
-    ref_curve.extend(extend(&mut reference, reached.rounds)?);
-    let honest_only = window_mean(&ref_curve, settle_from);
-
-    let eval_at: Vec<u64> = (settle_from + 1..=total_rounds)
-        .filter(|r| r % fixed.eval_every.max(1) == 0 || *r == total_rounds)
-        .collect();
+    let r = reference_run(&g, &net(None), &grid.stop, grid.settle)?;
     let mut rows = Vec::new();
     for &attack in &grid.attacks {
-        let (attacked, episodes_per_worker) = success_window(
+        let w = success_window(
             &g,
             &net(Some((grid.byzantine, attack))),
-            total_rounds,
-            &eval_at,
-            fixed.eval_episodes,
-            fixed.eval_seed,
+            r.total_rounds,
+            &r.eval_at,
+            r.fixed.eval_episodes,
+            r.fixed.eval_seed,
         )?;
         let row = AttackRow {
             rule: rule.to_string(),
             honest: grid.honest,
             byzantine: grid.byzantine,
             attack: attack.name(),
-            rounds: total_rounds,
-            episodes_per_worker,
-            honest_only,
-            attacked,
+            rounds: r.total_rounds,
+            episodes_per_worker: w.episodes_per_worker,
+            honest_only: r.honest_only,
+            attacked: w.success,
         };
         progress(&row);
         rows.push(row);

@@ -38,6 +38,8 @@ pub struct Overrides {
     pub max_update_norm: Option<f64>,
     /// `limits.max_norm_to_median` (rule 6c).
     pub max_norm_to_median: Option<f64>,
+    /// `limits.max_step_norm` (the bounded block step).
+    pub max_step_norm: Option<f64>,
 }
 
 impl Overrides {
@@ -72,6 +74,9 @@ impl Overrides {
         }
         if let Some(r) = self.max_norm_to_median {
             spec.max_norm_to_median = Some(r);
+        }
+        if let Some(s) = self.max_step_norm {
+            spec.max_step_norm = Some(s);
         }
         Ok(())
     }

@@ -29,8 +29,9 @@
 //! ```
 //!
 //! Modules: [`genesis`] (which chain), [`ledger`] (an in-memory `ChainView`), [`swarm`]
-//! (the round), [`byzantine`] (harmful-but-valid updates), [`run`] (stop rule, curve),
-//! [`experiment`] and [`attacks`] (the grids and their files), [`plot`] (SVG),
+//! (the round), [`byzantine`] (harmful-but-valid updates), [`miner`] (a Byzantine miner's
+//! blocks), [`run`] (stop rule, curve),
+//! [`experiment`], [`attacks`] and [`trust`] (the grids and their files), [`plot`] (SVG),
 //! [`nodes`] (the same measurement against real node processes).
 
 pub mod attacks;
@@ -39,10 +40,12 @@ pub mod error;
 pub mod experiment;
 pub mod genesis;
 pub mod ledger;
+pub mod miner;
 pub mod nodes;
 pub mod plot;
 pub mod run;
 pub mod swarm;
+pub mod trust;
 
 pub use error::SimError;
 pub use run::{CurvePoint, RunResult, StopRule, run_until};

@@ -4,6 +4,7 @@
 //! swarm-sim run --workers 3 --seed 1                 one run, curve on stdout
 //! swarm-sim experiment --out results                 N in 1,2,3,4,8 x seeds -> csv/svg/md
 //! swarm-sim byzantine --out results                  rules x attacks -> csv/md
+//! swarm-sim trust --out results                      Byzantine miner: f x attacks x seeds
 //! ```
 //! Learning-value overrides (`--aggregation`, `--optimizer`, `--ppo`, ...) take JSON in
 //! genesis.json's own forms; without them the devnet genesis (`devnet_spec`) is used.
@@ -14,6 +15,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use swarm_sim::byzantine::Attack;
 use swarm_sim::genesis::{self, Overrides};
+use swarm_sim::miner::MinerAttack;
 use swarm_sim::{NetworkConfig, SimError, StopRule, Swarm, run_until};
 
 #[derive(Debug, Parser)]
@@ -34,6 +36,8 @@ enum Cmd {
     Experiment(ExperimentArgs),
     /// Byzantine workers: rules x attacks -> byzantine.csv, .md.
     Byzantine(ByzantineArgs),
+    /// A Byzantine miner: its share of blocks x attacks x seeds -> trust.csv, .md, .svg.
+    Trust(TrustArgs),
     /// Confirms a simulated figure with real swarm-node processes on 127.0.0.1.
     Nodes(NodesArgs),
 }
@@ -86,6 +90,46 @@ struct ByzantineArgs {
     /// Only the 1-of-4 grid (skip 2 of 7).
     #[arg(long)]
     small_only: bool,
+    #[command(flatten)]
+    genesis: GenesisArgs,
+    #[command(flatten)]
+    stop: StopArgs,
+}
+
+#[derive(Debug, Args)]
+struct TrustArgs {
+    /// Honest workers.
+    #[arg(long, default_value_t = 3)]
+    workers: usize,
+    /// Run seeds.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5,6,7,8")]
+    seeds: Vec<u64>,
+    /// Shares of the blocks the attacker mines.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0,0.01,0.05,0.1,0.2,0.33"
+    )]
+    shares: Vec<f64>,
+    /// What its blocks aim at: sign_flip, sign_flip_edge, reset.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "sign_flip,sign_flip_edge,reset"
+    )]
+    attacks: Vec<String>,
+    /// `limits.max_step_norm` of the bounded configuration (run beside the unbounded one).
+    #[arg(long, default_value_t = 3.0)]
+    step_norm: f64,
+    /// Rounds after the honest-only run reaches the threshold (the averaging window).
+    #[arg(long, default_value_t = 20)]
+    settle: u64,
+    /// Training threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Output directory.
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
     #[command(flatten)]
     genesis: GenesisArgs,
     #[command(flatten)]
@@ -147,6 +191,9 @@ struct GenesisArgs {
     /// `limits.max_norm_to_median` (rule 6c), e.g. 2.
     #[arg(long)]
     max_norm_to_median: Option<f64>,
+    /// `limits.max_step_norm` (the bounded block step), e.g. 5.
+    #[arg(long)]
+    max_step_norm: Option<f64>,
 }
 
 impl GenesisArgs {
@@ -166,6 +213,7 @@ impl GenesisArgs {
             max_updates: self.max_updates,
             staleness_blocks: self.staleness_blocks,
             max_norm_to_median: self.max_norm_to_median,
+            max_step_norm: self.max_step_norm,
             ..Overrides::default()
         })
     }
@@ -228,6 +276,12 @@ struct RunArgs {
     /// Their attack: sign_flip, noise, copy, sign_flip_edge.
     #[arg(long, default_value = "sign_flip")]
     attack: String,
+    /// Share of the blocks a Byzantine miner builds from its own updates (0: none).
+    #[arg(long, default_value_t = 0.0)]
+    miner_share: f64,
+    /// What its blocks aim at: sign_flip, sign_flip_edge, reset.
+    #[arg(long, default_value = "sign_flip")]
+    miner_attack: String,
     /// Training threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
@@ -238,6 +292,19 @@ struct RunArgs {
     /// Print only the summary line.
     #[arg(long)]
     quiet: bool,
+}
+
+/// The Byzantine miner of `--miner-share` and `--miner-attack` (none at share 0).
+fn miner_config(share: f64, attack: &str) -> Result<Option<(f64, MinerAttack)>, SimError> {
+    if !(0.0..=1.0).contains(&share) {
+        return Err(SimError::config(
+            "--miner-share",
+            format!("{share} not in [0, 1]"),
+        ));
+    }
+    let attack = MinerAttack::parse(attack)
+        .ok_or_else(|| SimError::config("--miner-attack", "sign_flip, sign_flip_edge or reset"))?;
+    Ok((share > 0.0).then_some((share, attack)))
 }
 
 fn run(args: &RunArgs) -> Result<(), SimError> {
@@ -251,6 +318,7 @@ fn run(args: &RunArgs) -> Result<(), SimError> {
         byzantine: (args.byzantine > 0).then_some((args.byzantine, attack)),
         threads: args.threads,
         rounds_per_block: args.rounds_per_block,
+        byzantine_miner: miner_config(args.miner_share, &args.miner_attack)?,
     };
     let c = g.genesis.config();
     println!(
@@ -275,7 +343,7 @@ fn run(args: &RunArgs) -> Result<(), SimError> {
         }
     })?;
     println!(
-        "result workers={} seed={} reached={} rounds={} episodes_per_worker={:.1} env_steps={} final={:.2} wall_s={:.1} train_s_per_round={:.3} chain_share={:.4} updates/block={:.2} stale={:.3}",
+        "result workers={} seed={} reached={} rounds={} episodes_per_worker={:.1} env_steps={} final={:.2} wall_s={:.1} train_s_per_round={:.3} chain_share={:.4} updates/block={:.2} stale={:.3} step_p50={:.3} step_p90={:.3} step_max={:.3} byzantine_blocks={}",
         r.workers,
         r.seed,
         r.reached,
@@ -287,7 +355,11 @@ fn run(args: &RunArgs) -> Result<(), SimError> {
         r.train_s_per_round(),
         r.chain_share(),
         r.mean_updates,
-        r.stale_share
+        r.stale_share,
+        r.step_norm_p50,
+        r.step_norm_p90,
+        r.step_norm_max,
+        r.byzantine_blocks
     );
     Ok(())
 }
@@ -421,6 +493,85 @@ fn byzantine(args: &ByzantineArgs) -> Result<(), SimError> {
     Ok(())
 }
 
+fn trust(args: &TrustArgs) -> Result<(), SimError> {
+    use swarm_sim::trust::{TrustConfig, TrustGrid, csv, markdown, run_trust, svg};
+    let base = args.genesis.overrides()?;
+    let attacks = args
+        .attacks
+        .iter()
+        .map(|a| {
+            MinerAttack::parse(a)
+                .ok_or_else(|| SimError::config("--attacks", "sign_flip, sign_flip_edge or reset"))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    if let Some(f) = args.shares.iter().find(|f| !(0.0..=1.0).contains(*f)) {
+        return Err(SimError::config("--shares", format!("{f} not in [0, 1]")));
+    }
+    let bounded = Overrides {
+        max_step_norm: Some(args.step_norm),
+        ..base.clone()
+    };
+    let grid = TrustGrid {
+        honest: args.workers,
+        seeds: args.seeds.clone(),
+        shares: args.shares.clone(),
+        attacks,
+        configs: vec![
+            TrustConfig {
+                name: "devnet".to_owned(),
+                overrides: base.clone(),
+            },
+            TrustConfig {
+                name: format!("step<={}", args.step_norm),
+                overrides: bounded,
+            },
+        ],
+        stop: args.stop.rule(),
+        settle: args.settle,
+        threads: args.threads,
+    };
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| SimError::io(format!("creating {}", args.out.display()), e))?;
+    let mut done = Vec::new();
+    let rows = run_trust(&grid, |r| {
+        println!(
+            "{} seed {} {:>14} f={:<5} built {:>3}/{:<3} honest-only {:.2} attacked {:.2} ({:+.2})",
+            r.config,
+            r.seed,
+            r.attack,
+            r.share,
+            r.byzantine_blocks,
+            r.rounds,
+            r.honest_only,
+            r.attacked,
+            r.delta()
+        );
+        done.push(r.clone());
+        // Every row on disk as it comes: a long grid can be stopped and still read.
+        let _ = std::fs::write(args.out.join("trust.csv"), csv(&done));
+    })?;
+    write(&args.out.join("trust.csv"), &csv(&rows))?;
+    let g = genesis::devnet(&base)?;
+    let note = format!(
+        "Simulated (`swarm-sim trust`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds, so at the same honest episodes per worker, as the mean success over the evaluations of those last {} rounds. The attacker builds each block with probability f (its own random stream) from {} copies of its crafted update under fresh pseudonyms, through the real template, so every block it makes is valid: sign_flip = minus the honest updates' sum at the per-update bound ({}), sign_flip_edge = minus the honest aggregate at the honest block's own length, reset = back toward the genesis model as far as the rules allow. Its blocks hold none of the honest updates, which stay candidates for the next honest block. Genesis as the devnet's ({}); `step<=S` adds `limits.max_step_norm` S.",
+        args.workers,
+        args.seeds,
+        args.stop.threshold * 100.0,
+        args.stop.eval_episodes,
+        args.stop.eval_every,
+        args.settle,
+        args.settle,
+        g.genesis.limits().max_updates,
+        g.genesis.limits().max_update_norm,
+        genesis_note(&g)
+    );
+    let md = markdown(&rows, &note);
+    write(&args.out.join("trust.md"), &md)?;
+    svg(&args.out.join("trust.svg"), &rows)?;
+    println!("{md}");
+    Ok(())
+}
+
 fn nodes(args: &NodesArgs) -> Result<(), SimError> {
     let cfg = swarm_sim::nodes::NodesConfig {
         workers: args.workers,
@@ -476,6 +627,7 @@ fn main() -> ExitCode {
         Cmd::Run(a) => run(a),
         Cmd::Experiment(a) => experiment(a),
         Cmd::Byzantine(a) => byzantine(a),
+        Cmd::Trust(a) => trust(a),
         Cmd::Nodes(a) => nodes(a),
     };
     match result {

@@ -23,6 +23,11 @@ const PALETTE: [RGBColor; 6] = [
     RGBColor(140, 86, 75),
 ];
 
+/// The `i`-th colour of the plots' palette (cycling).
+pub fn palette(i: usize) -> RGBColor {
+    PALETTE.get(i % PALETTE.len()).copied().unwrap_or(BLACK)
+}
+
 /// Writes the two-panel plot of `results` to `path`.
 ///
 /// # Errors

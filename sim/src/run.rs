@@ -89,6 +89,15 @@ pub struct RunResult {
     pub mean_updates: f64,
     /// Fraction of included updates that were stale (base older than the parent).
     pub stale_share: f64,
+    /// L2 norms of the honest blocks' model steps: median and 90th percentile (nearest
+    /// rank), the distribution `limits.max_step_norm` is chosen from.
+    pub step_norm_p50: f64,
+    /// See `step_norm_p50`.
+    pub step_norm_p90: f64,
+    /// Largest honest block step.
+    pub step_norm_max: f64,
+    /// Blocks the Byzantine miner built.
+    pub byzantine_blocks: u64,
     /// The learning curve.
     pub curve: Vec<CurvePoint>,
 }
@@ -128,6 +137,8 @@ pub fn run_until(
     let (mut train_s, mut chain_s, mut eval_s) = (0.0, 0.0, 0.0);
     let (mut episodes, mut env_steps, mut rounds) = (0u64, 0u64, 0u64);
     let (mut updates, mut stale) = (0u64, 0u64);
+    let mut steps = Vec::new();
+    let mut byzantine_blocks = 0u64;
     let mut curve = Vec::new();
     let mut reached = false;
     let mut final_success;
@@ -140,6 +151,11 @@ pub fn run_until(
         env_steps += r.env_steps;
         updates += u64::from(r.updates);
         stale += u64::from(r.stale);
+        if r.byzantine_block {
+            byzantine_blocks += 1;
+        } else if r.updates > 0 {
+            steps.push(r.step_norm);
+        }
         let out_of_budget = env_steps / n as u64 >= stop.max_steps_per_worker;
         if rounds % every != 0 && !out_of_budget {
             continue;
@@ -166,7 +182,17 @@ pub fn run_until(
             break;
         }
     }
+    steps.sort_by(f64::total_cmp);
+    let rank = |q: f64| {
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // a small index
+        let i = ((steps.len() as f64 * q).ceil() as usize).saturating_sub(1);
+        steps.get(i).copied().unwrap_or(0.0)
+    };
     Ok(RunResult {
+        step_norm_p50: rank(0.5),
+        step_norm_p90: rank(0.9),
+        step_norm_max: steps.last().copied().unwrap_or(0.0),
+        byzantine_blocks,
         workers: n,
         seed,
         reached,

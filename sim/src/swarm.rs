@@ -39,6 +39,7 @@ use swarm_worker::local_model::LocalModel;
 use crate::byzantine::Attack;
 use crate::error::SimError;
 use crate::ledger::Ledger;
+use crate::miner::MinerAttack;
 
 /// The shape of one simulated network.
 #[derive(Debug, Clone)]
@@ -57,6 +58,9 @@ pub struct NetworkConfig {
     /// Rounds each worker trains per block (the node's pipelining: the first feeds the
     /// block, the rest are trained while it is mined and go into the next update).
     pub rounds_per_block: usize,
+    /// A Byzantine miner: the share of blocks it builds (each round's block is its with
+    /// this probability, from a stream of its own) and what they aim at.
+    pub byzantine_miner: Option<(f64, MinerAttack)>,
 }
 
 impl NetworkConfig {
@@ -69,6 +73,7 @@ impl NetworkConfig {
             byzantine: None,
             threads: 2,
             rounds_per_block: 1,
+            byzantine_miner: None,
         }
     }
 }
@@ -100,6 +105,10 @@ pub struct RoundReport {
     /// Wall seconds of signing and the block template (verification, aggregation, apply,
     /// model_root).
     pub chain_s: f64,
+    /// L2 norm of the change the block made to the params (0 without a block).
+    pub step_norm: f64,
+    /// The block was the Byzantine miner's.
+    pub byzantine_block: bool,
 }
 
 /// One simulated network and its chain.
@@ -112,6 +121,11 @@ pub struct Swarm {
     locals: Vec<LocalModel>,
     rounds_per_block: usize,
     byzantine: Option<(usize, Attack)>,
+    byzantine_miner: Option<(f64, MinerAttack)>,
+    /// Decides which blocks the Byzantine miner builds (its own stream, so a run with the
+    /// miner keeps the honest side's randomness).
+    miner_chance: ChaCha8Rng,
+    genesis_params: Vec<f32>,
     late_fraction: f64,
     threads: usize,
     /// Messages that missed the last block (late, or cut by `max_updates`).
@@ -158,6 +172,7 @@ impl Swarm {
         let stream = |tag: u64| cfg.seed.rotate_left(17) ^ tag;
         let ledger = Ledger::new(&genesis.genesis);
         let start = LocalModel::new(ledger.tip().hash(), ledger.tip_state().params());
+        let genesis_params = ledger.tip_state().params().to_vec();
         Ok(Self {
             chain_id: genesis.genesis.chain_id(),
             locals: vec![start; workers.len()],
@@ -165,6 +180,9 @@ impl Swarm {
             ledger,
             workers,
             byzantine: cfg.byzantine,
+            byzantine_miner: cfg.byzantine_miner,
+            miner_chance: ChaCha8Rng::seed_from_u64(stream(0x6d69_6e65)),
+            genesis_params,
             late_fraction: cfg.late_fraction,
             threads: cfg.threads,
             pending: Vec::new(),
@@ -244,11 +262,85 @@ impl Swarm {
         }
         train_s += started.elapsed().as_secs_f64();
 
-        // 4.-5. The block, if the candidates make one.
+        // 4.-5. The block, if the candidates make one: the Byzantine miner's, or from the
+        // honest candidates.
         let started = Instant::now();
-        let block = self.seal_block(&tip, on_time, late)?;
+        let before = self.ledger.tip_state().params().to_vec();
+        let block = match self.byzantine_miner {
+            Some((share, attack)) if self.miner_chance.random_bool(share) => {
+                self.seal_attacker_block(&tip, attack, on_time, late)?
+            }
+            _ => self.seal_block(&tip, on_time, late)?,
+        };
+        let step_norm = if block.is_some() {
+            let after = self.ledger.tip_state().params();
+            let step: Vec<f32> = after.iter().zip(&before).map(|(&a, &b)| a - b).collect();
+            swarm_chain::validate::l2_norm(&step)
+        } else {
+            0.0
+        };
         chain_s += started.elapsed().as_secs_f64();
-        Ok(report(&outputs, block, tip.height, train_s, chain_s))
+        let mut r = report(&outputs, block, tip.height, train_s, chain_s);
+        r.step_norm = step_norm;
+        Ok(r)
+    }
+
+    /// The Byzantine miner's block on `tip`: `max_updates` copies of its crafted vector
+    /// under fresh pseudonyms, through the template (so it is valid). The round's honest
+    /// messages stay candidates for the next block, as they stay in honest mempools.
+    fn seal_attacker_block(
+        &mut self,
+        tip: &SealedHeader,
+        attack: MinerAttack,
+        on_time: Vec<UpdateMsg>,
+        late: Vec<UpdateMsg>,
+    ) -> Result<Option<Sealed>, SimError> {
+        let cfg = self.genesis.genesis.config();
+        let copies = usize::try_from(cfg.limits.max_updates).unwrap_or(1);
+        let (rule, max_norm) = (cfg.aggregation, cfg.limits.max_update_norm);
+        let honest: Vec<&[f32]> = on_time.iter().map(UpdateMsg::update).collect();
+        let v = attack.craft(
+            &honest,
+            self.ledger.tip_state().params(),
+            &self.genesis_params,
+            rule,
+            copies,
+            max_norm,
+        );
+        let stats = on_time.first().map(|m| (m.samples(), m.stats()));
+        self.pending.extend(on_time);
+        self.pending.extend(late);
+        let Some((samples, stats)) = stats.filter(|_| !v.is_empty()) else {
+            return Ok(None);
+        };
+        let base = tip.hash();
+        let msgs: Vec<UpdateMsg> = (0..copies)
+            .map(|_| self.sign(base, v.clone(), samples, stats))
+            .collect();
+        let now_ms = tip.timestamp_ms.saturating_add(
+            self.genesis
+                .genesis
+                .config()
+                .difficulty
+                .asert
+                .target_block_ms(),
+        );
+        let template = build_template(
+            &self.genesis.genesis,
+            &self.ledger,
+            tip,
+            self.ledger.tip_state(),
+            msgs,
+            now_ms,
+        )?;
+        let sealed = Sealed {
+            height: template.header.height,
+            updates: template.header.update_count,
+            stale: 0,
+            byzantine: true,
+        };
+        self.ledger.push(template);
+        Ok(Some(sealed))
     }
 
     /// The round's messages on `base`: each honest worker's progress since its last update,
@@ -347,6 +439,7 @@ impl Swarm {
             height: template.header.height,
             updates: template.header.update_count,
             stale: u32::try_from(stale).unwrap_or(u32::MAX),
+            byzantine: false,
         };
         self.ledger.push(template);
         Ok(Some(sealed))
@@ -393,6 +486,7 @@ struct Sealed {
     height: u64,
     updates: u32,
     stale: u32,
+    byzantine: bool,
 }
 
 /// The round's report: the block (`None`: no block this round, the tip stays at
@@ -417,6 +511,8 @@ fn report(
             success_rate: 0.0,
             train_s,
             chain_s,
+            step_norm: 0.0,
+            byzantine_block: false,
         };
     };
     let weighted = |f: fn(&RoundOutput) -> f32| {
@@ -441,6 +537,8 @@ fn report(
         success_rate: weighted(|o| o.episodes.success_rate),
         train_s,
         chain_s,
+        step_norm: 0.0,
+        byzantine_block: block.byzantine,
     }
 }
 

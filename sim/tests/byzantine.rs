@@ -55,7 +55,7 @@ fn success(
     };
     success_window(&g, &net, rounds, eval_at, EPISODES, EVAL_SEED)
         .unwrap()
-        .0
+        .success
 }
 
 /// Each attack, `byz` of `honest + byz` workers, leaves the model at least [`FLOOR`].
