@@ -91,6 +91,8 @@ pub struct NodeTuning {
     /// future-timestamp rule, the miner's header timestamps), in milliseconds. Zero in
     /// production; the clock-skew tests set it to play a node whose clock is off.
     pub clock_offset_ms: i64,
+    /// Connection caps (per peer, per IP, in total); tests lower them to reach them cheaply.
+    pub connections: network::ConnectionCaps,
 }
 
 /// A running node.
@@ -108,7 +110,11 @@ pub struct Node {
     network_task: Option<tokio::task::JoinHandle<()>>,
 }
 
-fn network_config(opts: &NodeOptions, genesis: &NodeGenesis) -> Result<NetworkConfig, NodeError> {
+fn network_config(
+    opts: &NodeOptions,
+    genesis: &NodeGenesis,
+    tuning: NodeTuning,
+) -> Result<NetworkConfig, NodeError> {
     let keypair = identity::load_or_create(&opts.data_dir)?;
     let g = &genesis.genesis;
     let mut cfg = NetworkConfig::new(keypair, g.chain_id().to_hex());
@@ -124,6 +130,7 @@ fn network_config(opts: &NodeOptions, genesis: &NodeGenesis) -> Result<NetworkCo
         }
     }
     cfg.mdns = opts.mdns;
+    cfg.connections = tuning.connections;
     let l = g.limits();
     let max_updates = usize::try_from(l.max_updates).unwrap_or(usize::MAX);
     let max_block = usize::try_from(l.max_block_bytes).unwrap_or(usize::MAX);
@@ -187,10 +194,11 @@ async fn open_chain(
 fn start_network(
     opts: &NodeOptions,
     genesis: &NodeGenesis,
+    tuning: NodeTuning,
     links: &Links,
     supervisor: &Supervisor,
 ) -> Result<(NetworkClient, tokio::task::JoinHandle<()>), NodeError> {
-    let cfg = network_config(opts, genesis)?;
+    let cfg = network_config(opts, genesis, tuning)?;
     let (client, net_events, event_loop) = links
         .metrics
         .with_registry(|registry| network::new_metered(cfg, registry))?;
@@ -325,7 +333,7 @@ impl Node {
         let (net, network_task) = if opts.solo {
             (None, None)
         } else {
-            let (client, task) = start_network(&opts, &genesis, &links, &supervisor)?;
+            let (client, task) = start_network(&opts, &genesis, tuning, &links, &supervisor)?;
             (Some(client), Some(task))
         };
         let links = Links { net, ..links };

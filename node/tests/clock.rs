@@ -43,6 +43,7 @@ async fn run() {
         s_opts.clone(),
         NodeTuning {
             clock_offset_ms: SKEW_MS,
+            ..NodeTuning::default()
         },
     )
     .await

@@ -1,15 +1,21 @@
 //! The composed libp2p behaviour: gossip for updates and blocks, request-response for
-//! sync, identify, optional mDNS, and a block list the node (and tests) use to shut peers
-//! out.
+//! sync, identify, optional mDNS, a block list the node (and tests) use to shut peers
+//! out, and connection caps (per peer, per IP, in total).
 
 use libp2p::{
     allow_block_list::{self, BlockedPeers},
+    connection_limits::{self, ConnectionLimits},
     gossipsub, identify, mdns,
     request_response::{self, ProtocolSupport},
     swarm::{NetworkBehaviour, behaviour::toggle::Toggle},
 };
 
-use super::{codec::FrameCodec, config::NetworkConfig, gossip, topics::ChainNames};
+use super::{
+    codec::FrameCodec,
+    config::{ConnectionCaps, NetworkConfig},
+    gossip, ip_limits,
+    topics::ChainNames,
+};
 use crate::NodeError;
 
 /// Identify protocol version: peers of other software are still identified, but this
@@ -20,6 +26,9 @@ const IDENTIFY_PROTOCOL: &str = "/swarm-rl/id/1";
 pub(crate) struct Behaviour {
     /// First, so a blocked peer is refused before any other behaviour sees it.
     pub(crate) block_list: allow_block_list::Behaviour<BlockedPeers>,
+    /// Before the protocols too: a connection over a cap never gets their state.
+    pub(crate) ip_limits: ip_limits::Behaviour,
+    pub(crate) limits: connection_limits::Behaviour,
     pub(crate) gossipsub: gossipsub::Behaviour,
     pub(crate) sync: request_response::Behaviour<FrameCodec>,
     pub(crate) identify: identify::Behaviour,
@@ -49,10 +58,20 @@ impl Behaviour {
         };
         Ok(Self {
             block_list: allow_block_list::Behaviour::default(),
+            ip_limits: ip_limits::Behaviour::new(config.connections.max_incoming_per_ip),
+            limits: connection_limits::Behaviour::new(limits(config.connections)),
             gossipsub: gossip::behaviour(config, names)?,
             sync,
             identify,
             mdns: mdns.into(),
         })
     }
+}
+
+fn limits(caps: ConnectionCaps) -> ConnectionLimits {
+    ConnectionLimits::default()
+        .with_max_pending_incoming(Some(caps.max_pending_incoming))
+        .with_max_established_incoming(Some(caps.max_established_incoming))
+        .with_max_established(Some(caps.max_established_total))
+        .with_max_established_per_peer(Some(caps.max_established_per_peer))
 }

@@ -51,6 +51,37 @@ impl Default for ScoreConfig {
     }
 }
 
+/// Caps on connections, so a peer (or a host with many fresh peer ids) cannot hold more
+/// than its share of the node's sockets, memory and per-connection protocol state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConnectionCaps {
+    /// Inbound connections still in their handshake.
+    pub max_pending_incoming: u32,
+    /// Established inbound connections.
+    pub max_established_incoming: u32,
+    /// Established connections, inbound and outbound.
+    pub max_established_total: u32,
+    /// Established connections with one peer id (two: a simultaneous dial both ways).
+    pub max_established_per_peer: u32,
+    /// Inbound connections (pending and established) from one IP address; loopback
+    /// included, so this must leave room for a local devnet's nodes.
+    pub max_incoming_per_ip: u32,
+}
+
+impl Default for ConnectionCaps {
+    /// Room for an 8-node devnet on one host (7 inbound from loopback each) with margin,
+    /// and for dozens of peers on the open network.
+    fn default() -> Self {
+        Self {
+            max_pending_incoming: 32,
+            max_established_incoming: 64,
+            max_established_total: 96,
+            max_established_per_peer: 2,
+            max_incoming_per_ip: 16,
+        }
+    }
+}
+
 /// Configuration of the network layer.
 #[derive(Debug, Clone)]
 pub struct NetworkConfig {
@@ -84,6 +115,8 @@ pub struct NetworkConfig {
     pub redial_max: Duration,
     /// Peer scoring.
     pub score: ScoreConfig,
+    /// Connection caps.
+    pub connections: ConnectionCaps,
     /// Capacity of the command and event channels.
     pub channel_capacity: usize,
 }
@@ -109,6 +142,7 @@ impl NetworkConfig {
             redial_initial: Duration::from_secs(1),
             redial_max: Duration::from_secs(60),
             score: ScoreConfig::default(),
+            connections: ConnectionCaps::default(),
             channel_capacity: 1024,
         }
     }

@@ -356,7 +356,11 @@ impl EventLoop {
             }
             SwarmEvent::Behaviour(BehaviourEvent::Identify(event)) => self.on_identify(event),
             SwarmEvent::Behaviour(BehaviourEvent::Mdns(event)) => self.on_mdns(event),
-            SwarmEvent::Behaviour(BehaviourEvent::BlockList(never)) => match never {},
+            SwarmEvent::Behaviour(
+                BehaviourEvent::BlockList(never)
+                | BehaviourEvent::IpLimits(never)
+                | BehaviourEvent::Limits(never),
+            ) => match never {},
             SwarmEvent::NewListenAddr { address, .. } => {
                 info!(%address, "listening");
                 self.listen_addrs.push(address.clone());

@@ -17,6 +17,7 @@ mod config;
 mod event;
 mod event_loop;
 mod gossip;
+mod ip_limits;
 mod redial;
 mod requests;
 mod topics;
@@ -28,7 +29,7 @@ use tokio::sync::mpsc;
 
 pub use client::{NetworkClient, PeerInfo};
 pub use codec::FrameLimits;
-pub use config::{GossipLimits, NetworkConfig, ScoreConfig};
+pub use config::{ConnectionCaps, GossipLimits, NetworkConfig, ScoreConfig};
 pub use event::{GossipMessage, NetworkEvent, Validation};
 pub use event_loop::EventLoop;
 pub use gossip::message_id;
