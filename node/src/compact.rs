@@ -167,28 +167,40 @@ impl Partial {
 }
 
 /// Rebuilds the block of a checked compact block: mempool first, then one `GetUpdates` to
-/// `peer` for the rest.
+/// `peer` for the rest, if `peer` has a fetch slot free ([`crate::fetch_slots`]).
 ///
 /// # Errors
-/// `Request` when the peer does not answer or lacks some updates (`Wire` if its answer is
+/// `Request` when the peer has no fetch slot free, does not answer or lacks some updates (`Wire` if its answer is
 /// malformed); `ServiceStopped` when the mempool is gone.
 pub async fn rebuild(
     c: CompactBlock,
     peer: PeerId,
-    mempool: &MempoolHandle,
-    net: &NetworkClient,
+    ctx: &CompactCtx,
     limits: &DecodeLimits,
-    metrics: &Metrics,
 ) -> Result<Block, NodeError> {
+    let metrics = &ctx.metrics;
     let mut partial = Partial::new(c);
-    let local = mempool.get_many(partial.missing()).await?;
+    let local = ctx.mempool.get_many(partial.missing()).await?;
     partial.fill(local.into_iter().flatten());
     if let Some(block) = partial.take_block() {
         metrics.compact_full_hits.inc();
         return Ok(block);
     }
     let missing = partial.missing();
-    let bytes = net
+    // Held until the answer (or the timeout): a relayer that never answers holds at most
+    // this many.
+    let Some(_slot) = ctx.fetches.try_take(peer) else {
+        metrics.compact_fetches_refused.inc();
+        return Err(NodeError::Request {
+            peer: peer.to_string(),
+            reason: format!(
+                "{} fetches already outstanding",
+                crate::fetch_slots::MAX_FETCHES_PER_PEER
+            ),
+        });
+    };
+    let bytes = ctx
+        .net
         .request(
             peer,
             Request::GetUpdates {
@@ -260,6 +272,8 @@ pub struct CompactCtx {
     pub net: NetworkClient,
     /// Counters.
     pub metrics: std::sync::Arc<Metrics>,
+    /// Outstanding `GetUpdates` per relayer.
+    pub fetches: crate::fetch_slots::FetchSlots,
 }
 
 /// Handles one message from the blocks topic end to end: decode, check, skip if known,
@@ -294,16 +308,7 @@ pub async fn process_gossip(ctx: &CompactCtx, data: &[u8], source: PeerId) -> Go
         Ok(false) => {}
         Err(_) => return GossipOutcome::verdict(Validation::Ignore),
     }
-    let block = match rebuild(
-        compact,
-        source,
-        &ctx.mempool,
-        &ctx.net,
-        &limits,
-        &ctx.metrics,
-    )
-    .await
-    {
+    let block = match rebuild(compact, source, ctx, &limits).await {
         Ok(b) => b,
         Err(e) => {
             tracing::debug!(%source, block = %hash, error = %e, "compact block not rebuilt");

@@ -35,6 +35,7 @@ pub mod supervisor;
 pub mod worker;
 // -- sync, compact blocks, RPC, metrics
 pub mod compact;
+pub mod fetch_slots;
 pub mod metrics;
 pub mod rpc;
 pub mod sync;

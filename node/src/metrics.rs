@@ -130,6 +130,8 @@ pub struct Metrics {
     pub compact_full_hits: Counter,
     /// Updates fetched by id to rebuild compact blocks.
     pub compact_fetched_updates: Counter,
+    /// Compact blocks not fetched because their relayer had its fetches outstanding.
+    pub compact_fetches_refused: Counter,
     /// Updates admitted to the mempool.
     pub updates_accepted: Counter,
     /// Updates rejected as invalid.
@@ -253,6 +255,7 @@ impl Metrics {
             blocks_mined: Counter::default(),
             compact_full_hits: Counter::default(),
             compact_fetched_updates: Counter::default(),
+            compact_fetches_refused: Counter::default(),
             updates_accepted: Counter::default(),
             updates_rejected: Counter::default(),
             updates_ignored: Counter::default(),
@@ -321,6 +324,11 @@ impl Metrics {
                 "compact_fetched_updates",
                 "Updates fetched to rebuild compact blocks",
                 &self.compact_fetched_updates,
+            ),
+            (
+                "compact_fetches_refused",
+                "Compact blocks not fetched: their relayer had its fetches outstanding",
+                &self.compact_fetches_refused,
             ),
             (
                 "updates_accepted",
@@ -507,6 +515,7 @@ mod tests {
             ("blocks_mined", OpenMetricsType::Counter),
             ("compact_full_hits", OpenMetricsType::Counter),
             ("compact_fetched_updates", OpenMetricsType::Counter),
+            ("compact_fetches_refused", OpenMetricsType::Counter),
             ("updates_accepted", OpenMetricsType::Counter),
             ("updates_rejected", OpenMetricsType::Counter),
             ("updates_ignored", OpenMetricsType::Counter),
@@ -529,7 +538,7 @@ mod tests {
                 .unwrap_or_else(|| panic!("{name}"));
             assert_eq!(f.family_type, kind, "{name}");
         }
-        assert_eq!(e.families.len(), 25, "no family besides these (no network)");
+        assert_eq!(e.families.len(), 26, "no family besides these (no network)");
         assert_eq!(e.families[&swarm("phase_seconds")].unit, "seconds");
         assert_eq!(e.families[&swarm("mempool_bytes")].unit, "bytes");
         assert_eq!(value(&e, "swarm_height", &[]), Some(7.0));

@@ -216,6 +216,7 @@ fn start_network(
             mempool: links.mempool.clone(),
             net: client.clone(),
             metrics: Arc::clone(&links.metrics),
+            fetches: crate::fetch_slots::FetchSlots::default(),
         },
         sync,
     };

@@ -11,8 +11,12 @@
 //!   sync;
 //! - peer connected / sync requests -> `sync::SyncHandle`.
 //!
-//! Each gossip message is handled in its own task (at most [`MAX_IN_FLIGHT`] at once), so
-//! a block being validated never delays the verdicts on updates.
+//! Each gossip message is handled in its own task. Updates and blocks have separate slots
+//! ([`MAX_IN_FLIGHT`] and [`MAX_BLOCKS_IN_FLIGHT`]): a compact block may wait on a
+//! `GetUpdates` to its relayer for the whole request timeout, and a relayer announcing
+//! blocks it never serves must not hold the slots that update verdicts need (it would stall
+//! every update past gossipsub's validation window). Blocks waiting for a slot queue up to
+//! [`BLOCK_QUEUE`]; past that they are ignored (sync recovers an honest one).
 
 use std::sync::Arc;
 
@@ -28,9 +32,15 @@ use crate::network::{GossipMessage, NetworkClient, NetworkEvent, TopicKind, Vali
 use crate::supervisor::Essential;
 use crate::sync::SyncHandle;
 
-/// Gossip messages processed concurrently; more wait (the network's event queue then
-/// fills, and it answers Ignore for what it cannot queue).
+/// Updates processed concurrently; more wait (the network's event queue then fills, and
+/// it answers Ignore for what it cannot queue).
 pub const MAX_IN_FLIGHT: usize = 32;
+
+/// Compact blocks processed concurrently (each may wait on a fetch).
+pub const MAX_BLOCKS_IN_FLIGHT: usize = 8;
+
+/// Compact blocks waiting for a slot; past this they are ignored.
+pub const BLOCK_QUEUE: usize = 64;
 
 /// Everything the router hands work to.
 #[derive(Debug, Clone)]
@@ -102,6 +112,7 @@ impl Router {
     ) {
         let _essential = essential;
         let permits = Arc::new(Semaphore::new(MAX_IN_FLIGHT));
+        let blocks = self.spawn_block_lane();
         loop {
             let event = tokio::select! {
                 e = events.recv() => match e {
@@ -111,6 +122,17 @@ impl Router {
                 () = crate::supervisor::stopped(&mut stop) => break,
             };
             match event {
+                NetworkEvent::Gossip(msg) if msg.topic == TopicKind::Blocks => {
+                    if let Err(mpsc::error::TrySendError::Full(msg)) = blocks.try_send(msg) {
+                        debug!(source = %msg.source, "block queue full; compact block ignored");
+                        let net = self.ctx.net.clone();
+                        tokio::spawn(async move {
+                            let _ = net
+                                .report_validation(msg.id, msg.source, Validation::Ignore)
+                                .await;
+                        });
+                    }
+                }
                 NetworkEvent::Gossip(msg) => {
                     let Ok(permit) = Arc::clone(&permits).acquire_owned().await else {
                         break;
@@ -136,6 +158,27 @@ impl Router {
                 }
             }
         }
+    }
+
+    /// The blocks' own lane: a queue and [`MAX_BLOCKS_IN_FLIGHT`] slots, apart from the
+    /// updates' (module docs). Ends when the router drops the sender.
+    fn spawn_block_lane(&self) -> mpsc::Sender<GossipMessage> {
+        let (tx, mut rx) = mpsc::channel::<GossipMessage>(BLOCK_QUEUE);
+        let permits = Arc::new(Semaphore::new(MAX_BLOCKS_IN_FLIGHT));
+        let this = self.clone();
+        tokio::spawn(async move {
+            while let Some(msg) = rx.recv().await {
+                let Ok(permit) = Arc::clone(&permits).acquire_owned().await else {
+                    break;
+                };
+                let this = this.clone();
+                tokio::spawn(async move {
+                    this.gossip(msg).await;
+                    drop(permit);
+                });
+            }
+        });
+        tx
     }
 
     async fn gossip(&self, msg: GossipMessage) {

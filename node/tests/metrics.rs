@@ -114,6 +114,7 @@ async fn a_running_nodes_metrics_parse_and_agree_with_what_it_did() {
         ("swarm_blocks_mined", Counter),
         ("swarm_compact_full_hits", Counter),
         ("swarm_compact_fetched_updates", Counter),
+        ("swarm_compact_fetches_refused", Counter),
         ("swarm_updates_accepted", Counter),
         ("swarm_updates_rejected", Counter),
         ("swarm_updates_ignored", Counter),

@@ -647,6 +647,7 @@ async fn restarted_node_catches_up_and_compact_blocks_fetch_missing_updates() {
         mempool: b.svc.mempool.clone(),
         net: b.net.clone(),
         metrics: Arc::clone(&metrics),
+        fetches: swarm_node::fetch_slots::FetchSlots::default(),
     };
     use swarm_chain::Encode as _;
     let out =

@@ -3,9 +3,11 @@
 //! floods) or to watch what an honest node forwards (a spy: it never reports a verdict, so
 //! it forwards nothing itself). It answers the sync protocol just enough to be a plausible
 //! peer: its status (genesis, height 0) and `GetUpdates` from a map the test fills, so an
-//! honest node can rebuild the compact blocks it relays.
+//! honest node can rebuild the compact blocks it relays; or, once [`RawPeer::go_silent`]
+//! is called, no `GetUpdates` at all (the asker waits out its request timeout).
 
 use std::collections::{HashMap, HashSet};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -30,6 +32,8 @@ pub struct Seen {
     pub disconnects: Vec<PeerId>,
     /// Sync requests answered.
     pub requests: u64,
+    /// `GetUpdates` left unanswered (silent mode).
+    pub withheld: u64,
 }
 
 /// A bare peer (module docs).
@@ -39,6 +43,8 @@ pub struct RawPeer {
     pub seen: Arc<Mutex<Seen>>,
     /// Updates it hands out on `GetUpdates`.
     pub serves: Arc<Mutex<HashMap<MsgId, UpdateMsg>>>,
+    /// Leaves `GetUpdates` unanswered.
+    silent: Arc<AtomicBool>,
     tasks: Vec<JoinHandle<()>>,
 }
 
@@ -61,6 +67,7 @@ impl RawPeer {
         let mut tasks = vec![tokio::spawn(event_loop.run())];
         let seen = Arc::new(Mutex::new(Seen::default()));
         let serves = Arc::new(Mutex::new(HashMap::new()));
+        let silent = Arc::new(AtomicBool::new(false));
         let (addr_tx, addr_rx) = tokio::sync::oneshot::channel();
         let status = Status {
             genesis: genesis.header().hash(),
@@ -70,6 +77,7 @@ impl RawPeer {
         };
         let limits = genesis.decode_limits();
         let (s, u, net) = (Arc::clone(&seen), Arc::clone(&serves), client.clone());
+        let quiet = Arc::clone(&silent);
         tasks.push(tokio::spawn(async move {
             let mut addr_tx = Some(addr_tx);
             while let Some(event) = events.recv().await {
@@ -91,6 +99,15 @@ impl RawPeer {
                         s.lock().unwrap().gossip.insert(m.id);
                     }
                     NetworkEvent::InboundRequest { id, data, .. } => {
+                        let get_updates = matches!(
+                            Request::decode(&data, &limits),
+                            Ok(Request::GetUpdates { .. })
+                        );
+                        if get_updates && quiet.load(Ordering::Relaxed) {
+                            // Never answered: the channel stays open in the event loop.
+                            s.lock().unwrap().withheld += 1;
+                            continue;
+                        }
                         let answer = answer(&data, &limits, status, &u);
                         s.lock().unwrap().requests += 1;
                         let _ = net.respond(id, answer.encode()).await;
@@ -108,6 +125,7 @@ impl RawPeer {
             addr,
             seen,
             serves,
+            silent,
             tasks,
         }
     }
@@ -126,6 +144,16 @@ impl RawPeer {
 
     pub fn gossip_seen(&self) -> usize {
         self.seen.lock().unwrap().gossip.len()
+    }
+
+    /// From now on leaves every `GetUpdates` unanswered.
+    pub fn go_silent(&self) {
+        self.silent.store(true, Ordering::Relaxed);
+    }
+
+    /// `GetUpdates` it left unanswered.
+    pub fn withheld(&self) -> u64 {
+        self.seen.lock().unwrap().withheld
     }
 
     /// Makes `msgs` available to `GetUpdates`.
