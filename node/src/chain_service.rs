@@ -219,9 +219,11 @@ impl ChainService {
     ) -> Result<(Self, mpsc::Receiver<ChainEvent>), NodeError> {
         let genesis = Arc::new(chain.genesis().clone());
         let tip = snapshot(&chain, Arc::from([]));
+        let mined = recently_mined(&chain, &tip.allowed_bases);
         let (tip_tx, tip_rx) = watch::channel(tip);
         let (tx, rx) = mpsc::channel(REQUEST_QUEUE);
         let (ev_tx, ev_rx) = mpsc::channel(EVENT_QUEUE);
+        send_event(&ev_tx, ChainEvent::Connected { ids: mined });
         let thread = std::thread::Builder::new()
             .name("chain".to_owned())
             .spawn(move || {
@@ -259,6 +261,31 @@ impl ChainService {
             let _ = tokio::task::spawn_blocking(move || thread.join()).await;
         }
     }
+}
+
+/// The updates (with their bases) in the best chain's last blocks whose base a new update
+/// may still name. Announced to the mempool at start as if just connected: the mempool
+/// learns mined ids only from blocks connected while it runs, so after a restart a replay
+/// of an update from the last blocks would otherwise pass as new and be relayed.
+fn recently_mined(chain: &Chain, allowed: &HashSet<BlockHash>) -> Vec<(MsgId, BlockHash)> {
+    let tip = chain.tip().height;
+    // A message is mined at least one block above its base, and the window spans
+    // `staleness_blocks` ancestors of the tip.
+    let depth = u64::from(chain.genesis().limits().staleness_blocks).saturating_add(2);
+    let mut ids = Vec::new();
+    for height in tip.saturating_sub(depth).saturating_add(1).max(1)..=tip {
+        match chain.block_at(height) {
+            Ok(Some(b)) => ids.extend(
+                b.msgs()
+                    .iter()
+                    .filter(|m| allowed.contains(&m.base()))
+                    .map(|m| (m.id(), m.base())),
+            ),
+            Ok(None) => warn!(height, "best-chain block missing from the store"),
+            Err(e) => warn!(height, error = %e, "reading a best-chain block"),
+        }
+    }
+    ids
 }
 
 fn snapshot(chain: &Chain, msg_ids: Arc<[MsgId]>) -> Tip {

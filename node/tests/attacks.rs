@@ -8,6 +8,12 @@
 //! the attacker gossip score at H1 and repeated offences get it disconnected and refused on
 //! redial (also when only gossipsub itself, not the application, saw the offence), and the
 //! honest nodes keep mining and answering RPC throughout.
+//!
+//! Replays of what the chain already settled, on a node restarted over a stored chain of
+//! 110 blocks: updates mined ~100 blocks back, updates mined in the last blocks (their base
+//! still in the staleness window), and a fresh update on a base beyond the window. Asserted:
+//! each is ignored (not penalised), a spy behind the node never receives one, and the
+//! node's mempool never holds one, while a fresh update published after them crosses.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -380,6 +386,7 @@ async fn attacker(h1: &Node, h1_addr: &libp2p::Multiaddr) -> RawPeer {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn invalid_gossip_is_rejected_not_forwarded_and_the_sender_is_banned() {
     support::init_logs();
+    let _serial = support::serial().await;
     tokio::time::timeout(BUDGET, run())
         .await
         .expect("test exceeded its budget");
@@ -564,4 +571,164 @@ async fn run() {
 async fn refused_on_redial(h1: &swarm_node::network::NetworkClient, a: &RawPeer) {
     tokio::time::sleep(Duration::from_millis(1200)).await;
     assert!(!connected(h1, a.id()).await, "a banned peer got back in");
+}
+
+/// Blocks in the stored chain the replay test starts from.
+const DEPTH: u64 = 110;
+
+/// A chain of [`DEPTH`] blocks, 2 updates each, stored in `data` on `genesis_file`'s
+/// genesis; returns the updates of each block, by height (index 0: genesis, none) and the
+/// block hashes.
+fn stored_chain(
+    genesis_file: &std::path::Path,
+    data: &std::path::Path,
+) -> (Vec<Vec<UpdateMsg>>, Vec<BlockHash>) {
+    use swarm_chain::blocktree::Chain;
+    let genesis = swarm_worker::genesis::NodeGenesis::load(genesis_file).unwrap();
+    let g = &genesis.genesis;
+    let mut chain = Chain::open(data, g.clone()).unwrap();
+    let n = params(g);
+    let mut msgs = vec![Vec::new()];
+    let mut hashes = vec![chain.tip().hash];
+    for height in 1..=DEPTH {
+        let parent = chain.tip().hash;
+        let ph = chain.header(&parent).unwrap();
+        let ps = chain.tip_state().clone();
+        let candidates: Vec<UpdateMsg> = (0..2)
+            .map(|i| update(g, parent, 50_000 + height * 10 + i, n))
+            .collect();
+        let t = swarm_chain::build_template(g, &chain, &ph, &ps, candidates, ph.timestamp_ms + 300)
+            .unwrap();
+        assert_eq!(t.msgs.len(), 2, "block {height} left out an update");
+        let block = swarm_chain::Block::new(swarm_chain::testkit::seal_with_pow(t.header), t.msgs);
+        let included = block.msgs().to_vec();
+        chain.accept_block(block, now_ms()).unwrap();
+        msgs.push(included);
+        hashes.push(chain.tip().hash);
+    }
+    assert_eq!(chain.tip().height, DEPTH);
+    (msgs, hashes)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replayed_mined_and_stale_updates_are_ignored_and_never_relayed() {
+    support::init_logs();
+    let _serial = support::serial().await;
+    tokio::time::timeout(BUDGET, replays())
+        .await
+        .expect("test exceeded its budget");
+}
+
+async fn replays() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut spec = support::test_spec(0x207f_ffff);
+    // The stored blocks are 300 ms apart and must all lie in the past.
+    spec.timestamp_ms = now_ms() - 3_600_000;
+    let genesis = support::write_genesis(dir.path(), &spec);
+    let data = dir.path().join("h1");
+    let (msgs, hashes) = {
+        let (genesis, data) = (genesis.clone(), data.clone());
+        tokio::task::spawn_blocking(move || stored_chain(&genesis, &data))
+            .await
+            .unwrap()
+    };
+    // Restarted over the stored chain; it neither mines nor trains, so the tip stays put.
+    let mut opts = support::options(&genesis, &data, Vec::new(), 1);
+    opts.mine = false;
+    opts.train = false;
+    let h1 = Node::start(opts).await.unwrap();
+    assert_eq!(h1.chain().tip().height, DEPTH);
+    let h1_addr = support::listen_addr(&h1).await;
+    let h1_net = h1.net().unwrap().clone();
+    let g = Arc::clone(h1.chain().genesis());
+    let tip = h1.chain().tip().hash;
+    let spy = RawPeer::spawn(&g, vec![h1_addr.clone()]).await;
+    spy.wait_connected(h1_net.local_peer_id()).await;
+    let a = attacker(&h1, &h1_addr).await;
+
+    // The path works: a fresh update on the tip crosses H1 to the spy.
+    let n = params(&g);
+    let fresh = |seed: u64| update(&g, tip, seed, n).encode();
+    let warm = a.publish(TopicKind::Updates, fresh(900_001)).await;
+    support::eventually(VERDICT, "the spy hears a fresh update", || {
+        let seen = spy.saw(&warm);
+        async move { seen }
+    })
+    .await;
+
+    let old: Vec<UpdateMsg> = (DEPTH - 100..DEPTH - 95)
+        .flat_map(|h| msgs[h as usize].clone())
+        .collect();
+    let recent: Vec<UpdateMsg> = (DEPTH - 2..=DEPTH)
+        .flat_map(|h| msgs[h as usize].clone())
+        .collect();
+    let beyond_window = update(&g, hashes[(DEPTH - 10) as usize], 900_002, n);
+    let replays: Vec<(&str, UpdateMsg)> = old
+        .into_iter()
+        .map(|m| ("mined ~100 blocks back", m))
+        .chain(
+            recent
+                .into_iter()
+                .map(|m| ("mined in the last 3 blocks", m)),
+        )
+        .chain(std::iter::once(("based 10 blocks back", beyond_window)))
+        .collect();
+
+    let m1 = h1.metrics();
+    let verdicts =
+        || m1.updates_accepted.get() + m1.updates_ignored.get() + m1.updates_rejected.get();
+    let (accepted_before, ignored_before, verdicts_before) = (
+        m1.updates_accepted.get(),
+        m1.updates_ignored.get(),
+        verdicts(),
+    );
+    let score_before = score_at(&h1_net, a.id()).await.unwrap_or(0.0);
+    let mut sent = Vec::new();
+    for (what, m) in &replays {
+        let gid = a.publish(TopicKind::Updates, m.encode()).await;
+        assert!(!spy.saw(&gid), "the spy knew a replay ({what}) beforehand");
+        sent.push((gid, *what, m.id()));
+    }
+    let total = replays.len() as u64;
+    support::eventually(VERDICT, "H1 judges every replay", || {
+        let done = verdicts() >= verdicts_before + total;
+        async move { done }
+    })
+    .await;
+    // Gossip from one relayer is forwarded in order: once an update published after the
+    // replays reaches the spy, any replay H1 had accepted would have reached it first.
+    let control = a.publish(TopicKind::Updates, fresh(900_003)).await;
+    support::eventually(VERDICT, "the spy hears the control update", || {
+        let seen = spy.saw(&control);
+        async move { seen }
+    })
+    .await;
+
+    let accepted = m1.updates_accepted.get() - accepted_before;
+    let ignored = m1.updates_ignored.get() - ignored_before;
+    eprintln!(
+        "{total} replays: H1 accepted {accepted} (the control included), ignored {ignored}; \
+         attacker score {score_before:.1} -> {:?}",
+        score_at(&h1_net, a.id()).await
+    );
+    for (gid, what, id) in &sent {
+        assert!(!spy.saw(gid), "a replay ({what}) was relayed to the spy");
+        assert!(
+            h1.mempool().get(*id).await.unwrap().is_none(),
+            "H1's mempool holds a replay ({what})"
+        );
+    }
+    assert_eq!(accepted, 1, "H1 accepted a replay");
+    assert!(
+        ignored >= total,
+        "H1 ignored only {ignored} of {total} replays"
+    );
+    assert!(
+        connected(&h1_net, a.id()).await,
+        "a replay is not an offence, yet the relayer was disconnected"
+    );
+
+    a.stop();
+    spy.stop();
+    h1.shutdown().await;
 }
