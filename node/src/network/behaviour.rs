@@ -5,7 +5,7 @@
 use libp2p::{
     allow_block_list::{self, BlockedPeers},
     connection_limits::{self, ConnectionLimits},
-    gossipsub, identify, mdns,
+    identify, mdns,
     request_response::{self, ProtocolSupport},
     swarm::{NetworkBehaviour, behaviour::toggle::Toggle},
 };
@@ -13,7 +13,7 @@ use libp2p::{
 use super::{
     codec::FrameCodec,
     config::{ConnectionCaps, NetworkConfig},
-    gossip, ip_limits,
+    gossip, gossip_guard, ip_limits,
     topics::ChainNames,
 };
 use crate::NodeError;
@@ -29,7 +29,8 @@ pub(crate) struct Behaviour {
     /// Before the protocols too: a connection over a cap never gets their state.
     pub(crate) ip_limits: ip_limits::Behaviour,
     pub(crate) limits: connection_limits::Behaviour,
-    pub(crate) gossipsub: gossipsub::Behaviour,
+    /// gossipsub, with re-opened inbound streams scored (`gossip_guard`).
+    pub(crate) gossipsub: gossip_guard::Guarded,
     pub(crate) sync: request_response::Behaviour<FrameCodec>,
     pub(crate) identify: identify::Behaviour,
     pub(crate) mdns: Toggle<mdns::tokio::Behaviour>,
@@ -60,7 +61,7 @@ impl Behaviour {
             block_list: allow_block_list::Behaviour::default(),
             ip_limits: ip_limits::Behaviour::new(config.connections.max_incoming_per_ip),
             limits: connection_limits::Behaviour::new(limits(config.connections)),
-            gossipsub: gossip::behaviour(config, names)?,
+            gossipsub: gossip_guard::Guarded::new(gossip::behaviour(config, names)?),
             sync,
             identify,
             mdns: mdns.into(),

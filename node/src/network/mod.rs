@@ -17,6 +17,7 @@ mod config;
 mod event;
 mod event_loop;
 mod gossip;
+mod gossip_guard;
 mod ip_limits;
 mod redial;
 mod requests;
