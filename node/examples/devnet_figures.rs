@@ -9,7 +9,8 @@
 //! wire per round (libp2p's bandwidth transport, all protocols, both directions); block
 //! propagation from the first node that accepted a block (its miner) to the last; the
 //! chain's share of a round (the worker's wall time not spent training: publishing and
-//! waiting), and the CPU that hashing and validation take beside the worker.
+//! waiting), the CPU that hashing and validation take beside the worker, and the L2 norm
+//! of each block's model step (the distribution `limits.max_step_norm` is chosen from).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a measurement tool, not node code
 
@@ -128,9 +129,23 @@ async fn main() {
 
     // Updates per block and the share based on an older block than the parent.
     let (mut updates, mut stale, mut blocks) = (0usize, 0usize, 0usize);
+    let mut steps = Vec::new();
     for h in start_height.saturating_add(1)..=tip.height {
         let block = nodes[0].chain().block_at(h).await.unwrap().unwrap();
         let parent = block.header().parent;
+        let chain = nodes[0].chain();
+        if let (Some(a), Some(b)) = (
+            chain.state_at(parent).await.unwrap(),
+            chain.state_at(block.header().hash()).await.unwrap(),
+        ) {
+            let d: Vec<f32> = b
+                .params()
+                .iter()
+                .zip(a.params())
+                .map(|(x, y)| x - y)
+                .collect();
+            steps.push(swarm_chain::validate::l2_norm(&d));
+        }
         blocks += 1;
         updates += block.msgs().len();
         stale += block.msgs().iter().filter(|m| m.base() != parent).count();
@@ -141,6 +156,15 @@ async fn main() {
         wall / blocks.max(1) as f64,
         updates as f64 / blocks.max(1) as f64,
         100.0 * stale as f64 / updates.max(1) as f64,
+    );
+    steps.sort_by(f64::total_cmp);
+    println!(
+        "block step L2 norm, {} blocks: p50 {:.3}, p90 {:.3}, p99 {:.3}, max {:.3}",
+        steps.len(),
+        percentile(&steps, 50),
+        percentile(&steps, 90),
+        percentile(&steps, 99),
+        steps.last().copied().unwrap_or(f64::NAN),
     );
     println!(
         "node  rounds  round_s  train_s  publish_s  wait_s  mine_s  validate_s  sent_KB/round  recv_KB/round"
