@@ -27,6 +27,7 @@ fn bench(c: &mut Criterion) {
         .map(|(i, v)| UpdateView {
             values: v,
             samples: 1000 + i as u64,
+            weight: 1,
         })
         .collect();
     let params: Vec<f32> = (0..DIM).map(|j| ((j % 97) as f32 - 48.0) / 100.0).collect();

@@ -29,7 +29,7 @@ fn genesis(opt: ServerOptimizer) -> Genesis {
     let root = ModelState::genesis(params.clone(), &opt)
         .unwrap()
         .model_root();
-    let msg = 184 + 4 * DIM;
+    let msg = 188 + 4 * DIM;
     let json = serde_json::json!({
         "chain_name": "bench",
         "timestamp_ms": GENESIS_MS,
@@ -40,7 +40,7 @@ fn genesis(opt: ServerOptimizer) -> Genesis {
         },
         "limits": {
             "min_updates": 1, "max_updates": 16, "max_msg_bytes": msg,
-            "max_block_bytes": 140 + 16 * msg, "max_update_norm": 1000.0,
+            "max_block_bytes": 172 + 16 * msg, "max_update_norm": 1000.0,
             "staleness_blocks": 2
         },
         "model": {
@@ -72,6 +72,7 @@ fn msgs(g: &Genesis) -> Vec<UpdateMsg> {
                     mean_return: -3.0,
                     success_rate: 0.5,
                 },
+                shares: Vec::new(),
             };
             let mut seed = [7u8; 32];
             seed[..8].copy_from_slice(&i.to_le_bytes());

@@ -83,6 +83,17 @@ impl AggregationRule {
     }
 }
 
+impl AggregationRule {
+    /// Whether the rule is defined for per-update weights (genesis `limits.shares`):
+    /// the means weigh each update, the median counts it as many times as its weight.
+    /// Trimmed mean and krum trim or pick by update count and `weighted_mean` weighs by
+    /// self-reported samples, so none of them may run on share weights.
+    #[must_use]
+    pub const fn takes_weights(&self) -> bool {
+        matches!(self, Self::Mean | Self::SqrtScaledMean | Self::Median)
+    }
+}
+
 impl std::fmt::Display for AggregationRule {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
@@ -96,13 +107,17 @@ impl std::fmt::Display for AggregationRule {
     }
 }
 
-/// One update as aggregation sees it: its values and how many env steps produced it.
+/// One update as aggregation sees it: its values, how many env steps produced it, and
+/// its weight (`share::weight`: its proof-of-work share count, or 1).
 #[derive(Debug, Clone, Copy)]
 pub struct UpdateView<'a> {
     /// The pseudo-gradient (`base params - locally trained params`), in the model's layout.
     pub values: &'a [f32],
     /// Env steps used (the `weighted_mean` weight).
     pub samples: u64,
+    /// Aggregation weight of `mean`, `sqrt_scaled_mean` and `median` (1 when genesis
+    /// weighs no shares: the unweighted rules, bit for bit).
+    pub weight: u64,
 }
 
 /// Combines `updates` (in block order) by `rule`.
@@ -132,6 +147,24 @@ pub fn aggregate(
             got: updates.len(),
             expected: need,
         });
+    }
+    if updates.iter().any(|u| u.weight != 1) {
+        let total = updates
+            .iter()
+            .try_fold(0u64, |acc, u| acc.checked_add(u.weight))
+            .filter(|&t| t > 0 && t < 1 << 24)
+            .ok_or(ChainError::BadWeightTotal)?;
+        let n = updates.len() as f32;
+        return match rule {
+            AggregationRule::Mean => Ok(weighted_sum_divided(updates, dim, total, n)),
+            AggregationRule::SqrtScaledMean => {
+                Ok(weighted_sum_divided(updates, dim, total, n.sqrt()))
+            }
+            AggregationRule::Median => Ok(weighted_median(updates, dim, total)),
+            other => Err(ChainError::UnweightedRule {
+                rule: other.to_string(),
+            }),
+        };
     }
     Ok(match rule {
         AggregationRule::Mean => mean(updates, dim),
@@ -206,6 +239,78 @@ fn sum_divided(updates: &[UpdateView<'_>], dim: usize, divisor: f32) -> Vec<f32>
         *a /= divisor;
     }
     acc
+}
+
+/// The weighted means: `sum_i c_i * u_i` in block order from `0.0`, with the coefficient
+/// `c_i = (n * w_i as f32) / (total as f32)` (the weight relative to the mean weight; n
+/// updates, `total` their weight), then each sum `/ divisor` (`n` for mean, `sqrt(n)` for
+/// sqrt_scaled_mean). `n * w_i` and `total` are below 2^24, hence exact in f32, and the
+/// division is one correctly rounded f32. With equal weights every `c_i` is exactly 1,
+/// so this is [`sum_divided`] bit for bit.
+#[allow(clippy::arithmetic_side_effects)] // f32 arithmetic only; integers checked below 2^24
+fn weighted_sum_divided(
+    updates: &[UpdateView<'_>],
+    dim: usize,
+    total: u64,
+    divisor: f32,
+) -> Vec<f32> {
+    let n = updates.len() as u64;
+    let total_f = total as f32;
+    let mut acc = vec![0.0f32; dim];
+    for u in updates {
+        let c = n.saturating_mul(u.weight) as f32 / total_f;
+        for (a, &x) in acc.iter_mut().zip(u.values) {
+            *a += c * x;
+        }
+    }
+    for a in &mut acc {
+        *a /= divisor;
+    }
+    acc
+}
+
+/// The weighted median: per coordinate, the median of the multiset in which update i's
+/// value appears `w_i` times (`total` values): sorted ascending by `f32::total_cmp`, the
+/// values at 0-based positions `lo = (total - 1) / 2` and `hi = total / 2`, and for
+/// `lo != hi` their mean `a * 0.5 + b * 0.5`, as the unweighted median (which this is,
+/// bit for bit, when every weight is 1). Ties between equal values cannot change the
+/// result (equal keys are equal bits).
+#[allow(clippy::arithmetic_side_effects)] // f32 arithmetic; integer sums below 2^24
+fn weighted_median(updates: &[UpdateView<'_>], dim: usize, total: u64) -> Vec<f32> {
+    let lo = total.saturating_sub(1) / 2;
+    let hi = total / 2;
+    let mut out = vec![0.0f32; dim];
+    let mut column: Vec<i64> = Vec::with_capacity(updates.len());
+    for (c, o) in out.iter_mut().enumerate() {
+        column.clear();
+        for (i, u) in updates.iter().enumerate() {
+            let key = i64::from(sort_key(u.values.get(c).copied().unwrap_or(0.0)));
+            // Key in the high half, update index in the low: sorts by value, then index.
+            column.push((key << 32) | i64::try_from(i).unwrap_or(0));
+        }
+        column.sort_unstable();
+        let (mut a, mut b) = (0i32, 0i32);
+        let mut seen = 0u64;
+        for &packed in &column {
+            let index = usize::try_from(packed & 0xffff_ffff).unwrap_or(usize::MAX);
+            let key = i32::try_from(packed >> 32).unwrap_or(0);
+            let before = seen;
+            seen += updates.get(index).map_or(0, |u| u.weight);
+            if before <= lo && lo < seen {
+                a = key;
+            }
+            if hi < seen {
+                b = key;
+                break;
+            }
+        }
+        *o = if lo == hi {
+            from_key(a)
+        } else {
+            from_key(a) * 0.5 + from_key(b) * 0.5
+        };
+    }
+    out
 }
 
 /// `sum_i w_i * u_i` in block order with `w_i = (samples_i as f32) / (total as f32)`, where
@@ -395,6 +500,7 @@ mod tests {
             .map(|(v, &s)| UpdateView {
                 values: v,
                 samples: s,
+                weight: 1,
             })
             .collect()
     }

@@ -4,7 +4,7 @@
 //! hands you; [`Block<Checked>`] is produced only by `validate::validate_block` (and by the
 //! crate's own store when it reads back what it stored), and the store accepts only it.
 //!
-//! Encoding: the 136-byte header, then the body: `u32` update count, then each message's
+//! Encoding: the 168-byte header, then the body: `u32` update count, then each message's
 //! canonical encoding. The header's `body_bytes` commits to the body's encoded length and
 //! `update_count` to its count; validation checks both against the body.
 //!
@@ -156,6 +156,7 @@ impl Decode for Block<Unchecked> {
             .remaining()
             .checked_div(msg_encoded_len(
                 usize::try_from(limits.param_count).unwrap_or(0),
+                0,
             ))
             .unwrap_or(0);
         let mut msgs = Vec::with_capacity(usize::try_from(n).unwrap_or(0).min(fit));

@@ -22,6 +22,8 @@ pub struct DecodeLimits {
     pub max_msg_bytes: u32,
     /// Largest encoded block (header + body) in bytes.
     pub max_block_bytes: u32,
+    /// Most proof-of-work shares one update may carry (0 when genesis weighs no shares).
+    pub max_shares: u32,
 }
 
 /// Values with a canonical binary form.

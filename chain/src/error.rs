@@ -22,7 +22,7 @@ pub enum ChainError {
         /// Number of extra bytes.
         got: usize,
     },
-    /// An encoded header is not exactly 136 bytes.
+    /// An encoded header is not exactly 168 bytes.
     #[error("header is {got} bytes, expected {expected}")]
     HeaderLength {
         /// Its length.
@@ -68,6 +68,15 @@ pub enum ChainError {
         got: u64,
         /// Genesis `max_block_bytes`.
         max: u64,
+    },
+    /// An encoded message's share count exceeds genesis `limits.shares.max_per_update`
+    /// (0 without a share rule), before anything is allocated for the shares.
+    #[error("encoded update carries {got} shares, expected at most {max}")]
+    EncodedTooManyShares {
+        /// The count prefix.
+        got: u32,
+        /// The genesis cap.
+        max: u32,
     },
     /// An encoded body's count prefix exceeds genesis `max_updates` (before allocating).
     #[error("encoded body claims {got} updates, expected at most {max}")]
@@ -274,6 +283,62 @@ pub enum ChainError {
         /// `max_norm_to_median * median norm`.
         max: f64,
     },
+    /// An update carries more shares than genesis allows (`max_per_update`, or 0 on a
+    /// chain that weighs no shares).
+    #[error("update {index} carries {got} shares, expected at most {max}")]
+    TooManyShares {
+        /// Position in block order.
+        index: usize,
+        /// Shares carried.
+        got: u64,
+        /// The genesis cap.
+        max: u32,
+    },
+    /// On a chain that weighs updates by shares, an update carries none (weight 0).
+    #[error("update {index} carries no proof-of-work share, expected at least 1")]
+    NoShares {
+        /// Position in block order.
+        index: usize,
+    },
+    /// A share is not a header on the update's base.
+    #[error("update {index} share {share} has parent {got}, expected the update's base {expected}")]
+    ShareParent {
+        /// Position in block order.
+        index: usize,
+        /// Position in the update's shares.
+        share: usize,
+        /// The share's parent.
+        got: crate::hash::BlockHash,
+        /// The update's base.
+        expected: crate::hash::BlockHash,
+    },
+    /// A share was mined for another key than the update's pseudonym.
+    #[error("update {index} share {share} names another miner than the update's pseudonym")]
+    ShareMiner {
+        /// Position in block order.
+        index: usize,
+        /// Position in the update's shares.
+        share: usize,
+    },
+    /// A share's hash does not meet the share target of the update's base.
+    #[error("update {index} share {share} has hash {hash} above the share target")]
+    ShareAboveTarget {
+        /// Position in block order.
+        index: usize,
+        /// Position in the update's shares.
+        share: usize,
+        /// The share's hash.
+        hash: crate::hash::BlockHash,
+    },
+    /// Shares are not in strictly ascending hash order (a repeated share, or a
+    /// non-canonical order).
+    #[error("update {index} share {share} does not hash above the share before it")]
+    ShareOrder {
+        /// Position in block order.
+        index: usize,
+        /// Position in the update's shares.
+        share: usize,
+    },
     /// An update claims more env steps than genesis `max_samples` allows.
     #[error("update {index} claims {got} samples, expected at most {max}")]
     TooManySamples {
@@ -396,6 +461,15 @@ pub enum ChainError {
         /// The sum (saturated at u64::MAX on overflow).
         got: u64,
     },
+    /// Share weights that sum to zero or to 2^24 or more (beyond exact f32 integers).
+    #[error("update weights sum to zero or to 2^24 or more")]
+    BadWeightTotal,
+    /// Weights other than 1 given to a rule not defined for them.
+    #[error("aggregation {rule} is not defined for share weights")]
+    UnweightedRule {
+        /// The rule, as text.
+        rule: String,
+    },
     /// A server optimizer or aggregation parameter is out of range.
     #[error("{field} = {got}, expected {expected}")]
     BadParameter {
@@ -504,6 +578,7 @@ impl ChainError {
             | Self::MsgTooLarge { .. }
             | Self::EncodedBlockTooLarge { .. }
             | Self::EncodedTooManyUpdates { .. }
+            | Self::EncodedTooManyShares { .. }
             | Self::MsgsRootMismatch { .. }
             | Self::UpdateCountMismatch { .. }
             | Self::BodyBytesMismatch { .. } => Mutated,
@@ -528,6 +603,12 @@ impl ChainError {
             | Self::NormTooLarge { .. }
             | Self::NormOutlier { .. }
             | Self::TooManySamples { .. }
+            | Self::TooManyShares { .. }
+            | Self::NoShares { .. }
+            | Self::ShareParent { .. }
+            | Self::ShareMiner { .. }
+            | Self::ShareAboveTarget { .. }
+            | Self::ShareOrder { .. }
             | Self::BadStats { .. }
             | Self::ModelRootMismatch { .. }
             // Aggregation/state failures on a block's (already checked) updates.
@@ -535,6 +616,8 @@ impl ChainError {
             | Self::UpdateLength { .. }
             | Self::TooFewForRule { .. }
             | Self::BadSampleTotal { .. }
+            | Self::BadWeightTotal
+            | Self::UnweightedRule { .. }
             | Self::NonFiniteState { .. }
             | Self::AggregateLength { .. }
             | Self::KnownInvalid { .. }
@@ -830,6 +913,37 @@ mod tests {
                 Invalid,
             ),
             (ChainError::BadSampleTotal { got: 0 }, Invalid),
+            (ChainError::BadWeightTotal, Invalid),
+            (ChainError::UnweightedRule { rule: s() }, Invalid),
+            (ChainError::EncodedTooManyShares { got: 2, max: 1 }, Mutated),
+            (
+                ChainError::TooManyShares {
+                    index: 0,
+                    got: 2,
+                    max: 1,
+                },
+                Invalid,
+            ),
+            (ChainError::NoShares { index: 0 }, Invalid),
+            (
+                ChainError::ShareParent {
+                    index: 0,
+                    share: 0,
+                    got: BlockHash::ZERO,
+                    expected: BlockHash::ZERO,
+                },
+                Invalid,
+            ),
+            (ChainError::ShareMiner { index: 0, share: 0 }, Invalid),
+            (
+                ChainError::ShareAboveTarget {
+                    index: 0,
+                    share: 0,
+                    hash: BlockHash::ZERO,
+                },
+                Invalid,
+            ),
+            (ChainError::ShareOrder { index: 0, share: 0 }, Invalid),
             (
                 ChainError::BadParameter {
                     field: "lr",

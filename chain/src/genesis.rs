@@ -26,6 +26,7 @@ use crate::encode::DecodeLimits;
 use crate::error::ChainError;
 use crate::hash::{BlockHash, ChainId, ModelRoot, MsgsRoot, sha256};
 use crate::header::{HEADER_LEN, HEADER_VERSION, Header, SealedHeader};
+use crate::share::{MAX_SHARES_CAP, ShareRule};
 use crate::state::{ModelState, ServerOptimizer};
 use crate::update::msg_encoded_len;
 
@@ -79,6 +80,19 @@ pub struct LimitsConfig {
     /// block cannot overflow. Absent in JSON when unset.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_samples: Option<u64>,
+    /// When set, an update's aggregation weight is its count of proof-of-work shares
+    /// (`crate::share`, rule 6d) instead of 1, so the weight an attacker gets follows its
+    /// hashing, not how many pseudonyms it signs with. Absent in JSON when unset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shares: Option<ShareRule>,
+}
+
+impl LimitsConfig {
+    /// Most shares one update may carry (0 without a share rule).
+    #[must_use]
+    pub fn max_shares(&self) -> u32 {
+        self.shares.map_or(0, |s| s.max_per_update)
+    }
 }
 
 /// The policy's action space (`model.action`): `{"discrete":[3,3,3]}` or
@@ -329,12 +343,37 @@ impl GenesisConfig {
                 format!("{}..={MAX_UPDATES_CAP}", l.min_updates),
             ));
         }
-        let msg = msg_encoded_len(usize::try_from(self.model.param_count).unwrap_or(usize::MAX));
+        if let Some(rule) = l.shares {
+            if !(1..=32).contains(&rule.ratio_log2) {
+                return Err(field(
+                    "limits.shares.ratio_log2",
+                    &rule.ratio_log2,
+                    "1..=32",
+                ));
+            }
+            if !(1..=MAX_SHARES_CAP).contains(&rule.max_per_update) {
+                return Err(field(
+                    "limits.shares.max_per_update",
+                    &rule.max_per_update,
+                    format!("1..={MAX_SHARES_CAP}"),
+                ));
+            }
+            if !self.aggregation.takes_weights() {
+                return Err(field(
+                    "aggregation",
+                    &self.aggregation,
+                    "mean, sqrt_scaled_mean or median (the rules defined for share weights)",
+                ));
+            }
+        }
+        let params = usize::try_from(self.model.param_count).unwrap_or(usize::MAX);
+        let shares = usize::try_from(l.max_shares()).unwrap_or(usize::MAX);
+        let msg = msg_encoded_len(params, shares);
         if usize::try_from(l.max_msg_bytes).unwrap_or(usize::MAX) < msg {
             return Err(field(
                 "limits.max_msg_bytes",
                 &l.max_msg_bytes,
-                format!(">= {msg} (one message of param_count values)"),
+                format!(">= {msg} (one message of param_count values and max_per_update shares)"),
             ));
         }
         let min_block = usize::try_from(l.min_updates)
@@ -390,6 +429,10 @@ impl GenesisConfig {
             max_updates: self.limits.max_updates,
             max_msg_bytes: self.limits.max_msg_bytes,
             max_block_bytes: self.limits.max_block_bytes,
+            max_shares: match self.limits.shares {
+                Some(rule) => rule.max_per_update,
+                None => 0,
+            },
         }
     }
 
@@ -493,6 +536,7 @@ impl Genesis {
             model_root: root,
             update_count: 0,
             body_bytes,
+            miner: [0; 32],
             nonce: 0,
         }
         .seal();

@@ -1,4 +1,4 @@
-//! Block header: the 136-byte record that proof of work seals and that names a block.
+//! Block header: the 168-byte record that proof of work seals and that names a block.
 //!
 //! Layout (little-endian, fixed width; `swarm_consensus` hashes it as bytes):
 //!
@@ -13,12 +13,16 @@
 //! |     88 | model_root     | [u8; 32]      |
 //! |    120 | update_count   | u32           |
 //! |    124 | body_bytes     | u32           |
-//! |    128 | nonce          | u64           |
+//! |    128 | miner          | [u8; 32]      |
+//! |    160 | nonce          | u64           |
 //!
-//! The nonce sits alone in the last 64-byte SHA-256 chunk (bytes 128..136), so the miner
-//! hashes bytes 0..128 once and reuses that midstate for every nonce. `body_bytes` is the
-//! encoded body's length: a receiver can check size limits from the header alone, before
-//! fetching or decoding a body.
+//! The last 64-byte SHA-256 chunk (bytes 128..168) holds only the miner and the nonce, so
+//! the miner hashes bytes 0..128 once per template and reuses that midstate for every
+//! nonce. `body_bytes` is the encoded body's length: a receiver can check size limits from
+//! the header alone, before fetching or decoding a body. `miner` names who hashed the
+//! header: a header that misses its block target but meets the easier share target is a
+//! *share* that weighs the update signed by that key (`crate::share`), so every hash a
+//! node tries counts for its block search and for its updates' weight at once.
 
 use crate::encode::Reader;
 use crate::error::ChainError;
@@ -30,7 +34,7 @@ use crate::hash::{BlockHash, ModelRoot, MsgsRoot, sha256d};
 /// constants: it hashes exactly this layout).
 pub use swarm_consensus::{HEADER_LEN, NONCE_OFFSET};
 
-const _: () = assert!(HEADER_LEN == 136 && NONCE_OFFSET == 128);
+const _: () = assert!(HEADER_LEN == 168 && NONCE_OFFSET == 160);
 /// The only header version this code accepts.
 pub const HEADER_VERSION: u32 = 1;
 
@@ -55,15 +59,18 @@ pub struct Header {
     pub update_count: u32,
     /// Length of the encoded body in bytes.
     pub body_bytes: u32,
+    /// The key that mined this header (an update pseudonym when the header is a share;
+    /// zero in genesis; free otherwise).
+    pub miner: [u8; 32],
     /// Proof-of-work nonce.
     pub nonce: u64,
 }
 
 impl Header {
-    /// The canonical 136-byte encoding.
+    /// The canonical 168-byte encoding.
     #[must_use]
     pub fn to_bytes(&self) -> [u8; HEADER_LEN] {
-        let fields: [&[u8]; 10] = [
+        let fields: [&[u8]; 11] = [
             &self.version.to_le_bytes(),
             &self.height.to_le_bytes(),
             self.parent.as_bytes(),
@@ -73,6 +80,7 @@ impl Header {
             self.model_root.as_bytes(),
             &self.update_count.to_le_bytes(),
             &self.body_bytes.to_le_bytes(),
+            &self.miner,
             &self.nonce.to_le_bytes(),
         ];
         // The field widths sum to HEADER_LEN (checked by the layout test).
@@ -83,7 +91,7 @@ impl Header {
         b
     }
 
-    /// Decodes exactly [`HEADER_LEN`] bytes. Every 136-byte string decodes to a distinct
+    /// Decodes exactly [`HEADER_LEN`] bytes. Every 168-byte string decodes to a distinct
     /// header (fixed-width fields, no padding), so the encoding is canonical by construction;
     /// the version is checked here so unknown formats never get further.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, ChainError> {
@@ -102,6 +110,7 @@ impl Header {
             model_root: ModelRoot::from_bytes(r.array()?),
             update_count: r.u32()?,
             body_bytes: r.u32()?,
+            miner: r.array()?,
             nonce: r.u64()?,
         };
         r.finish()?;
@@ -187,6 +196,7 @@ mod tests {
             model_root: ModelRoot::from_bytes([0xcc; 32]),
             update_count: 7,
             body_bytes: 9,
+            miner: [0xdd; 32],
             nonce: 0xdead_beef_0000_0001,
         };
         let b = h.to_bytes();
@@ -195,9 +205,10 @@ mod tests {
         assert_eq!(&b[52..56], &0x1d00_ffff_u32.to_le_bytes());
         assert_eq!(b[56], 0xbb);
         assert_eq!(b[88], 0xcc);
+        assert_eq!(&b[128..160], &[0xdd; 32]);
         assert_eq!(&b[NONCE_OFFSET..], &h.nonce.to_le_bytes());
         assert_eq!(Header::from_bytes(&b).unwrap(), h);
-        assert!(Header::from_bytes(&b[..135]).is_err());
+        assert!(Header::from_bytes(&b[..HEADER_LEN - 1]).is_err());
         let sealed = h.seal();
         assert_eq!(sealed.hash(), h.hash());
         assert_eq!(sealed.unseal(), h);
@@ -217,6 +228,7 @@ mod tests {
             model_root: ModelRoot::from_bytes([3; 32]),
             update_count: 1,
             body_bytes: 4,
+            miner: [4; 32],
             nonce: 0,
         };
         let target = Target::from_compact(h.target).unwrap();

@@ -23,6 +23,7 @@
 //! |---|---|
 //! | [`hash`], [`encode`], [`header`], [`update`], [`block`], [`merkle`] | the values and their canonical encodings |
 //! | [`genesis`] | genesis.json: limits, rules, block 0, the initial state |
+//! | [`share`] | proof-of-work shares: an update's aggregation weight |
 //! | [`aggregate`] | the aggregation rules (mean, trimmed mean, ...) over a block's updates |
 //! | [`state`] | the model state, its `model_root`, and the state transition (`apply_updates`) |
 //! | [`validate`] | the consensus rules a block must pass, and [`ChainView`] |
@@ -49,6 +50,7 @@ pub mod hash;
 pub mod header;
 pub mod merkle;
 pub mod orphans;
+pub mod share;
 pub mod state;
 pub mod store;
 pub mod template;

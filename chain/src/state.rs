@@ -379,6 +379,7 @@ pub fn apply_updates(
         .map(|m| UpdateView {
             values: m.update(),
             samples: m.samples(),
+            weight: crate::share::weight(genesis, m),
         })
         .collect();
     let cfg = genesis.config();

@@ -15,7 +15,7 @@
 //! cannot be subtracted back exactly, so a reorg always reloads a kept state and replays.
 //!
 //! Tables (keys are raw 32-byte hashes):
-//! * `index`: hash -> header (136 B) || cumulative work (32 B, big-endian) || seen (u64 LE,
+//! * `index`: hash -> header (168 B) || cumulative work (32 B, big-endian) || seen (u64 LE,
 //!   first-seen order, the fork-choice tie-break): every valid block on any branch;
 //! * `blocks`: (hash, chunk) -> canonical block encoding, in chunks of < 64 KiB (see
 //!   `BLOB_CHUNK`);

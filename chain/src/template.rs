@@ -18,11 +18,12 @@ use crate::error::ChainError;
 use crate::genesis::Genesis;
 use crate::header::{HEADER_LEN, HEADER_VERSION, Header, SealedHeader};
 use crate::merkle::msgs_root;
+use crate::share::{check_shares, weight};
 use crate::state::{ModelState, apply_updates};
 use crate::update::UpdateMsg;
 use crate::validate::{
     BaseWindow, ChainView, check_msg, l2_norm, median_time_past, next_target_for,
-    relative_norm_bound,
+    weighted_norm_bound,
 };
 
 /// What the miner hashes: the header (nonce 0), the body, and the state it implies.
@@ -66,6 +67,13 @@ pub fn build_template<V: ChainView + ?Sized>(
         .filter(|m| ids.insert(m.id()))
         .collect();
 
+    // Rules 6, 6b (window) and 6d (shares, against the base) and the stateless ones.
+    let valid = |m: &UpdateMsg| {
+        window.check(m, 0).is_ok_and(|base| {
+            check_msg(genesis, m, 0).is_ok()
+                && check_shares(genesis, base, |h| window.header(h), m, 0).is_ok()
+        })
+    };
     // With rule 6c every candidate is checked up front (below); the loop then only cuts.
     let prechecked = limits.max_norm_to_median.is_some();
     if let Some(ratio) = limits.max_norm_to_median {
@@ -73,12 +81,8 @@ pub fn build_template<V: ChainView + ?Sized>(
         // one block stay candidates for the next, and must not crowd honest updates out
         // of it until they are the median.
         let mut seen = HashSet::new();
-        pool.retain(|m| {
-            window.check(m, 0).is_ok()
-                && check_msg(genesis, m, 0).is_ok()
-                && seen.insert(*m.pseudonym())
-        });
-        drop_norm_outliers(&mut pool, ratio);
+        pool.retain(|m| valid(m) && seen.insert(*m.pseudonym()));
+        drop_norm_outliers(genesis, &mut pool, ratio);
     }
     let max_updates = usize::try_from(limits.max_updates).unwrap_or(usize::MAX);
     let max_body = usize::try_from(limits.max_block_bytes)
@@ -92,7 +96,7 @@ pub fn build_template<V: ChainView + ?Sized>(
     let mut seen = HashSet::new();
     let mut body_len = body_encoded_len(&[]);
     let mut msgs = Vec::new();
-    for (index, m) in pool.into_iter().enumerate() {
+    for m in pool {
         if msgs.len() >= max_updates {
             break;
         }
@@ -101,12 +105,7 @@ pub fn build_template<V: ChainView + ?Sized>(
         if weighted && (m.samples() == 0 || next_samples.is_none()) {
             continue;
         }
-        if next_len > max_body
-            || (!prechecked
-                && (window.check(&m, index).is_err()
-                    || seen.contains(m.pseudonym())
-                    || check_msg(genesis, &m, index).is_err()))
-        {
+        if next_len > max_body || (!prechecked && (seen.contains(m.pseudonym()) || !valid(&m))) {
             continue;
         }
         seen.insert(*m.pseudonym());
@@ -115,7 +114,7 @@ pub fn build_template<V: ChainView + ?Sized>(
         msgs.push(m);
     }
     if let Some(ratio) = limits.max_norm_to_median {
-        drop_norm_outliers(&mut msgs, ratio);
+        drop_norm_outliers(genesis, &mut msgs, ratio);
         body_len = body_encoded_len(&msgs);
     }
     msgs.sort_by_key(UpdateMsg::id);
@@ -140,6 +139,7 @@ pub fn build_template<V: ChainView + ?Sized>(
         model_root: state.model_root(),
         update_count: count,
         body_bytes: u32::try_from(body_len).unwrap_or(u32::MAX),
+        miner: [0; 32],
         nonce: 0,
     };
     Ok(Template {
@@ -151,15 +151,18 @@ pub fn build_template<V: ChainView + ?Sized>(
 
 /// Rule 6c for a template: drops the updates longer than `ratio` times the median norm
 /// until none is (dropping the longest lowers the median, which may condemn another).
-fn drop_norm_outliers(msgs: &mut Vec<UpdateMsg>, ratio: f64) {
-    let mut norms: Vec<f64> = msgs.iter().map(|m| l2_norm(m.update())).collect();
+fn drop_norm_outliers(genesis: &Genesis, msgs: &mut Vec<UpdateMsg>, ratio: f64) {
+    let mut norms: Vec<(f64, u64)> = msgs
+        .iter()
+        .map(|m| (l2_norm(m.update()), weight(genesis, m)))
+        .collect();
     loop {
-        let max = relative_norm_bound(&norms, ratio);
-        if norms.iter().all(|&n| n <= max) {
+        let max = weighted_norm_bound(&norms, ratio);
+        if norms.iter().all(|&(n, _)| n <= max) {
             return;
         }
-        let mut keep = norms.iter().map(|&n| n <= max);
+        let mut keep = norms.iter().map(|&(n, _)| n <= max);
         msgs.retain(|_| keep.next().unwrap_or(false));
-        norms.retain(|&n| n <= max);
+        norms.retain(|&(n, _)| n <= max);
     }
 }

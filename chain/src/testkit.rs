@@ -29,7 +29,7 @@ use crate::{
 };
 use ed25519_dalek::SigningKey;
 use swarm_consensus::Target;
-use swarm_consensus::pow::{SearchOutcome, search};
+use swarm_consensus::pow::{SearchOutcome, search, search_with_shares};
 
 /// Parameters of the tiny genesis.
 pub const DIM: usize = 64;
@@ -91,7 +91,7 @@ pub fn genesis_dim(name: &str, rule: AggregationRule, opt: ServerOptimizer, dim:
         let l = &mut c.limits;
         l.min_updates = rule.min_updates().max(1) as u32;
         l.max_updates = 8;
-        l.max_msg_bytes = msg_encoded_len(dim) as u32;
+        l.max_msg_bytes = msg_encoded_len(dim, 0) as u32;
         l.max_block_bytes = (HEADER_LEN + 4) as u32 + 8 * l.max_msg_bytes;
     })
 }
@@ -138,6 +138,7 @@ pub fn updates(g: &Genesis, base: BlockHash, seed: u64, n: usize) -> Vec<UpdateM
                     mean_return: 1.5,
                     success_rate: 0.25,
                 },
+                shares: Vec::new(),
             };
             UpdateMsg::sign(parts, &key)
         })
@@ -183,6 +184,68 @@ pub fn seal_with_pow(header: Header) -> SealedHeader {
         SearchOutcome::Found { nonce, .. } => Header { nonce, ..header }.seal(),
         other => panic!("no nonce: {other:?}"),
     }
+}
+
+/// `k` proof-of-work shares for `miner` on `base` under `g`'s share rule (which must be
+/// set), in ascending hash order: headers of a would-be child of `base`, nonces searched
+/// from `from` (vary it to get other shares).
+pub fn mine_shares(
+    g: &Genesis,
+    base: &SealedHeader,
+    miner: Pseudonym,
+    k: usize,
+    from: u64,
+) -> Vec<SealedHeader> {
+    let rule = g.limits().shares.expect("a share rule");
+    let header = share_header(g, base, miner);
+    let share_target = crate::share::share_target(g, &rule, base);
+    let cancel = AtomicBool::new(false);
+    let mut nonces = Vec::new();
+    let _ = search_with_shares(
+        &header.to_bytes(),
+        from..u64::MAX,
+        &Target::MIN,
+        &share_target,
+        &cancel,
+        &mut |nonce, _| {
+            nonces.push(nonce);
+            if nonces.len() >= k {
+                cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+        },
+    );
+    let mut shares: Vec<SealedHeader> = nonces
+        .into_iter()
+        .take(k)
+        .map(|nonce| Header { nonce, ..header }.seal())
+        .collect();
+    shares.sort_by_key(|s| s.hash().to_bytes());
+    shares
+}
+
+/// The header a share on `base` for `miner` starts from (nonce 0).
+pub fn share_header(g: &Genesis, base: &SealedHeader, miner: Pseudonym) -> Header {
+    Header {
+        version: crate::header::HEADER_VERSION,
+        height: base.height + 1,
+        parent: base.hash(),
+        timestamp_ms: next_ts(base),
+        target: crate::validate::next_target_for(g, base),
+        msgs_root: crate::MsgsRoot::from_bytes([0; 32]),
+        model_root: crate::ModelRoot::from_bytes([0; 32]),
+        update_count: 0,
+        body_bytes: 0,
+        miner,
+        nonce: 0,
+    }
+}
+
+/// A valid message on `base` signed by `key(seed)`, carrying `k` of its shares.
+pub fn msg_with_shares(g: &Genesis, base: &SealedHeader, seed: u64, k: usize) -> UpdateMsg {
+    let key = key(seed);
+    let mut p = parts(g, base.hash(), seed, update_vec(seed));
+    p.shares = mine_shares(g, base, key.verifying_key().to_bytes(), k, seed << 32);
+    UpdateMsg::sign(p, &key)
 }
 
 /// The state after `blocks` (in order from genesis), computed from scratch: what the chain's
@@ -279,6 +342,7 @@ pub fn parts(g: &Genesis, base: BlockHash, seed: u64, update: Vec<f32>) -> Updat
             mean_return: -1.5,
             success_rate: 0.25,
         },
+        shares: Vec::new(),
     }
 }
 

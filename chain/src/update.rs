@@ -7,16 +7,19 @@
 //! Hashing. The 280 KB payload is hashed exactly once per message (at signing or
 //! decoding) into a [`PayloadHash`]; everything else hashes 32-byte digests:
 //! - signing digest = `sha256("swarm-rl/update/v1" || chain_id || pseudonym || base ||
-//!   payload_hash || samples || episodes || mean_return || success_rate)`; the ed25519
-//!   signature (`verify_strict` only) is over this digest, never over the payload;
+//!   payload_hash || samples || episodes || mean_return || success_rate || share_count ||
+//!   share hashes)`; the ed25519 signature (`verify_strict` only) is over this digest,
+//!   never over the payload; the shares' sha256d hashes commit to their bytes;
 //! - `MsgId = sha256("swarm-rl/msgid/v1" || signing digest || signature)`. This is content
 //!   addressed (changing any byte of the encoding changes the id: every field is in the
 //!   digest, and the signature is hashed in) but avoids hashing the payload a second time.
 //!
 //! Encoding (canonical, little-endian): chain_id [32], base [32], pseudonym [32],
 //! update (u32 length, then f32 bit patterns), samples u64, episodes u32, mean_return f32,
-//! success_rate f32, signature [64]. Decoding checks the vector length against the genesis
-//! `param_count` and the message size before hashing or allocating, and rejects a
+//! success_rate f32, shares (u32 count, then that many 168-byte headers: the update's
+//! proof-of-work weight, `crate::share`), signature [64]. Decoding checks the vector
+//! length against the genesis `param_count`, the share count against the genesis cap and
+//! the message size before hashing or allocating, and rejects a
 //! pseudonym whose bytes are not the canonical encoding of its curve point (so one key has
 //! one pseudonym, and "no pseudonym twice" cannot be dodged).
 
@@ -26,17 +29,22 @@ use sha2::{Digest, Sha256};
 use crate::encode::{Decode, DecodeLimits, Encode, Reader, put_f32_vec};
 use crate::error::ChainError;
 use crate::hash::{BlockHash, ChainId, MsgId, PayloadHash};
+use crate::header::{HEADER_LEN, SealedHeader};
 
 const SIGN_TAG: &[u8] = b"swarm-rl/update/v1";
 const MSGID_TAG: &[u8] = b"swarm-rl/msgid/v1";
 
-/// Encoded size of a message without its update vector: 3 x 32 + 4 (length) + 8 + 3 x 4 + 64.
-pub const MSG_FIXED_BYTES: usize = 32 * 3 + 4 + 8 + 4 * 3 + 64;
+/// Encoded size of a message without its update vector and shares: 3 x 32 + 4 (length)
+/// + 8 + 3 x 4 + 4 (share count) + 64.
+pub const MSG_FIXED_BYTES: usize = 32 * 3 + 4 + 8 + 4 * 3 + 4 + 64;
 
-/// Encoded size of a message whose update has `param_count` values.
+/// Encoded size of a message whose update has `param_count` values and which carries
+/// `shares` shares.
 #[must_use]
-pub const fn msg_encoded_len(param_count: usize) -> usize {
-    MSG_FIXED_BYTES.saturating_add(param_count.saturating_mul(4))
+pub const fn msg_encoded_len(param_count: usize, shares: usize) -> usize {
+    MSG_FIXED_BYTES
+        .saturating_add(param_count.saturating_mul(4))
+        .saturating_add(shares.saturating_mul(HEADER_LEN))
 }
 
 /// A pseudonym: an ed25519 public key in its 32-byte compressed form.
@@ -70,6 +78,9 @@ pub struct UpdateParts {
     pub samples: u64,
     /// Round statistics.
     pub stats: UpdateStats,
+    /// Proof-of-work shares for this pseudonym on `base` (the update's weight when
+    /// genesis weighs by shares; empty otherwise), in ascending hash order.
+    pub shares: Vec<SealedHeader>,
 }
 
 /// A complete update message. Fields are private: it is built by [`UpdateMsg::sign`],
@@ -110,6 +121,14 @@ fn signing_digest(p: &UpdateParts, payload: &PayloadHash) -> [u8; 32] {
     h.update(p.stats.episodes.to_le_bytes());
     h.update(p.stats.mean_return.to_bits().to_le_bytes());
     h.update(p.stats.success_rate.to_bits().to_le_bytes());
+    h.update(
+        u32::try_from(p.shares.len())
+            .unwrap_or(u32::MAX)
+            .to_le_bytes(),
+    );
+    for s in &p.shares {
+        h.update(s.hash().as_bytes());
+    }
     h.finalize().into()
 }
 
@@ -210,6 +229,12 @@ impl UpdateMsg {
         self.parts.stats
     }
 
+    /// The proof-of-work shares (ascending hash order in a valid message).
+    #[must_use]
+    pub fn shares(&self) -> &[SealedHeader] {
+        &self.parts.shares
+    }
+
     /// The 64-byte signature.
     #[must_use]
     pub const fn signature(&self) -> &[u8; 64] {
@@ -253,17 +278,22 @@ impl Encode for UpdateMsg {
         out.extend_from_slice(&p.stats.episodes.to_le_bytes());
         out.extend_from_slice(&p.stats.mean_return.to_bits().to_le_bytes());
         out.extend_from_slice(&p.stats.success_rate.to_bits().to_le_bytes());
+        let count = u32::try_from(p.shares.len()).unwrap_or(u32::MAX);
+        out.extend_from_slice(&count.to_le_bytes());
+        for s in &p.shares {
+            out.extend_from_slice(&s.to_bytes());
+        }
         out.extend_from_slice(&self.signature);
     }
 
     fn encoded_len(&self) -> usize {
-        msg_encoded_len(self.parts.update.len())
+        msg_encoded_len(self.parts.update.len(), self.parts.shares.len())
     }
 }
 
 impl Decode for UpdateMsg {
     fn decode_from(r: &mut Reader<'_>, limits: &DecodeLimits) -> Result<Self, ChainError> {
-        let size = msg_encoded_len(usize::try_from(limits.param_count).unwrap_or(usize::MAX));
+        let size = msg_encoded_len(usize::try_from(limits.param_count).unwrap_or(usize::MAX), 0);
         let max = usize::try_from(limits.max_msg_bytes).unwrap_or(usize::MAX);
         if size > max {
             return Err(ChainError::MsgTooLarge {
@@ -299,6 +329,16 @@ impl Decode for UpdateMsg {
             mean_return: r.f32()?,
             success_rate: r.f32()?,
         };
+        let count = r.u32()?;
+        if count > limits.max_shares {
+            return Err(ChainError::EncodedTooManyShares {
+                got: count,
+                max: limits.max_shares,
+            });
+        }
+        let shares = (0..count)
+            .map(|_| SealedHeader::from_bytes(r.take(HEADER_LEN)?))
+            .collect::<Result<Vec<_>, _>>()?;
         let signature: [u8; 64] = r.array()?;
         let parts = UpdateParts {
             chain_id,
@@ -307,6 +347,7 @@ impl Decode for UpdateMsg {
             update,
             samples,
             stats,
+            shares,
         };
         Ok(Self::assemble(parts, signature, payload_hash))
     }

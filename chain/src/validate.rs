@@ -21,8 +21,14 @@
 //!    the block's parent (inclusive). Older blocks cannot matter: an older base is stale.
 //!
 //!    6c. with genesis `max_norm_to_median = r`: every update's norm `<= r * median`, the
-//!    median of the block's update norms ([`relative_norm_bound`]; checked after rule 6,
-//!    so every norm is of a finite vector within the absolute bound);
+//!    weighted median of the block's update norms ([`weighted_norm_bound`], weights
+//!    `share::weight`; checked after rule 6, so every norm is of a finite vector within
+//!    the absolute bound);
+//!
+//!    6d. shares ([`crate::share::check_shares`], with the message's base header): none
+//!    without genesis `limits.shares`; with it, 1 to `max_per_update` headers on the base
+//!    or its parent, mined by the pseudonym, meeting that parent's share target, in
+//!    ascending hash order;
 //! 7. `model_root == apply(parent_state, aggregate(updates)).model_root()`, through
 //!    `state::apply_updates`, the same code the miner runs (with `max_step_norm` set, the
 //!    block's step bounded there).
@@ -43,6 +49,7 @@ use crate::genesis::Genesis;
 use crate::hash::{BlockHash, MsgId};
 use crate::header::{HEADER_LEN, HEADER_VERSION, SealedHeader};
 use crate::merkle::msgs_root;
+use crate::share::{check_shares, weight};
 use crate::state::ModelState;
 use crate::state::apply_updates;
 use crate::update::{Pseudonym, UpdateMsg};
@@ -303,30 +310,59 @@ pub fn check_body<V: ChainView + ?Sized>(
     }
     let window = BaseWindow::new(view, parent, limits.staleness_blocks)?;
     for (index, m) in msgs.iter().enumerate() {
-        window.check(m, index)?;
+        let base = window.check(m, index)?;
         check_msg(genesis, m, index)?;
+        check_shares(genesis, base, |h| window.header(h), m, index)?;
     }
     if let Some(ratio) = limits.max_norm_to_median {
-        let norms: Vec<f64> = msgs.iter().map(|m| l2_norm(m.update())).collect();
-        let max = relative_norm_bound(&norms, ratio);
-        if let Some((index, &got)) = norms.iter().enumerate().find(|&(_, &n)| n > max) {
+        let norms: Vec<(f64, u64)> = msgs
+            .iter()
+            .map(|m| (l2_norm(m.update()), weight(genesis, m)))
+            .collect();
+        let max = weighted_norm_bound(&norms, ratio);
+        if let Some((index, &(got, _))) = norms.iter().enumerate().find(|&(_, &(n, _))| n > max) {
             return Err(ChainError::NormOutlier { index, got, max });
         }
     }
     Ok(())
 }
 
-/// Rule 6c's bound: `ratio * median(norms)`, the median of an even count being the mean
-/// of the two middle values (`a * 0.5 + b * 0.5`), after sorting with `f64::total_cmp`:
-/// the same bits on every machine. `0.0` for no norms.
+/// Rule 6c's bound with every weight 1: `ratio * median(norms)`.
 #[must_use]
 pub fn relative_norm_bound(norms: &[f64], ratio: f64) -> f64 {
+    let weighted: Vec<(f64, u64)> = norms.iter().map(|&n| (n, 1)).collect();
+    weighted_norm_bound(&weighted, ratio)
+}
+
+/// Rule 6c's bound: `ratio * median`, the median of the multiset in which each norm
+/// appears as many times as its weight (`total` values): after sorting by
+/// `f64::total_cmp`, the values at 0-based positions `(total - 1) / 2` and `total / 2`,
+/// and their mean `a * 0.5 + b * 0.5` when those differ: the same bits on every
+/// machine. `0.0` for no norms or zero total weight.
+#[must_use]
+pub fn weighted_norm_bound(norms: &[(f64, u64)], ratio: f64) -> f64 {
     let mut sorted = norms.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let n = sorted.len();
-    let lo = sorted.get(n.saturating_sub(1) / 2).copied().unwrap_or(0.0);
-    let hi = sorted.get(n / 2).copied().unwrap_or(0.0);
-    let median = if n % 2 == 1 { lo } else { lo * 0.5 + hi * 0.5 };
+    sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let total = sorted.iter().fold(0u64, |t, &(_, w)| t.saturating_add(w));
+    if total == 0 {
+        return 0.0;
+    }
+    let (lo, hi) = (total.saturating_sub(1) / 2, total / 2);
+    let at = |position: u64| {
+        let mut seen = 0u64;
+        for &(n, w) in &sorted {
+            seen = seen.saturating_add(w);
+            if position < seen {
+                return n;
+            }
+        }
+        0.0
+    };
+    let median = if lo == hi {
+        at(lo)
+    } else {
+        at(lo) * 0.5 + at(hi) * 0.5
+    };
     ratio * median
 }
 
@@ -337,12 +373,14 @@ pub fn relative_norm_bound(norms: &[f64], ratio: f64) -> f64 {
 pub struct BaseWindow {
     parent: BlockHash,
     staleness: u32,
-    /// Allowed base -> its distance from the parent (0 = the parent).
-    bases: HashMap<BlockHash, usize>,
+    /// Allowed base -> its distance from the parent (0 = the parent) and its header.
+    bases: HashMap<BlockHash, (usize, SealedHeader)>,
     /// MsgId -> (distance, hash) of the nearest block in the window that holds it.
     ids: HashMap<MsgId, (usize, BlockHash)>,
     /// Pseudonym -> (distance, hash) of the nearest block in the window that uses it.
     pseudonyms: HashMap<Pseudonym, (usize, BlockHash)>,
+    /// The oldest base's parent, when there is one: a share may sit on it (rule 6d).
+    beyond: Option<SealedHeader>,
 }
 
 impl BaseWindow {
@@ -361,7 +399,7 @@ impl BaseWindow {
         let bases = chain
             .iter()
             .enumerate()
-            .map(|(d, h)| (h.hash(), d))
+            .map(|(d, h)| (h.hash(), (d, *h)))
             .collect();
         let mut ids = HashMap::new();
         let mut pseudonyms = HashMap::new();
@@ -377,22 +415,37 @@ impl BaseWindow {
                 pseudonyms.entry(pseudonym).or_insert((d, block));
             }
         }
+        let beyond = chain
+            .last()
+            .filter(|h| h.height > 0)
+            .and_then(|h| view.header(&h.parent));
         Ok(Self {
             parent: parent.hash(),
             staleness,
             bases,
             ids,
             pseudonyms,
+            beyond,
         })
+    }
+
+    /// The header of an allowed base, or of the oldest base's parent.
+    #[must_use]
+    pub fn header(&self, hash: &BlockHash) -> Option<SealedHeader> {
+        self.bases
+            .get(hash)
+            .map(|(_, h)| *h)
+            .or_else(|| self.beyond.filter(|b| b.hash() == *hash))
     }
 
     /// Rule 6 then 6b for `m`; `index` only labels errors. A key is a replay when the
     /// block holding it is nearer the parent than `m`'s base, i.e. strictly after it.
+    /// Returns the base's header (rule 6d checks shares against it).
     ///
     /// # Errors
     /// `StaleBase`, `MsgAlreadyInChain`, `PseudonymAlreadyInChain`.
-    pub fn check(&self, m: &UpdateMsg, index: usize) -> Result<(), ChainError> {
-        let Some(&base) = self.bases.get(&m.base()) else {
+    pub fn check(&self, m: &UpdateMsg, index: usize) -> Result<&SealedHeader, ChainError> {
+        let Some((base, header)) = self.bases.get(&m.base()) else {
             return Err(ChainError::StaleBase {
                 index,
                 got: m.base(),
@@ -401,7 +454,7 @@ impl BaseWindow {
             });
         };
         if let Some(&(at, block)) = self.ids.get(&m.id())
-            && at < base
+            && at < *base
         {
             return Err(ChainError::MsgAlreadyInChain {
                 index,
@@ -410,7 +463,7 @@ impl BaseWindow {
             });
         }
         if let Some(&(at, block)) = self.pseudonyms.get(m.pseudonym())
-            && at < base
+            && at < *base
         {
             return Err(ChainError::PseudonymAlreadyInChain {
                 index,
@@ -418,7 +471,7 @@ impl BaseWindow {
                 block,
             });
         }
-        Ok(())
+        Ok(header)
     }
 }
 

@@ -40,6 +40,7 @@ fn run(rule: AggregationRule, opt: ServerOptimizer) -> String {
             .map(|(i, v)| UpdateView {
                 values: v,
                 samples: 100 + 37 * i as u64,
+                weight: 1,
             })
             .collect();
         let g = aggregate(rule, &views).unwrap();

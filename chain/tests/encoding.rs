@@ -17,8 +17,9 @@ use swarm_consensus::CompactTarget;
 const LIMITS: DecodeLimits = DecodeLimits {
     param_count: DIM as u32,
     max_updates: 4,
-    max_msg_bytes: 440,
-    max_block_bytes: 1900,
+    max_msg_bytes: 444,
+    max_block_bytes: 1948,
+    max_shares: 0,
 };
 
 #[test]
@@ -40,6 +41,7 @@ prop_compose! {
         model_root in arb_hash(),
         update_count in any::<u32>(),
         body_bytes in any::<u32>(),
+        miner in arb_hash(),
         nonce in any::<u64>(),
     ) -> Header {
         Header {
@@ -52,6 +54,7 @@ prop_compose! {
             model_root: ModelRoot::from_bytes(model_root),
             update_count,
             body_bytes,
+            miner,
             nonce,
         }
     }
@@ -80,6 +83,7 @@ prop_compose! {
                 mean_return: f32::from_bits(mean_return),
                 success_rate: f32::from_bits(success_rate),
             },
+            shares: Vec::new(),
         };
         UpdateMsg::sign(parts, &key(key_seed))
     }
@@ -141,7 +145,7 @@ proptest! {
     #[test]
     fn msg_round_trip(m in arb_msg()) {
         let b = m.encode();
-        prop_assert_eq!(b.len(), 440);
+        prop_assert_eq!(b.len(), 444);
         let d = UpdateMsg::decode(&b, &LIMITS).unwrap();
         assert_same_bits(&d, &m);
         // The cached id and payload hash of a decoded message equal the signer's.
@@ -198,9 +202,9 @@ fn message_id_commits_to_every_byte() {
     let m = swarm_chain::testkit::msg(&g, g.header().hash(), 1);
     let bytes = m.encode();
     // Flip one bit in each byte (skipping the pseudonym, whose flips mostly fail to decode,
-    // and the length prefix, which must equal param_count): every accepted variant has a
-    // different id.
-    for i in (0..bytes.len()).filter(|i| !(64..100).contains(i)) {
+    // the length prefix, which must equal param_count, and the share count, which must not
+    // exceed the limit): every accepted variant has a different id.
+    for i in (0..bytes.len()).filter(|i| !(64..100).contains(i) && !(376..380).contains(i)) {
         let mut b = bytes.clone();
         b[i] ^= 1;
         let d = UpdateMsg::decode(&b, &LIMITS).unwrap();

@@ -224,7 +224,7 @@ fn too_few_updates() {
 #[test]
 fn too_many_updates() {
     // Room for 5 messages by size, but max_updates 4.
-    let g = tiny_with(|c| c.limits.max_block_bytes = 136 + 4 + 5 * 440);
+    let g = tiny_with(|c| c.limits.max_block_bytes = 168 + 4 + 5 * 444);
     let view = MemView::new(&g);
     let parent = *g.header();
     let t = swarm_chain::build_template(
@@ -570,21 +570,21 @@ fn wrong_model_root() {
 
 #[test]
 fn oversize_block_and_exactly_max_size() {
-    // max_block_bytes = 1900 = 136 + 4 + 4 * 440: a block of 4 messages is exactly max.
+    // max_block_bytes = 1948 = 168 + 4 + 4 * 444: a block of 4 messages is exactly max.
     let (g, view, h1) = setup();
     let b = block_on(&g, &view, &h1, msgs(&g, h1.hash(), 4));
     assert_eq!(b.encode().len(), g.limits().max_block_bytes as usize);
     assert!(validate_block(&g, &view, b.clone(), NOW).is_ok());
     Block::<Unchecked>::decode(&b.encode(), &g.decode_limits()).unwrap();
     // One byte less allowed: the header's size claim is refused, and so are the raw bytes.
-    let g = tiny_with(|c| c.limits.max_block_bytes = 1899);
+    let g = tiny_with(|c| c.limits.max_block_bytes = 1947);
     let e = reject(&g, &MemView::new(&g), b.clone());
     assert!(
         matches!(
             e,
             ChainError::BlockTooLarge {
-                got: 1900,
-                max: 1899
+                got: 1948,
+                max: 1947
             }
         ),
         "{e}"
@@ -595,8 +595,8 @@ fn oversize_block_and_exactly_max_size() {
         matches!(
             e,
             ChainError::EncodedBlockTooLarge {
-                got: 1900,
-                max: 1899
+                got: 1948,
+                max: 1947
             }
         ),
         "{e}"
@@ -616,11 +616,11 @@ fn trailing_bytes() {
     m.push(0);
     let e = UpdateMsg::decode(&m, &g.decode_limits()).unwrap_err();
     assert!(
-        matches!(e, ChainError::MsgTooLarge { got: 441, max: 440 }),
+        matches!(e, ChainError::MsgTooLarge { got: 445, max: 444 }),
         "{e}"
     );
     let roomy = swarm_chain::DecodeLimits {
-        max_msg_bytes: 441,
+        max_msg_bytes: 445,
         ..g.decode_limits()
     };
     let e = UpdateMsg::decode(&m, &roomy).unwrap_err();
@@ -635,7 +635,7 @@ fn non_canonical_encodings() {
     let bytes = b.encode();
     // A body count prefix beyond max_updates, refused before allocating.
     let mut big = bytes.clone();
-    big[136..140].copy_from_slice(&u32::MAX.to_le_bytes());
+    big[168..172].copy_from_slice(&u32::MAX.to_le_bytes());
     let e = Block::<Unchecked>::decode(&big, &lim).unwrap_err();
     assert!(
         matches!(
@@ -659,7 +659,7 @@ fn non_canonical_encodings() {
     let mut spelled = [0xffu8; 32];
     spelled[0] = 0xed + y;
     spelled[31] = 0x7f;
-    let msg_off = 140;
+    let msg_off = 172;
     let mut nc = bytes.clone();
     nc[msg_off + 64..msg_off + 96].copy_from_slice(&spelled);
     let e = Block::<Unchecked>::decode(&nc, &lim).unwrap_err();
@@ -679,7 +679,7 @@ fn non_canonical_encodings() {
         "{e}"
     );
     // Truncation anywhere is an error, never a panic.
-    for cut in [0, 1, 135, 136, 139, 140, bytes.len() - 1] {
+    for cut in [0, 1, 167, 168, 171, 172, bytes.len() - 1] {
         assert!(
             Block::<Unchecked>::decode(&bytes[..cut], &lim).is_err(),
             "cut {cut}"
@@ -688,7 +688,7 @@ fn non_canonical_encodings() {
     // Every accepted encoding re-encodes to itself.
     let decoded = Block::<Unchecked>::decode(&bytes, &lim).unwrap();
     assert_eq!(decoded.encode(), bytes);
-    assert_eq!(body_encoded_len(decoded.msgs()) + 136, bytes.len());
+    assert_eq!(body_encoded_len(decoded.msgs()) + 168, bytes.len());
 }
 
 // ---- through the store-backed chain (`Chain`)

@@ -30,7 +30,7 @@ fn bench_pow(c: &mut Criterion) {
     let template: [u8; HEADER_LEN] = std::array::from_fn(|i| i.to_le_bytes()[0]);
     let cancel = AtomicBool::new(false);
     let mut start = 0_u64;
-    group.bench_function("search_midstate_136B", |b| {
+    group.bench_function("search_midstate_168B", |b| {
         b.iter(|| {
             let outcome = search(
                 black_box(&template),

@@ -9,7 +9,7 @@
 //! Where it sits in the data flow (DESIGN.md §2):
 //!
 //! ```text
-//! chain: header template (136 bytes) --> pow::search (node's miner thread, cancel flag)
+//! chain: header template (168 bytes) --> pow::search (node's miner thread, cancel flag)
 //!                                        --> Found { nonce, hash } --> Block, gossip
 //! chain: received header --> target::Target::from_compact (canonical nBits only)
 //!                        --> difficulty::next_target(genesis anchor, parent) == header.target?

@@ -1,12 +1,16 @@
 //! Proof of work: `sha256d(header) <= target`, its check, and the miner's nonce search.
 //!
-//! The chain encodes a header into [`HEADER_LEN`] bytes with the nonce alone in the last
-//! 64-byte SHA-256 chunk (bytes [`NONCE_OFFSET`]..136). The first SHA-256 then reads
-//! three chunks — two fixed by the template, one holding the nonce and the padding — so
-//! [`search`] compresses the two fixed chunks once (the *midstate*) and per nonce runs
-//! one compression for the last chunk plus one for the second SHA-256 (a 32-byte input
-//! is one padded block): two compressions per nonce, against three for a plain sha256d
-//! of an 80-byte Bitcoin header.
+//! The chain encodes a header into [`HEADER_LEN`] bytes whose last 64-byte SHA-256 chunk
+//! (bytes 128..168) holds only the miner's key and the nonce (bytes [`NONCE_OFFSET`]..168).
+//! The first SHA-256 then reads three chunks — two fixed by the template, one holding the
+//! miner, the nonce and the padding — so [`search`] compresses the two fixed chunks once
+//! (the *midstate*) and per nonce runs one compression for the last chunk plus one for
+//! the second SHA-256 (a 32-byte input is one padded block): two compressions per nonce,
+//! against three for a plain sha256d of an 80-byte Bitcoin header.
+//!
+//! Shares. [`search_with_shares`] also reports every hash that meets an easier share
+//! target on the way (the chain weighs updates by such shares): the same hashes, one
+//! extra comparison each, so a node's block search and its share search are one search.
 //!
 //! Hardware: `sha2::compress256` (sha2 0.10.9, feature `compress`) is the crate's own
 //! block function. On x86/x86_64 `sha2::sha256` selects its `x86` backend, whose
@@ -32,16 +36,23 @@ use crate::error::ConsensusError;
 use crate::target::Target;
 
 /// Length of an encoded header in bytes.
-pub const HEADER_LEN: usize = 136;
+pub const HEADER_LEN: usize = 168;
 
-/// Offset of the little-endian `u64` nonce: the start of the header's last 64-byte chunk.
-pub const NONCE_OFFSET: usize = 128;
+/// Offset of the little-endian `u64` nonce: the header's last 8 bytes, in its last
+/// 64-byte chunk (which starts at byte 128).
+pub const NONCE_OFFSET: usize = 160;
 
 /// How many nonces [`search`] hashes between two reads of its cancel flag.
 pub const CANCEL_CHECK_INTERVAL: u64 = 4096;
 
 const BLOCK_LEN: usize = 64;
-const _: () = assert!(NONCE_OFFSET == 2 * BLOCK_LEN && NONCE_OFFSET + 8 == HEADER_LEN);
+/// Where the last chunk starts: everything before it is the midstate's.
+const TAIL_START: usize = 2 * BLOCK_LEN;
+/// The nonce's offset inside the last chunk.
+const TAIL_NONCE: usize = NONCE_OFFSET - TAIL_START;
+const _: () = assert!(
+    TAIL_START <= NONCE_OFFSET && NONCE_OFFSET + 8 == HEADER_LEN && HEADER_LEN + 9 <= 3 * BLOCK_LEN
+);
 
 /// SHA-256 initial hash value (FIPS 180-4, 5.3.3).
 const IV: [u32; 8] = [
@@ -133,8 +144,23 @@ pub fn search(
     target: &Target,
     cancel: &AtomicBool,
 ) -> SearchOutcome {
+    search_with_shares(template, nonces, target, target, cancel, &mut |_, _| {})
+}
+
+/// [`search`], also calling `on_share(nonce, hash)` for every nonce tried whose hash meets
+/// `share_target` (the winning nonce included, when it meets both), in nonce order.
+#[must_use]
+pub fn search_with_shares(
+    template: &[u8; HEADER_LEN],
+    nonces: Range<u64>,
+    target: &Target,
+    share_target: &Target,
+    cancel: &AtomicBool,
+    on_share: &mut dyn FnMut(u64, [u8; 32]),
+) -> SearchOutcome {
     let mut hasher = NonceHasher::new(template);
     let target_words = be_words(&target.to_be_bytes());
+    let share_words = be_words(&share_target.to_be_bytes());
     let Range { start, end } = nonces;
     let mut next = start;
     while next < end {
@@ -147,6 +173,9 @@ pub fn search(
         for nonce in next..batch_end {
             let hash = hasher.hash_words(nonce);
             // Word-wise lexicographic order on big-endian words is numeric order.
+            if hash <= share_words {
+                on_share(nonce, be_bytes(hash));
+            }
             if hash <= target_words {
                 return SearchOutcome::Found {
                     nonce,
@@ -166,7 +195,8 @@ pub fn search(
 pub(crate) struct NonceHasher {
     /// SHA-256 state after the template's first two chunks (bytes 0..128).
     midstate: [u32; 8],
-    /// Third chunk: nonce (8 bytes), `0x80`, zeros, header length in bits (big-endian).
+    /// Third chunk: miner (32 bytes), nonce (8), `0x80`, zeros, header length in bits
+    /// (big-endian).
     tail: [u8; BLOCK_LEN],
     /// Second hash's only block: first digest (32 bytes), `0x80`, zeros, 256 (big-endian).
     outer: [u8; BLOCK_LEN],
@@ -175,12 +205,16 @@ pub(crate) struct NonceHasher {
 impl NonceHasher {
     pub(crate) fn new(template: &[u8; HEADER_LEN]) -> Self {
         let mut midstate = IV;
-        let (fixed, _nonce) = template.as_chunks::<BLOCK_LEN>();
+        let (fixed, last) = template.split_at(TAIL_START);
+        let (fixed, _) = fixed.as_chunks::<BLOCK_LEN>();
         for chunk in fixed {
             compress_block(&mut midstate, chunk);
         }
         let mut tail = [0_u8; BLOCK_LEN];
-        tail[8] = 0x80;
+        for (dst, src) in tail.iter_mut().zip(last) {
+            *dst = *src;
+        }
+        tail[HEADER_LEN - TAIL_START] = 0x80;
         tail[BLOCK_LEN - 8..].copy_from_slice(&HEADER_BITS.to_be_bytes());
         let mut outer = [0_u8; BLOCK_LEN];
         outer[32] = 0x80;
@@ -195,7 +229,7 @@ impl NonceHasher {
     /// sha256d of the template with `nonce`, as big-endian state words.
     #[inline]
     pub(crate) fn hash_words(&mut self, nonce: u64) -> [u32; 8] {
-        self.tail[..8].copy_from_slice(&nonce.to_le_bytes());
+        self.tail[TAIL_NONCE..TAIL_NONCE + 8].copy_from_slice(&nonce.to_le_bytes());
         let mut inner = self.midstate;
         compress_block(&mut inner, &self.tail);
         let (digest, _padding) = self.outer.as_chunks_mut::<4>();
@@ -280,6 +314,32 @@ mod tests {
             for earlier in start..nonce {
                 prop_assert!(!target.is_met_by(&reference(&with_nonce(&template, earlier))));
             }
+        }
+
+        /// Shares are exactly the nonces tried whose hash meets the share target, in order,
+        /// up to and including the winner.
+        #[test]
+        fn shares_are_every_tried_hash_under_the_share_target(
+            template in template_strategy(), start in 0..u64::MAX / 2,
+        ) {
+            let target = Target::new(U256::MAX >> 10).unwrap();
+            let share_target = Target::new(U256::MAX >> 4).unwrap();
+            let mut shares = Vec::new();
+            let outcome = search_with_shares(
+                &template, start..start + 4_000, &target, &share_target,
+                &AtomicBool::new(false), &mut |n, h| shares.push((n, h)),
+            );
+            let last = match outcome {
+                SearchOutcome::Found { nonce, .. } => nonce,
+                SearchOutcome::Exhausted { .. } => start + 3_999,
+                SearchOutcome::Cancelled { .. } => return Err(TestCaseError::fail("cancelled")),
+            };
+            let expected: Vec<_> = (start..=last)
+                .map(|n| (n, reference(&with_nonce(&template, n))))
+                .filter(|(_, h)| share_target.is_met_by(h))
+                .collect();
+            prop_assert!(!expected.is_empty());
+            prop_assert_eq!(shares, expected);
         }
 
         /// The easiest target accepts the first nonce, whose hash must equal sha256d of

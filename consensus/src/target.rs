@@ -167,6 +167,16 @@ impl Target {
         CompactTarget(size.wrapping_shl(24) | mantissa)
     }
 
+    /// This target made `2^bits` times easier: shifted left by `bits`, saturating at
+    /// [`Target::MAX`] (a share target is a block target made easier this way).
+    #[must_use]
+    pub fn easier_by_log2(&self, bits: u32) -> Self {
+        usize::try_from(bits)
+            .ok()
+            .and_then(|b| self.0.checked_shl(b))
+            .map_or(Self::MAX, Self)
+    }
+
     /// The target as a 256-bit integer.
     #[must_use]
     pub const fn as_u256(&self) -> U256 {
@@ -336,6 +346,18 @@ mod tests {
         assert_eq!(Target::new(U256::ZERO), Err(ConsensusError::TargetZero));
         assert_eq!(Target::MIN.to_string(), format!("0x{}1", "0".repeat(63)));
         assert_eq!(CompactTarget(0x0101_0000).to_string(), "0x01010000");
+    }
+
+    #[test]
+    fn easier_by_log2_shifts_and_saturates() {
+        let t = Target::new(U256::from(3_u64) << 200).unwrap();
+        assert_eq!(t.easier_by_log2(0), t);
+        assert_eq!(t.easier_by_log2(6).as_u256(), U256::from(3_u64) << 206);
+        // 3 << 254 still fits; 3 << 255 loses a set bit: saturates.
+        assert_eq!(t.easier_by_log2(54).as_u256(), U256::from(3_u64) << 254);
+        assert_eq!(t.easier_by_log2(55), Target::MAX);
+        assert_eq!(t.easier_by_log2(u32::MAX), Target::MAX);
+        assert_eq!(Target::MAX.easier_by_log2(1), Target::MAX);
     }
 
     #[test]

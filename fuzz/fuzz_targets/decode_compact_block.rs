@@ -10,8 +10,9 @@ use swarm_chain::{Block, CompactBlock, SealedHeader, Unchecked, UpdateMsg};
 const LIMITS: DecodeLimits = DecodeLimits {
     param_count: 64,
     max_updates: 4,
-    max_msg_bytes: 440,
-    max_block_bytes: 1900,
+    max_msg_bytes: 444,
+    max_block_bytes: 1948,
+    max_shares: 0,
 };
 
 fuzz_target!(|data: &[u8]| {

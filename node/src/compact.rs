@@ -35,8 +35,9 @@ use crate::wire::{Request, Response};
 
 /// Checks what a compact block claims before anything is fetched for it: the id count
 /// equals the header's `update_count` and is within genesis `max_updates`; `body_bytes`
-/// is exactly what that many messages encode to (every message has the same size) and
-/// within `max_block_bytes`; the ids hash to `msgs_root`.
+/// lies between what that many messages encode to without shares and with the most
+/// shares genesis allows (exactly one size on a chain that weighs no shares), and within
+/// `max_block_bytes`; the ids hash to `msgs_root`.
 ///
 /// # Errors
 /// `Chain(UpdateCountMismatch | EncodedTooManyUpdates | BodyBytesMismatch |
@@ -59,16 +60,23 @@ pub fn check(c: &CompactBlock, limits: &DecodeLimits) -> Result<(), NodeError> {
         }
         .into());
     }
-    let one = msg_encoded_len(usize::try_from(limits.param_count).unwrap_or(usize::MAX));
-    let body = (one as u64).saturating_mul(u64::from(n)).saturating_add(4);
-    if u64::from(h.body_bytes) != body {
-        // `got` is what the ids imply, `expected` what the header commits to.
+    let params = usize::try_from(limits.param_count).unwrap_or(usize::MAX);
+    let shares = usize::try_from(limits.max_shares).unwrap_or(usize::MAX);
+    let body_of = |one: usize| (one as u64).saturating_mul(u64::from(n)).saturating_add(4);
+    let (least, most) = (
+        body_of(msg_encoded_len(params, 0)),
+        body_of(msg_encoded_len(params, shares)),
+    );
+    let claimed = u64::from(h.body_bytes);
+    if !(least..=most).contains(&claimed) {
+        // `got` is the nearest size the ids allow, `expected` what the header commits to.
         return Err(E::BodyBytesMismatch {
-            got: body,
+            got: claimed.clamp(least, most),
             expected: h.body_bytes,
         }
         .into());
     }
+    let body = claimed;
     let total = body.saturating_add(swarm_chain::HEADER_LEN as u64);
     if total > u64::from(limits.max_block_bytes) {
         return Err(E::EncodedBlockTooLarge {

@@ -656,6 +656,7 @@ mod tests {
                     mean_return: 0.0,
                     success_rate: 0.0,
                 },
+                shares: Vec::new(),
             },
             key,
         )

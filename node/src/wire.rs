@@ -14,7 +14,7 @@
 //! Layout: one tag byte, then the variant's fields.
 //! - `Request::Status(s)` = 0, status. `GetHeaders` = 1, `u32` n, n x 32 (locator), `u32` max.
 //!   `GetBlocks` = 2, `u32` n, n x 32. `GetUpdates` = 3, `u32` n, n x 32.
-//! - `Response::Status` = 0, status. `Headers` = 1, `u32` n, n x 136. `Blocks` = 2, `u32` n,
+//! - `Response::Status` = 0, status. `Headers` = 1, `u32` n, n x 168. `Blocks` = 2, `u32` n,
 //!   n x (`u32` len, block). `Updates` = 3, `u32` n, n x update. `Error` = 4, `u16` code.
 //! - Status: genesis 32, tip 32, height `u64`, total work 32 (big-endian U256).
 
@@ -367,6 +367,7 @@ impl Response {
                 let n = count(&mut r, "updates", max_updates(limits))?;
                 let one = swarm_chain::update::msg_encoded_len(
                     usize::try_from(limits.param_count).unwrap_or(usize::MAX),
+                    0,
                 )
                 .max(1);
                 let mut ms = Vec::with_capacity(n.min(r.remaining() / one));

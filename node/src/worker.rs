@@ -231,6 +231,7 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
                 update,
                 samples: out.env_steps,
                 stats,
+                shares: Vec::new(),
             };
             send_update(&mut p, links, rt, parts)?;
         }

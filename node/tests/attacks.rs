@@ -143,6 +143,7 @@ fn update(g: &Genesis, base: BlockHash, seed: u64, len: usize) -> UpdateMsg {
                 mean_return: 0.5,
                 success_rate: 0.0,
             },
+            shares: Vec::new(),
         },
         &key(seed),
     )
@@ -190,6 +191,7 @@ fn header(b: &Base, msgs: &[UpdateMsg], model_root: ModelRoot) -> Header {
         model_root,
         update_count: u32::try_from(msgs.len()).unwrap(),
         body_bytes: u32::try_from(swarm_chain::block::body_encoded_len(msgs)).unwrap(),
+        miner: [0; 32],
         nonce: 0,
     }
 }

@@ -75,6 +75,7 @@ fn reset_updates(g: &Genesis, base: BlockHash, w: &[f32], w0: &[f32], seed: u64)
                 update: v.clone(),
                 samples: 64,
                 stats: UpdateStats::default(),
+                shares: Vec::new(),
             };
             UpdateMsg::sign(parts, &SigningKey::from_bytes(&secret))
         })

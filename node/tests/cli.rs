@@ -62,6 +62,7 @@ fn updates(g: &NodeGenesis, base: BlockHash, height: u64) -> Vec<UpdateMsg> {
                     mean_return: height as f32 + 0.5 * i as f32,
                     success_rate: (height * 10 + i) as f32 / 100.0,
                 },
+                shares: Vec::new(),
             };
             UpdateMsg::sign(parts, &SigningKey::from_bytes(&sk))
         })

@@ -60,6 +60,7 @@ fn update(g: &Genesis, base: BlockHash, seed: u64) -> UpdateMsg {
                 mean_return: 0.0,
                 success_rate: 0.0,
             },
+            shares: Vec::new(),
         },
         &key(seed),
     )
@@ -86,6 +87,7 @@ fn unserved_block(g: &Genesis, seed: u64) -> CompactBlock {
             &m,
         )))
         .unwrap(),
+        miner: [0; 32],
         nonce: 0,
     };
     CompactBlock {

@@ -60,6 +60,7 @@ fn update(g: &Genesis, base: BlockHash, seed: u64) -> UpdateMsg {
                 mean_return: 0.0,
                 success_rate: 0.0,
             },
+            shares: Vec::new(),
         },
         &key(seed),
     )
@@ -85,6 +86,7 @@ fn orphan(g: &Genesis, seed: u64) -> (CompactBlock, UpdateMsg) {
             &m,
         )))
         .unwrap(),
+        miner: [0; 32],
         nonce: 0,
     };
     let sealed = swarm_chain::testkit::seal_with_pow(header);

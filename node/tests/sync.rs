@@ -41,6 +41,7 @@ fn fake_chain(len: u64, salt: u8) -> Vec<SealedHeader> {
             model_root: ModelRoot::ZERO,
             update_count: 0,
             body_bytes: 4,
+            miner: [0; 32],
             nonce: 0,
         };
         let SearchOutcome::Found { nonce, .. } =

@@ -39,7 +39,7 @@ prop_compose! {
     fn arb_header()(
         height in any::<u64>(), parent in arb_hash(), ts in any::<u64>(), target in any::<u32>(),
         mr in arb_hash(), md in arb_hash(), count in any::<u32>(), body in any::<u32>(),
-        nonce in any::<u64>(),
+        miner in arb_hash(), nonce in any::<u64>(),
     ) -> SealedHeader {
         Header {
             version: swarm_chain::header::HEADER_VERSION,
@@ -51,6 +51,7 @@ prop_compose! {
             model_root: ModelRoot::from_bytes(md),
             update_count: count,
             body_bytes: body,
+            miner,
             nonce,
         }
         .seal()

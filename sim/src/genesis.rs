@@ -38,8 +38,9 @@ pub struct Overrides {
     pub max_update_norm: Option<f64>,
     /// `limits.max_norm_to_median` (rule 6c).
     pub max_norm_to_median: Option<f64>,
-    /// `limits.max_step_norm` (the bounded block step).
-    pub max_step_norm: Option<f64>,
+    /// `limits.max_step_norm` (the bounded block step): `Some(None)` removes the
+    /// devnet's bound, `Some(Some(s))` sets it to `s`.
+    pub max_step_norm: Option<Option<f64>>,
 }
 
 impl Overrides {
@@ -76,7 +77,7 @@ impl Overrides {
             spec.max_norm_to_median = Some(r);
         }
         if let Some(s) = self.max_step_norm {
-            spec.max_step_norm = Some(s);
+            spec.max_step_norm = s;
         }
         Ok(())
     }

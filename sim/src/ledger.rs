@@ -6,7 +6,7 @@
 //! and the median time past through the view), and pushes the resulting block back.
 //! Blocks are not sealed with proof of work: the simulation measures learning, and PoW
 //! does not touch the model. Only what the rules can still ask for is kept: every header
-//! (136 bytes each), the bodies of the last `staleness + 1` blocks, and the tip's state.
+//! (168 bytes each), the bodies of the last `staleness + 1` blocks, and the tip's state.
 
 use std::collections::{HashMap, VecDeque};
 

@@ -118,9 +118,12 @@ struct TrustArgs {
         default_value = "sign_flip,sign_flip_edge,reset"
     )]
     attacks: Vec<String>,
-    /// `limits.max_step_norm` of the bounded configuration (run beside the unbounded one).
-    #[arg(long, default_value_t = 3.0)]
-    step_norm: f64,
+    /// `limits.max_step_norm` of each bounded configuration (run beside the unbounded one).
+    #[arg(long, value_delimiter = ',', default_value = "3")]
+    step_norm: Vec<f64>,
+    /// Leave out the unbounded (devnet) configuration.
+    #[arg(long)]
+    bounded_only: bool,
     /// Rounds after the honest-only run reaches the threshold (the averaging window).
     #[arg(long, default_value_t = 20)]
     settle: u64,
@@ -213,7 +216,7 @@ impl GenesisArgs {
             max_updates: self.max_updates,
             staleness_blocks: self.staleness_blocks,
             max_norm_to_median: self.max_norm_to_median,
-            max_step_norm: self.max_step_norm,
+            max_step_norm: self.max_step_norm.map(Some),
             ..Overrides::default()
         })
     }
@@ -507,25 +510,31 @@ fn trust(args: &TrustArgs) -> Result<(), SimError> {
     if let Some(f) = args.shares.iter().find(|f| !(0.0..=1.0).contains(*f)) {
         return Err(SimError::config("--shares", format!("{f} not in [0, 1]")));
     }
-    let bounded = Overrides {
-        max_step_norm: Some(args.step_norm),
-        ..base.clone()
-    };
+    let mut configs = Vec::new();
+    if !args.bounded_only {
+        configs.push(TrustConfig {
+            name: "unbounded".to_owned(),
+            overrides: Overrides {
+                max_step_norm: Some(None),
+                ..base.clone()
+            },
+        });
+    }
+    for &s in &args.step_norm {
+        configs.push(TrustConfig {
+            name: format!("step<={s}"),
+            overrides: Overrides {
+                max_step_norm: Some(Some(s)),
+                ..base.clone()
+            },
+        });
+    }
     let grid = TrustGrid {
         honest: args.workers,
         seeds: args.seeds.clone(),
         shares: args.shares.clone(),
         attacks,
-        configs: vec![
-            TrustConfig {
-                name: "devnet".to_owned(),
-                overrides: base.clone(),
-            },
-            TrustConfig {
-                name: format!("step<={}", args.step_norm),
-                overrides: bounded,
-            },
-        ],
+        configs,
         stop: args.stop.rule(),
         settle: args.settle,
         threads: args.threads,
@@ -553,7 +562,7 @@ fn trust(args: &TrustArgs) -> Result<(), SimError> {
     write(&args.out.join("trust.csv"), &csv(&rows))?;
     let g = genesis::devnet(&base)?;
     let note = format!(
-        "Simulated (`swarm-sim trust`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds, so at the same honest episodes per worker, as the mean success over the evaluations of those last {} rounds. The attacker builds each block with probability f (its own random stream) from {} copies of its crafted update under fresh pseudonyms, through the real template, so every block it makes is valid: sign_flip = minus the honest updates' sum at the per-update bound ({}), sign_flip_edge = minus the honest aggregate at the honest block's own length, reset = back toward the genesis model as far as the rules allow. Its blocks hold none of the honest updates, which stay candidates for the next honest block. Genesis as the devnet's ({}); `step<=S` adds `limits.max_step_norm` S.",
+        "Simulated (`swarm-sim trust`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds, so at the same honest episodes per worker, as the mean success over the evaluations of those last {} rounds. The attacker builds each block with probability f (its own random stream) from {} copies of its crafted update under fresh pseudonyms, through the real template, so every block it makes is valid: sign_flip = minus the honest updates' sum at the per-update bound ({}), sign_flip_edge = minus the honest aggregate at the honest block's own length, reset = back toward the genesis model as far as the rules allow. Its blocks hold none of the honest updates, which stay candidates for the next honest block. Genesis as the devnet's ({}) with its `limits.max_step_norm` removed (`unbounded`) or set to S (`step<=S`).",
         args.workers,
         args.seeds,
         args.stop.threshold * 100.0,

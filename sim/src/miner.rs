@@ -78,6 +78,7 @@ impl MinerAttack {
                     .map(|u| UpdateView {
                         values: u,
                         samples: 1,
+                        weight: 1,
                     })
                     .collect();
                 let honest_step = aggregate(rule, &views)
@@ -111,6 +112,7 @@ fn copies_gain(rule: AggregationRule, copies: usize) -> f64 {
         UpdateView {
             values: &one,
             samples: 1,
+            weight: 1,
         };
         copies
     ];

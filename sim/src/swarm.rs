@@ -465,6 +465,7 @@ impl Swarm {
                 update,
                 samples,
                 stats,
+                shares: Vec::new(),
             },
             &key,
         )

@@ -186,7 +186,10 @@ pub fn compute_values(config: &GenesisConfig) -> Result<GenesisValues, GenesisEr
         param_count: u32_of(policy.param_count(), "model.param_count")?,
         actor_params: u32_of(policy.actor_len(), "model.actor_params")?,
         model_root: state.model_root().to_hex(),
-        min_msg_bytes: swarm_chain::update::msg_encoded_len(policy.param_count()) as u64,
+        min_msg_bytes: swarm_chain::update::msg_encoded_len(
+            policy.param_count(),
+            usize::try_from(config.limits.max_shares()).unwrap_or(usize::MAX),
+        ) as u64,
     })
 }
 
@@ -301,6 +304,8 @@ pub struct GenesisSpec {
     pub max_step_norm: Option<f64>,
     /// `limits.max_samples` (none: unbounded).
     pub max_samples: Option<u64>,
+    /// `limits.shares` (none: every update weighs 1).
+    pub shares: Option<swarm_chain::share::ShareRule>,
     /// `model.hidden`.
     pub hidden: Vec<u32>,
     /// `model.activation`.
@@ -373,6 +378,7 @@ pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, GenesisError> {
             max_norm_to_median: spec.max_norm_to_median,
             max_step_norm: spec.max_step_norm,
             max_samples: spec.max_samples,
+            shares: spec.shares,
         },
         model: placeholder,
         aggregation: spec.aggregation,
@@ -407,14 +413,26 @@ fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value, GenesisError> {
     serde_json::from_str(&text).map_err(|e| bad("(section)", e.to_string()))
 }
 
-/// The devnet's genesis (what /work/main/genesis.json holds): rl's tuned arm and PPO
+/// The devnet's bound on one block's model step (`limits.max_step_norm`): above every
+/// honest block step measured (simulation N = 3: p50 1.7-1.8, max 2.41 over 4 seeds; a
+/// loaded 3-node devnet: p50 1.85, p90 2.8), so honest learning is untouched, while a
+/// block holding only a Byzantine miner's updates moves the model 3 instead of ~283
+/// (results/trust.md).
+pub const DEVNET_MAX_STEP_NORM: f64 = 3.0;
+
+/// The devnet's bound on an update's `samples` claim: far above what a pipelined worker
+/// reports (512 env steps a round, at most 16 rounds an update), and 4096 of them fit a
+/// u64 total.
+pub const DEVNET_MAX_SAMPLES: u64 = 1 << 20;
+
+/// The devnet's genesis (what the repo's genesis.json holds): rl's tuned arm and PPO
 /// defaults and model, `sqrt_scaled_mean` + sgd lr 1 (FedAvg's step times sqrt(updates): a
 /// lone node is exactly PPO, and N workers move the model further per block than one; plain
 /// mean does not, see sim/ and results/experiment.md), a 1 s block interval (rl's default
 /// round trains in ~0.1 s; a shorter interval would grow the store by ~1 MB per block
 /// several times a second), a 10 s ASERT half-life, 6 s future drift, a difficulty floor of
 /// 2^20 expected hashes (`0x1e100000` = 2^236; ~0.1 s of one core), min 1 update (a lone node progresses), max 8,
-/// staleness 2.
+/// staleness 2, the block step and sample claims bounded.
 #[must_use]
 pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
     let model = ModelConfig::default();
@@ -430,8 +448,9 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
         max_update_norm: 100.0,
         staleness_blocks: 2,
         max_norm_to_median: None,
-        max_step_norm: None,
-        max_samples: None,
+        max_step_norm: Some(DEVNET_MAX_STEP_NORM),
+        max_samples: Some(DEVNET_MAX_SAMPLES),
+        shares: None,
         hidden: model
             .hidden
             .iter()

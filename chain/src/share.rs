@@ -1,0 +1,152 @@
+//! Proof-of-work shares: what an update's aggregation weight is made of.
+//!
+//! Pseudonyms are free, so a weight per signed update would let whoever signs the most
+//! updates steer the model. With genesis `limits.shares` set, an update's weight is
+//! instead the number of shares it carries: headers that would be children of the
+//! update's base or of the base's parent, whose `miner` is the update's pseudonym, and
+//! whose hash meets the *share target* of that parent: the target a child of it must
+//! meet, made `2^ratio_log2` times easier. A node's block search finds them on the way
+//! (every hash it tries is checked against both targets), so an attacker's weight in a
+//! block tracks its hashing, the same honest-majority assumption that the blocks already
+//! rest on, however many pseudonyms it signs with. A share cannot be made before the
+//! base's parent exists (it names it), cannot serve another update (it names the
+//! pseudonym, which is single-use), and cannot count twice (shares are listed in strictly
+//! ascending hash order).
+//!
+//! Why the base's parent too: a worker publishes its update for base `B` soon after `B`
+//! arrives, so the shares it found on `B` itself cover a fraction of a block interval;
+//! the shares it found while `B`'s parent was the tip cover a whole one. An update may
+//! carry both, so every honest update is weighed by about one interval of its node's
+//! hashing, whenever in the interval it is sent.
+//!
+//! Where it sits: genesis holds the [`ShareRule`]; `validate` runs [`check_shares`] on
+//! every message of a block with the message's base header (rule 6d); aggregation reads
+//! [`weight`]; the node's hash thread collects shares with
+//! `swarm_consensus::pow::search_with_shares` and [`share_target`].
+
+use serde::{Deserialize, Serialize};
+use swarm_consensus::Target;
+
+use crate::error::ChainError;
+use crate::genesis::Genesis;
+use crate::hash::BlockHash;
+use crate::header::SealedHeader;
+use crate::update::UpdateMsg;
+use crate::validate::next_target_for;
+
+/// Most shares one update may ever carry, whatever genesis says (bounds message size and
+/// the hashing a validator does per update).
+pub const MAX_SHARES_CAP: u32 = 1024;
+
+/// Genesis `limits.shares`: updates are weighted by proof-of-work shares.
+///
+/// JSON: `{"ratio_log2": 6, "max_per_update": 64}`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShareRule {
+    /// The share target is the block target shifted left by this many bits (saturating
+    /// at 2^256 - 1): the swarm finds about `2^ratio_log2` shares per block interval.
+    /// 1 to 32.
+    pub ratio_log2: u32,
+    /// Most shares one update may carry (its weight cap); 1 to [`MAX_SHARES_CAP`].
+    pub max_per_update: u32,
+}
+
+/// The target a share on `parent` must meet: the target of a child of `parent`, made
+/// `2^ratio_log2` times easier (saturating at the largest 256-bit value).
+#[must_use]
+pub fn share_target(genesis: &Genesis, rule: &ShareRule, parent: &SealedHeader) -> Target {
+    let block = next_target_for(genesis, parent);
+    // A target the difficulty rule computed always decodes; the floor is the fallback.
+    let block = Target::from_compact(block)
+        .unwrap_or_else(|_| genesis.config().difficulty.asert.pow_limit_target());
+    block.easier_by_log2(rule.ratio_log2)
+}
+
+/// An update's aggregation weight: its share count when genesis weighs by shares,
+/// otherwise 1 (every update counts the same).
+#[must_use]
+pub fn weight(genesis: &Genesis, m: &UpdateMsg) -> u64 {
+    if genesis.limits().shares.is_some() {
+        m.shares().len() as u64
+    } else {
+        1
+    }
+}
+
+/// Rule 6d for message `m` (at `index` in its block) whose base header is `base`: without
+/// a share rule, no shares; with one, between 1 and `max_per_update` shares, each a header
+/// whose parent is the base or the base's parent (`header_of` finds the latter; storage as
+/// a closure) and whose miner is the pseudonym, meeting its parent's share target, in
+/// strictly ascending hash order.
+///
+/// # Errors
+/// `TooManyShares`, `NoShares`, `ShareParent`, `ShareMiner`, `ShareAboveTarget`,
+/// `ShareOrder`.
+pub fn check_shares(
+    genesis: &Genesis,
+    base: &SealedHeader,
+    header_of: impl Fn(&BlockHash) -> Option<SealedHeader>,
+    m: &UpdateMsg,
+    index: usize,
+) -> Result<(), ChainError> {
+    let got = m.shares().len();
+    let Some(rule) = genesis.limits().shares else {
+        if got > 0 {
+            return Err(ChainError::TooManyShares {
+                index,
+                got: got as u64,
+                max: 0,
+            });
+        }
+        return Ok(());
+    };
+    if got == 0 {
+        return Err(ChainError::NoShares { index });
+    }
+    if got as u64 > u64::from(rule.max_per_update) {
+        return Err(ChainError::TooManyShares {
+            index,
+            got: got as u64,
+            max: rule.max_per_update,
+        });
+    }
+    let on_base = share_target(genesis, &rule, base);
+    // The base's parent, when the base has one (genesis has none).
+    let grandparent = (base.height > 0)
+        .then(|| header_of(&base.parent))
+        .flatten()
+        .map(|p| (p.hash(), share_target(genesis, &rule, &p)));
+    let mut previous: Option<[u8; 32]> = None;
+    for (share, s) in m.shares().iter().enumerate() {
+        let target = if s.parent == base.hash() {
+            on_base
+        } else if let Some((_, t)) = grandparent.filter(|(h, _)| *h == s.parent) {
+            t
+        } else {
+            return Err(ChainError::ShareParent {
+                index,
+                share,
+                got: s.parent,
+                expected: base.hash(),
+            });
+        };
+        if s.miner != *m.pseudonym() {
+            return Err(ChainError::ShareMiner { index, share });
+        }
+        let hash = s.hash().to_bytes();
+        if !target.is_met_by(&hash) {
+            return Err(ChainError::ShareAboveTarget {
+                index,
+                share,
+                hash: s.hash(),
+            });
+        }
+        // Big-endian byte order is numeric order, the order targets compare in.
+        if previous.is_some_and(|p| p >= hash) {
+            return Err(ChainError::ShareOrder { index, share });
+        }
+        previous = Some(hash);
+    }
+    Ok(())
+}
