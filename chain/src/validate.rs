@@ -584,6 +584,19 @@ pub fn allowed_bases<V: ChainView + ?Sized>(
         .collect()
 }
 
+/// The headers rule 6d may read for a child of `parent`: every allowed base and the
+/// oldest one's parent (what a node's mempool checks shares against before a block).
+pub fn share_window<V: ChainView + ?Sized>(
+    view: &V,
+    parent: &SealedHeader,
+    staleness: u32,
+) -> HashMap<BlockHash, SealedHeader> {
+    base_chain(view, parent, staleness.saturating_add(1))
+        .into_iter()
+        .map(|h| (h.hash(), h))
+        .collect()
+}
+
 /// `parent` and its up to `staleness` nearest ancestors, parent first: the allowed bases
 /// in order of distance.
 fn base_chain<V: ChainView + ?Sized>(

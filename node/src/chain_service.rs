@@ -12,7 +12,7 @@
 //! Requests are served one at a time, so a `Shutdown` (sent by [`ChainService::shutdown`])
 //! is processed only after the current store transaction has committed.
 
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -25,7 +25,7 @@ use swarm_chain::header::SealedHeader;
 use swarm_chain::state::ModelState;
 use swarm_chain::template::{Template, build_template};
 use swarm_chain::update::UpdateMsg;
-use swarm_chain::validate::{allowed_bases, median_time_past};
+use swarm_chain::validate::{allowed_bases, median_time_past, share_window};
 use swarm_chain::{ChainError, Encode};
 use tokio::sync::{mpsc, oneshot, watch};
 use tracing::{debug, info, warn};
@@ -64,6 +64,9 @@ pub struct Tip {
     /// Bases an update in a child of the tip may have (the tip and its
     /// `staleness_blocks` nearest ancestors).
     pub allowed_bases: Arc<HashSet<BlockHash>>,
+    /// The headers of those bases and of the oldest one's parent: what an update's
+    /// shares are checked against (rule 6d) before it enters the mempool.
+    pub window: Arc<HashMap<BlockHash, SealedHeader>>,
     /// Median time past of the tip (a child's timestamp must exceed it).
     pub median_time_past: u64,
     /// The ids of the tip block's updates (empty for the tip a node starts on), so the
@@ -299,6 +302,7 @@ fn snapshot(chain: &Chain, msg_ids: Arc<[MsgId]>) -> Tip {
         header,
         state: Arc::new(chain.tip_state().clone()),
         allowed_bases: Arc::new(allowed_bases(chain, &header, staleness)),
+        window: Arc::new(share_window(chain, &header, staleness)),
         median_time_past: median_time_past(chain, &header),
         msg_ids,
     }

@@ -12,6 +12,7 @@
 //!  chain_service --tip watch / ChainEvents--> mempool, miner, worker
 //!  worker (PPO std thread) --signed UpdateMsg--> mempool + updates topic
 //!  miner (task + hash thread) --template/block--> chain_service --compact--> blocks topic
+//!  hash thread --shares (genesis limits.shares)--> shares::ShareBook --key + shares--> worker
 //!  rpc (axum) --queries--> chain_service, mempool, network, metrics
 //! ```
 //!
@@ -31,6 +32,7 @@ pub mod miner;
 pub mod network;
 pub mod node;
 pub mod router;
+pub mod shares;
 pub mod supervisor;
 pub mod worker;
 // -- sync, compact blocks, RPC, metrics

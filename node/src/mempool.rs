@@ -31,6 +31,8 @@ use std::sync::Arc;
 use libp2p::PeerId;
 use swarm_chain::genesis::Genesis;
 use swarm_chain::hash::{BlockHash, MsgId};
+use swarm_chain::header::SealedHeader;
+use swarm_chain::share::check_shares;
 use swarm_chain::update::{Pseudonym, UpdateMsg};
 use swarm_chain::validate::check_msg;
 use swarm_chain::{ChainError, Encode};
@@ -133,7 +135,7 @@ enum Request {
         MsgId,
         BlockHash,
         Pseudonym,
-        oneshot::Sender<Option<Admission>>,
+        oneshot::Sender<Result<Window, Admission>>,
     ),
     Insert(Box<UpdateMsg>, Origin, oneshot::Sender<Admission>),
     Get(Vec<MsgId>, oneshot::Sender<Vec<Option<UpdateMsg>>>),
@@ -146,6 +148,9 @@ impl std::fmt::Debug for Request {
         f.write_str("mempool request")
     }
 }
+
+/// The tip's allowed bases and the oldest one's parent, by hash (rule 6d's headers).
+type Window = Arc<HashMap<BlockHash, SealedHeader>>;
 
 /// Cloneable async access to the mempool task.
 #[derive(Debug, Clone)]
@@ -175,6 +180,9 @@ struct Pool {
     mined: HashMap<MsgId, BlockHash>,
     tip: BlockHash,
     allowed: Arc<HashSet<BlockHash>>,
+    window: Window,
+    /// Genesis weighs updates by shares: candidates go heaviest first.
+    weighted: bool,
     bytes: usize,
     seq: u64,
     version: u64,
@@ -202,6 +210,8 @@ pub fn spawn(
         mined: HashMap::new(),
         tip: current.info.hash,
         allowed: current.allowed_bases,
+        window: current.window,
+        weighted: genesis.limits().shares.is_some(),
         bytes: 0,
         seq: 0,
         version: 0,
@@ -233,7 +243,7 @@ async fn run(
                     // tip from the same watch must find its base allowed here.
                     if tip_open && tip.has_changed().unwrap_or(false) {
                         let t = tip.borrow_and_update().clone();
-                        pool.retip(t.info.hash, t.allowed_bases);
+                        pool.retip(&t);
                     }
                     pool.serve(req);
                 }
@@ -242,7 +252,7 @@ async fn run(
             changed = tip.changed(), if tip_open => {
                 if changed.is_ok() {
                     let t = tip.borrow_and_update().clone();
-                    pool.retip(t.info.hash, t.allowed_bases);
+                    pool.retip(&t);
                 } else {
                     tip_open = false;
                 }
@@ -280,7 +290,11 @@ impl Pool {
     fn serve(&mut self, req: Request) {
         match req {
             Request::Precheck(id, base, pseudonym, reply) => {
-                let _ = reply.send(self.precheck(id, base, &pseudonym));
+                let verdict = match self.precheck(id, base, &pseudonym) {
+                    Some(refused) => Err(refused),
+                    None => Ok(Arc::clone(&self.window)),
+                };
+                let _ = reply.send(verdict);
             }
             Request::Insert(msg, origin, reply) => {
                 let _ = reply.send(self.insert(*msg, origin));
@@ -453,21 +467,28 @@ impl Pool {
         // Peers whose oldest message is oldest go first.
         peers.sort_by_key(|g| g.last().map_or(u64::MAX, |e| e.seq));
         let max = usize::try_from(self.max_updates).unwrap_or(usize::MAX);
+        // Weighted by shares, every candidate competes (the order above breaks ties): the
+        // block takes the heaviest, so an update split over pseudonyms only loses.
+        let want = if self.weighted { usize::MAX } else { max };
         let mut out: Vec<UpdateMsg> = local.iter().map(|e| e.msg.clone()).collect();
-        while out.len() < max && peers.iter().any(|g| !g.is_empty()) {
+        while out.len() < want && peers.iter().any(|g| !g.is_empty()) {
             for g in &mut peers {
                 if let Some(e) = g.pop() {
                     out.push(e.msg.clone());
                 }
             }
         }
+        if self.weighted {
+            out.sort_by_key(|m| std::cmp::Reverse(m.shares().len()));
+        }
         out.truncate(max);
         out
     }
 
-    fn retip(&mut self, tip: BlockHash, allowed: Arc<HashSet<BlockHash>>) {
-        self.tip = tip;
-        self.allowed = allowed;
+    fn retip(&mut self, t: &Tip) {
+        self.tip = t.info.hash;
+        self.allowed = Arc::clone(&t.allowed_bases);
+        self.window = Arc::clone(&t.window);
         let stale: Vec<MsgId> = self
             .entries
             .iter()
@@ -480,7 +501,7 @@ impl Pool {
         let allowed = Arc::clone(&self.allowed);
         self.mined.retain(|_, base| allowed.contains(base));
         self.version = self.version.wrapping_add(1);
-        debug!(%tip, evicted = stale.len(), held = self.entries.len(), "mempool follows new tip");
+        debug!(tip = %self.tip, evicted = stale.len(), held = self.entries.len(), "mempool follows new tip");
     }
 
     fn chain_event(&mut self, ev: ChainEvent) {
@@ -535,15 +556,20 @@ impl MempoolHandle {
         origin: Origin,
     ) -> Result<Admission, NodeError> {
         let (id, base, pseudonym) = (msg.id(), msg.base(), *msg.pseudonym());
-        if let Some(a) = self
+        let window = match self
             .ask(|r| Request::Precheck(id, base, pseudonym, r))
             .await?
         {
-            return Ok(a);
-        }
+            Ok(window) => window,
+            Err(refused) => return Ok(refused),
+        };
         let genesis = Arc::clone(&self.genesis);
         let (msg, checked) = tokio::task::spawn_blocking(move || {
-            let r = check_msg(&genesis, &msg, 0);
+            // Rule 6d against the base the precheck allowed (the insert re-checks the base).
+            let r = check_msg(&genesis, &msg, 0).and_then(|()| match window.get(&msg.base()) {
+                Some(base) => check_shares(&genesis, base, |h| window.get(h).copied(), &msg, 0),
+                None => Ok(()),
+            });
             (msg, r)
         })
         .await
@@ -637,6 +663,7 @@ mod tests {
             header: *g.header(),
             state: Arc::new(g.state().clone()),
             allowed_bases: Arc::new([hash].into_iter().collect()),
+            window: Arc::new([(hash, *g.header())].into_iter().collect()),
             median_time_past: 0,
             msg_ids: Arc::from([]),
         }

@@ -26,9 +26,11 @@ use swarm_chain::Encode;
 use swarm_chain::block::Block;
 use swarm_chain::blocktree::Accepted;
 use swarm_chain::hash::BlockHash;
-use swarm_chain::header::{HEADER_LEN, SealedHeader};
+use swarm_chain::hash::{ModelRoot, MsgsRoot};
+use swarm_chain::header::{HEADER_LEN, HEADER_VERSION, Header, SealedHeader};
+use swarm_chain::share::share_target;
 use swarm_chain::template::Template;
-use swarm_consensus::pow::SearchOutcome;
+use swarm_consensus::pow::{NONCE_OFFSET, SearchOutcome, with_nonce};
 use swarm_consensus::target::Target;
 use tokio::sync::{mpsc, oneshot, watch};
 use tracing::{debug, info, warn};
@@ -38,6 +40,7 @@ use crate::chain_service::{BlockOrigin, ChainHandle, now_ms};
 use crate::mempool::MempoolHandle;
 use crate::metrics::Metrics;
 use crate::network::{NetworkClient, TopicKind};
+use crate::shares::ShareBook;
 use crate::supervisor::Essential;
 
 /// What the miner needs from the rest of the node.
@@ -53,14 +56,94 @@ pub struct MinerLinks {
     pub metrics: Arc<Metrics>,
     /// Becomes true at shutdown.
     pub stop: watch::Receiver<bool>,
+    /// Where the hash thread puts the shares it finds (genesis `limits.shares` only).
+    pub shares: Option<Arc<ShareBook>>,
 }
+
+/// How a search ended: the outcome, nonces tried, time taken, and the `miner` the
+/// winning header was hashed with.
+type Reply = (SearchOutcome, u64, Duration, [u8; 32]);
 
 struct Job {
     template: [u8; HEADER_LEN],
     target: Target,
     start: u64,
     cancel: Arc<AtomicBool>,
-    reply: oneshot::Sender<(SearchOutcome, u64, Duration)>,
+    /// The share target of the template's parent and the book to fill.
+    shares: Option<(Target, Arc<ShareBook>)>,
+    reply: oneshot::Sender<Reply>,
+}
+
+/// Nonces per batch of a share-collecting search: the book's key is read again between
+/// batches (the worker moves to a fresh key when it sends an update), ~0.05-0.1 s each.
+const SHARE_BATCH: u64 = 1 << 18;
+
+/// Where `miner` sits in the encoded header (right before the nonce).
+const MINER_OFFSET: usize = NONCE_OFFSET - 32;
+
+/// One job on the hash thread: a plain search, or one in batches that records every
+/// share into the book under its current key.
+fn run_job(job: &Job) -> Reply {
+    let t = Instant::now();
+    let Some((share_target, book)) = &job.shares else {
+        let out = swarm_consensus::pow::search(
+            &job.template,
+            job.start..u64::MAX,
+            &job.target,
+            &job.cancel,
+        );
+        let tried = match out {
+            SearchOutcome::Found { nonce, .. } => nonce.wrapping_sub(job.start).saturating_add(1),
+            SearchOutcome::Exhausted { tried } | SearchOutcome::Cancelled { tried } => tried,
+        };
+        let miner = job
+            .template
+            .get(MINER_OFFSET..NONCE_OFFSET)
+            .and_then(|m| m.try_into().ok());
+        return (out, tried, t.elapsed(), miner.unwrap_or([0; 32]));
+    };
+    let mut template = job.template;
+    let mut next = job.start;
+    let mut tried = 0u64;
+    loop {
+        let miner = book.miner();
+        if let Some(slot) = template.get_mut(MINER_OFFSET..NONCE_OFFSET) {
+            slot.copy_from_slice(&miner);
+        }
+        let end = next.saturating_add(SHARE_BATCH);
+        let out = swarm_consensus::pow::search_with_shares(
+            &template,
+            next..end,
+            &job.target,
+            share_target,
+            &job.cancel,
+            &mut |nonce, _| {
+                if let Ok(share) = SealedHeader::from_bytes(&with_nonce(&template, nonce)) {
+                    book.record(share);
+                }
+            },
+        );
+        match out {
+            SearchOutcome::Found { nonce, .. } => {
+                let n = nonce.wrapping_sub(next).saturating_add(1);
+                return (out, tried.saturating_add(n), t.elapsed(), miner);
+            }
+            SearchOutcome::Cancelled { tried: n } => {
+                let out = SearchOutcome::Cancelled {
+                    tried: tried.saturating_add(n),
+                };
+                return (out, tried.saturating_add(n), t.elapsed(), miner);
+            }
+            SearchOutcome::Exhausted { tried: n } => {
+                tried = tried.saturating_add(n);
+                if end == u64::MAX {
+                    let out = SearchOutcome::Exhausted { tried };
+                    return (out, tried, t.elapsed(), miner);
+                }
+                next = end;
+            }
+        }
+    }
 }
 
 /// The hash thread: one search at a time, idle (blocked on the queue) between jobs.
@@ -71,22 +154,8 @@ fn spawn_hasher(essential: Essential) -> Result<mpsc::UnboundedSender<Job>, Node
         .spawn(move || {
             let _essential = essential;
             while let Some(job) = rx.blocking_recv() {
-                let t = Instant::now();
-                let out = swarm_consensus::pow::search(
-                    &job.template,
-                    job.start..u64::MAX,
-                    &job.target,
-                    &job.cancel,
-                );
-                let tried = match out {
-                    SearchOutcome::Found { nonce, .. } => {
-                        nonce.wrapping_sub(job.start).saturating_add(1)
-                    }
-                    SearchOutcome::Exhausted { tried } | SearchOutcome::Cancelled { tried } => {
-                        tried
-                    }
-                };
-                let _ = job.reply.send((out, tried, t.elapsed()));
+                let reply = run_job(&job);
+                let _ = job.reply.send(reply);
             }
         })
         .map_err(|source| NodeError::Io {
@@ -152,7 +221,16 @@ pub async fn run(
         let pool = *pool_rx.borrow_and_update();
         let tip_hash = tip.info.hash;
         if pool.tip != tip_hash || pool.for_tip < min.max(1) {
-            wait_change(&mut tip_rx, &mut pool_rx, &mut stop, None).await;
+            idle(
+                &links,
+                &hasher,
+                &tip.header,
+                &mut tip_rx,
+                &mut pool_rx,
+                &mut stop,
+                None,
+            )
+            .await?;
             continue;
         }
         let (first, recent) = match first_seen {
@@ -169,13 +247,17 @@ pub async fn run(
             let window = gather_window(&links.metrics);
             let waited = first.elapsed();
             if pool.for_tip < want && waited < window {
-                wait_change(
+                let left = Some(window.saturating_sub(waited));
+                idle(
+                    &links,
+                    &hasher,
+                    &tip.header,
                     &mut tip_rx,
                     &mut pool_rx,
                     &mut stop,
-                    Some(window.saturating_sub(waited)),
+                    left,
                 )
-                .await;
+                .await?;
                 continue;
             }
         }
@@ -184,7 +266,16 @@ pub async fn run(
             Ok(t) => t,
             Err(e) => {
                 debug!(error = %e, "no template");
-                wait_change(&mut tip_rx, &mut pool_rx, &mut stop, None).await;
+                idle(
+                    &links,
+                    &hasher,
+                    &tip.header,
+                    &mut tip_rx,
+                    &mut pool_rx,
+                    &mut stop,
+                    None,
+                )
+                .await?;
                 continue;
             }
         };
@@ -192,6 +283,7 @@ pub async fn run(
         match mine(
             &links,
             &hasher,
+            &tip.header,
             template,
             &mut tip_rx,
             &mut pool_rx,
@@ -212,9 +304,68 @@ enum MineEnd {
     Stop,
 }
 
+/// The share target of `parent` and the book, when genesis weighs updates by shares
+/// and this node keeps a book.
+fn share_job(links: &MinerLinks, parent: &SealedHeader) -> Option<(Target, Arc<ShareBook>)> {
+    let book = links.shares.as_ref()?;
+    let rule = links.chain.genesis().limits().shares?;
+    let target = share_target(links.chain.genesis(), &rule, parent);
+    Some((target, Arc::clone(book)))
+}
+
+/// Waits as [`wait_change`]. Under a share rule the hash thread meanwhile hashes a header
+/// on the tip that can only ever be a share (no body, a block target of 1), so a miner
+/// waiting for updates still weighs its worker's next one.
+async fn idle(
+    links: &MinerLinks,
+    hasher: &mpsc::UnboundedSender<Job>,
+    tip: &SealedHeader,
+    tip_rx: &mut watch::Receiver<crate::chain_service::Tip>,
+    pool_rx: &mut watch::Receiver<crate::mempool::PoolStatus>,
+    stop: &mut watch::Receiver<bool>,
+    timeout: Option<Duration>,
+) -> Result<(), NodeError> {
+    let Some(shares) = share_job(links, tip) else {
+        wait_change(tip_rx, pool_rx, stop, timeout).await;
+        return Ok(());
+    };
+    let header = Header {
+        version: HEADER_VERSION,
+        height: tip.height.saturating_add(1),
+        parent: tip.hash(),
+        timestamp_ms: now_ms(),
+        target: tip.target,
+        msgs_root: MsgsRoot::from_bytes([0; 32]),
+        model_root: ModelRoot::from_bytes([0; 32]),
+        update_count: 0,
+        body_bytes: 0,
+        miner: shares.1.miner(),
+        nonce: 0,
+    };
+    let cancel = Arc::new(AtomicBool::new(false));
+    let (reply_tx, reply) = oneshot::channel();
+    hasher
+        .send(Job {
+            template: header.to_bytes(),
+            target: Target::MIN,
+            start: crate::worker::random_seed()? >> 1,
+            cancel: Arc::clone(&cancel),
+            shares: Some(shares),
+            reply: reply_tx,
+        })
+        .map_err(|_| NodeError::ServiceStopped("hash thread"))?;
+    wait_change(tip_rx, pool_rx, stop, timeout).await;
+    cancel.store(true, Ordering::Relaxed);
+    if let Ok((_, tried, took, _)) = reply.await {
+        record_rate(&links.metrics, tried, took);
+    }
+    Ok(())
+}
+
 async fn mine(
     links: &MinerLinks,
     hasher: &mpsc::UnboundedSender<Job>,
+    parent: &SealedHeader,
     template: Template,
     tip_rx: &mut watch::Receiver<crate::chain_service::Tip>,
     pool_rx: &mut watch::Receiver<crate::mempool::PoolStatus>,
@@ -231,6 +382,7 @@ async fn mine(
             target,
             start,
             cancel: Arc::clone(&cancel),
+            shares: share_job(links, parent),
             reply: reply_tx,
         })
         .map_err(|_| NodeError::ServiceStopped("hash thread"))?;
@@ -240,9 +392,9 @@ async fn mine(
     let end = loop {
         tokio::select! {
             r = &mut reply => {
-                let (outcome, tried, took) = r.map_err(|_| NodeError::ServiceStopped("hash thread"))?;
+                let (outcome, tried, took, miner) = r.map_err(|_| NodeError::ServiceStopped("hash thread"))?;
                 record_rate(&links.metrics, tried, took);
-                break found(links, template, outcome, took).await?;
+                break found(links, template, outcome, took, miner).await?;
             }
             r = tip_rx.changed() => {
                 if r.is_err() { break MineEnd::Stop; }
@@ -258,7 +410,7 @@ async fn mine(
     };
     if !matches!(end, MineEnd::Found) {
         cancel.store(true, Ordering::Relaxed);
-        if let Ok((_, tried, took)) = reply.await {
+        if let Ok((_, tried, took, _)) = reply.await {
             record_rate(&links.metrics, tried, took);
         }
         debug!(
@@ -284,12 +436,14 @@ async fn found(
     template: Template,
     outcome: SearchOutcome,
     took: Duration,
+    miner: [u8; 32],
 ) -> Result<MineEnd, NodeError> {
     let SearchOutcome::Found { nonce, .. } = outcome else {
         // The whole nonce space without a hit: rebuild (a new timestamp changes the header).
         return Ok(MineEnd::Restart);
     };
     let mut header = template.header;
+    header.miner = miner;
     header.nonce = nonce;
     let block = Block::new(header.seal(), template.msgs);
     let compact = block.to_compact().encode();

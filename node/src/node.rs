@@ -30,6 +30,7 @@ use crate::mempool::{self, MempoolConfig, MempoolHandle};
 use crate::metrics::Metrics;
 use crate::network::{self, FrameLimits, GossipLimits, NetworkClient, NetworkConfig};
 use crate::router::Router;
+use crate::shares::ShareBook;
 use crate::supervisor::{Exit, Supervisor};
 use crate::worker::{self, WorkerConfig, WorkerLinks};
 use crate::{identity, miner, sync};
@@ -162,6 +163,9 @@ struct Links {
     net: Option<NetworkClient>,
     metrics: Arc<Metrics>,
     stop: watch::Receiver<bool>,
+    /// The shares the hash thread finds for the worker's next update (genesis
+    /// `limits.shares` only).
+    shares: Option<Arc<ShareBook>>,
 }
 
 /// Creates the data dir, opens the chain (the store refuses another genesis) off the
@@ -252,6 +256,7 @@ fn start_miner(links: &Links, supervisor: &Supervisor) {
         net: links.net.clone(),
         metrics: Arc::clone(&links.metrics),
         stop: links.stop.clone(),
+        shares: links.shares.clone(),
     };
     let (e1, e2) = (supervisor.guard("miner"), supervisor.guard("hash"));
     tokio::spawn(async move {
@@ -287,6 +292,7 @@ fn start_worker(
             net: links.net.clone(),
             metrics: Arc::clone(&links.metrics),
             stop: links.stop.clone(),
+            shares: links.shares.clone(),
         },
         tokio::runtime::Handle::current(),
         supervisor.guard("worker"),
@@ -330,6 +336,10 @@ impl Node {
             net: None,
             metrics: Arc::clone(&metrics),
             stop: stop_rx,
+            shares: match g.limits().shares {
+                Some(_) => Some(Arc::new(ShareBook::new()?)),
+                None => None,
+            },
         };
         let (net, network_task) = if opts.solo {
             (None, None)

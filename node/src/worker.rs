@@ -5,8 +5,9 @@
 //! model (`swarm_worker::local_model`: the tip's params plus the worker's progress the
 //! chain does not hold yet) -> `Worker::run_round` on the local arm -> at the round's end, when the
 //! tip has moved, the local model is rebased on it -> once per tip, the progress since
-//! the last update becomes an update: a fresh ed25519 pseudonym from the OS RNG ->
-//! `UpdateMsg::sign` on that tip -> own mempool (the same checks as gossip) -> the updates
+//! the last update becomes an update: a fresh ed25519 pseudonym from the OS RNG (under a
+//! share rule, the key the hash thread mined its shares for, with those shares:
+//! [`crate::shares`]) -> `UpdateMsg::sign` on that tip -> own mempool (the same checks as gossip) -> the updates
 //! topic. The worker does not wait for the block it fed: it trains the next round while
 //! the block is mined, relayed and validated (it waits only after
 //! `MAX_ROUNDS_AHEAD` rounds without a new tip). The round's key is dropped (zeroized)
@@ -32,6 +33,7 @@ use crate::chain_service::{ChainHandle, Tip};
 use crate::mempool::MempoolHandle;
 use crate::metrics::Metrics;
 use crate::network::{NetworkClient, TopicKind};
+use crate::shares::ShareBook;
 use crate::supervisor::Essential;
 use swarm_worker::local_model::LocalModel;
 
@@ -61,6 +63,9 @@ pub struct WorkerLinks {
     pub metrics: Arc<Metrics>,
     /// Becomes true at shutdown.
     pub stop: watch::Receiver<bool>,
+    /// The key and shares each update signs with (genesis `limits.shares` only;
+    /// otherwise a fresh key per update, no shares).
+    pub shares: Option<Arc<ShareBook>>,
 }
 
 /// The worker's published updates that may still enter a block, so the node can count
@@ -188,6 +193,7 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
     let genesis = Arc::clone(links.chain.genesis());
     let chain_id = genesis.chain_id();
     let max_norm = genesis.limits().max_update_norm;
+    let max_shares = usize::try_from(genesis.limits().max_shares()).unwrap_or(usize::MAX);
     let mut tip_rx = links.chain.watch_tip();
     let mut stop = links.stop.clone();
     let tip = tip_rx.borrow_and_update().clone();
@@ -224,16 +230,24 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
         let publish_started = Instant::now();
         follow_tip(&mut p, links, rt, &mut tip_rx)?;
         if let Some(update) = p.local.pending_update(max_norm) {
-            let parts = UpdateParts {
-                chain_id,
-                base: p.local.base(),
-                pseudonym: [0; 32],
-                update,
-                samples: out.env_steps,
-                stats,
-                shares: Vec::new(),
+            // Under a share rule an update weighs its shares: without one yet it waits
+            // (the progress stays local and goes into a later update).
+            let signer = match &links.shares {
+                None => Some((fresh_key()?, Vec::new())),
+                Some(book) => book.take(&p.tip.header, max_shares)?,
             };
-            send_update(&mut p, links, rt, parts)?;
+            if let Some((key, shares)) = signer {
+                let parts = UpdateParts {
+                    chain_id,
+                    base: p.local.base(),
+                    pseudonym: [0; 32],
+                    update,
+                    samples: out.env_steps,
+                    stats,
+                    shares,
+                };
+                send_update(&mut p, links, rt, parts, &key)?;
+            }
         }
         let times = RoundTimes {
             train,
@@ -287,17 +301,17 @@ fn follow_tip(
     Ok(())
 }
 
-/// Signs `parts` with a fresh key, admits it to our mempool and publishes it; the local
-/// model counts it as sent only once the pool took it.
+/// Signs `parts` with the round's key (dropped, hence zeroized, by the caller right
+/// after), admits it to our mempool and publishes it; the local model counts it as sent
+/// only once the pool took it.
 fn send_update(
     p: &mut Progress,
     links: &WorkerLinks,
     rt: &Handle,
     parts: UpdateParts,
+    key: &SigningKey,
 ) -> Result<(), NodeError> {
-    let key = fresh_key()?;
-    let msg = UpdateMsg::sign(parts, &key);
-    drop(key);
+    let msg = UpdateMsg::sign(parts, key);
     let own_id = msg.id();
     let bytes = msg.encode();
     let sent = msg.update().to_vec();
