@@ -648,6 +648,8 @@ mod tests {
     fn genesis() -> Arc<Genesis> {
         let mut spec = devnet_spec(1_700_000_000_000);
         spec.hidden = vec![4];
+        // These tests' updates carry no shares.
+        spec.shares = None;
         let g = NodeGenesis::from_config(build_config(&spec).unwrap()).unwrap();
         Arc::new(g.genesis)
     }

@@ -32,7 +32,10 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
     let dir = tempfile::tempdir().unwrap();
     // About 2^20 hashes per block: finding a block takes far longer than relaying it, so
     // competing blocks at one height stay rare.
-    let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
+    // Updates weighed by shares, as on the devnet.
+    let mut spec = support::test_spec(0x1e10_0000);
+    spec.shares = swarm_worker::genesis::devnet_spec(0).shares;
+    let genesis = support::write_genesis(dir.path(), &spec);
     let (nodes, _) = support::setup(&genesis, dir.path(), 3).await;
 
     let agreed = tokio::time::timeout(Duration::from_secs(150), async {

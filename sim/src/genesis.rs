@@ -104,12 +104,15 @@ fn merge_ppo(
     serde_json::from_value(v).map_err(|e| SimError::config("ppo", e.to_string()))
 }
 
-/// The devnet genesis with `overrides` applied, at [`SIM_GENESIS_MS`].
+/// The devnet genesis with `overrides` applied, at [`SIM_GENESIS_MS`], without its share
+/// rule: simulated workers do not hash, so every update weighs 1 (as before the rule
+/// existed: the simulated chain id and block orders do not move with it).
 ///
 /// # Errors
 /// An override that does not parse, or a genesis the node's checks reject.
 pub fn devnet(overrides: &Overrides) -> Result<NodeGenesis, SimError> {
     let mut spec = devnet_spec(SIM_GENESIS_MS);
+    spec.shares = None;
     overrides.apply(&mut spec)?;
     Overrides::fit_min_updates(&mut spec);
     Ok(NodeGenesis::from_config(build_config(&spec)?)?)

@@ -16,6 +16,7 @@ use std::path::Path;
 use serde::Serialize;
 use swarm_chain::genesis::{ActionSpace as ChainAction, Activation as ChainActivation};
 use swarm_chain::genesis::{Genesis, GenesisConfig};
+use swarm_chain::share::ShareRule;
 use swarm_chain::state::ModelState;
 use swarm_rl::RlError;
 use swarm_rl::arm::{ArmConfig, ArmEnv};
@@ -305,7 +306,7 @@ pub struct GenesisSpec {
     /// `limits.max_samples` (none: unbounded).
     pub max_samples: Option<u64>,
     /// `limits.shares` (none: every update weighs 1).
-    pub shares: Option<swarm_chain::share::ShareRule>,
+    pub shares: Option<ShareRule>,
     /// `model.hidden`.
     pub hidden: Vec<u32>,
     /// `model.activation`.
@@ -425,6 +426,15 @@ pub const DEVNET_MAX_STEP_NORM: f64 = 3.0;
 /// u64 total.
 pub const DEVNET_MAX_SAMPLES: u64 = 1 << 20;
 
+/// The devnet's share rule (`limits.shares`): updates weigh their proof-of-work shares.
+/// 2^6 shares per block interval across the swarm: an update of a node among 8 carries
+/// ~8 (none at all once in ~3 000), among 3 ~21; at most 64 (10.75 KB, 3.7 % of an
+/// update's 291 KB).
+pub const DEVNET_SHARES: ShareRule = ShareRule {
+    ratio_log2: 6,
+    max_per_update: 64,
+};
+
 /// The devnet's genesis (what the repo's genesis.json holds): rl's tuned arm and PPO
 /// defaults and model, `sqrt_scaled_mean` + sgd lr 1 (FedAvg's step times sqrt(updates): a
 /// lone node is exactly PPO, and N workers move the model further per block than one; plain
@@ -432,7 +442,7 @@ pub const DEVNET_MAX_SAMPLES: u64 = 1 << 20;
 /// round trains in ~0.1 s; a shorter interval would grow the store by ~1 MB per block
 /// several times a second), a 10 s ASERT half-life, 6 s future drift, a difficulty floor of
 /// 2^20 expected hashes (`0x1e100000` = 2^236; ~0.1 s of one core), min 1 update (a lone node progresses), max 8,
-/// staleness 2, the block step and sample claims bounded.
+/// staleness 2, the block step and sample claims bounded, updates weighed by shares.
 #[must_use]
 pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
     let model = ModelConfig::default();
@@ -450,7 +460,7 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
         max_norm_to_median: None,
         max_step_norm: Some(DEVNET_MAX_STEP_NORM),
         max_samples: Some(DEVNET_MAX_SAMPLES),
-        shares: None,
+        shares: Some(DEVNET_SHARES),
         hidden: model
             .hidden
             .iter()
