@@ -1,6 +1,7 @@
 //! Aggregate + apply for one block of 8 updates x 71 000 f32 (the default model's size), for
-//! every aggregation rule, with SGD and with Adam: the state-transition part of block
-//! validation (`cargo bench -p swarm-chain --bench aggregate -- --quick`).
+//! every aggregation rule, with SGD and with Adam, and the share-weighted rules (weights
+//! 1..=8, so the weighted code paths run): the state-transition part of block validation
+//! (`cargo bench -p swarm-chain --bench aggregate -- --quick`).
 
 #![allow(clippy::unwrap_used)]
 
@@ -30,6 +31,11 @@ fn bench(c: &mut Criterion) {
             weight: 1,
         })
         .collect();
+    let weighted: Vec<UpdateView<'_>> = views
+        .iter()
+        .zip(1u64..)
+        .map(|(v, weight)| UpdateView { weight, ..*v })
+        .collect();
     let params: Vec<f32> = (0..DIM).map(|j| ((j % 97) as f32 - 48.0) / 100.0).collect();
     let rules = [
         ("mean", AggregationRule::Mean),
@@ -57,6 +63,17 @@ fn bench(c: &mut Criterion) {
             group.bench_function(format!("{rname}/{oname}"), |b| {
                 b.iter(|| {
                     let g = aggregate(rule, black_box(&views)).unwrap();
+                    apply(black_box(&state), &g, &opt).unwrap()
+                });
+            });
+        }
+        for (rname, rule) in [
+            ("shares_sqrt_scaled_mean", AggregationRule::SqrtScaledMean),
+            ("shares_median", AggregationRule::Median),
+        ] {
+            group.bench_function(format!("{rname}/{oname}"), |b| {
+                b.iter(|| {
+                    let g = aggregate(rule, black_box(&weighted)).unwrap();
                     apply(black_box(&state), &g, &opt).unwrap()
                 });
             });

@@ -22,6 +22,13 @@ const LIMITS: DecodeLimits = DecodeLimits {
     max_shares: 0,
 };
 
+/// [`LIMITS`] with room for three shares per message.
+const SHARE_LIMITS: DecodeLimits = DecodeLimits {
+    max_msg_bytes: 444 + 3 * 168,
+    max_shares: 3,
+    ..LIMITS
+};
+
 #[test]
 fn fuzz_limits_are_the_tiny_genesis() {
     assert_eq!(LIMITS, tiny_config().decode_limits());
@@ -184,6 +191,29 @@ proptest! {
         if let Some(m) = b.msgs().first() {
             let mb = mutate(m.encode(), &flips, cut, &extra);
             canonical::<UpdateMsg>(&mb);
+        }
+    }
+
+    /// Messages with shares (any headers: decoding checks only their form) under limits
+    /// that allow 3: they round-trip, and every mutation either fails or is canonical.
+    #[test]
+    fn messages_with_shares_round_trip_and_mutations_stay_canonical(
+        m in arb_msg(),
+        shares in prop::collection::vec(arb_header(), 0..=3),
+        flips in prop::collection::vec((any::<usize>(), 1u8..), 0..4),
+        cut in prop::option::of(any::<usize>()),
+    ) {
+        let (mut parts, signature) = m.into_parts();
+        parts.shares = shares.into_iter().map(Header::seal).collect();
+        let m = UpdateMsg::from_parts(parts, signature);
+        let bytes = m.encode();
+        let d = UpdateMsg::decode(&bytes, &SHARE_LIMITS).unwrap();
+        prop_assert_eq!(d.id(), m.id());
+        prop_assert_eq!(d.shares(), m.shares());
+        prop_assert_eq!(&d.encode(), &bytes);
+        let mutated = mutate(bytes, &flips, cut, &[]);
+        if let Ok(x) = UpdateMsg::decode(&mutated, &SHARE_LIMITS) {
+            prop_assert_eq!(x.encode(), mutated);
         }
     }
 

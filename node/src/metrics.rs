@@ -126,6 +126,9 @@ pub struct Metrics {
     pub blocks_orphaned: Counter,
     /// Blocks mined by this node.
     pub blocks_mined: Counter,
+    /// Proof-of-work shares the hash thread found for this node's updates (genesis
+    /// `limits.shares`): its work, as the chain weighs it.
+    pub shares_found: Counter,
     /// Compact blocks whose body was rebuilt entirely from the mempool.
     pub compact_full_hits: Counter,
     /// Updates fetched by id to rebuild compact blocks.
@@ -253,6 +256,7 @@ impl Metrics {
             },
             blocks_orphaned: Counter::default(),
             blocks_mined: Counter::default(),
+            shares_found: Counter::default(),
             compact_full_hits: Counter::default(),
             compact_fetched_updates: Counter::default(),
             compact_fetches_refused: Counter::default(),
@@ -314,6 +318,11 @@ impl Metrics {
                 "blocks_mined",
                 "Blocks mined by this node",
                 &self.blocks_mined,
+            ),
+            (
+                "shares_found",
+                "Proof-of-work shares found for this node's updates",
+                &self.shares_found,
             ),
             (
                 "compact_full_hits",
@@ -513,6 +522,7 @@ mod tests {
             ("blocks_rejected", OpenMetricsType::Counter),
             ("blocks_orphaned", OpenMetricsType::Counter),
             ("blocks_mined", OpenMetricsType::Counter),
+            ("shares_found", OpenMetricsType::Counter),
             ("compact_full_hits", OpenMetricsType::Counter),
             ("compact_fetched_updates", OpenMetricsType::Counter),
             ("compact_fetches_refused", OpenMetricsType::Counter),
@@ -538,7 +548,7 @@ mod tests {
                 .unwrap_or_else(|| panic!("{name}"));
             assert_eq!(f.family_type, kind, "{name}");
         }
-        assert_eq!(e.families.len(), 26, "no family besides these (no network)");
+        assert_eq!(e.families.len(), 27, "no family besides these (no network)");
         assert_eq!(e.families[&swarm("phase_seconds")].unit, "seconds");
         assert_eq!(e.families[&swarm("mempool_bytes")].unit, "bytes");
         assert_eq!(value(&e, "swarm_height", &[]), Some(7.0));

@@ -71,6 +71,8 @@ struct Job {
     cancel: Arc<AtomicBool>,
     /// The share target of the template's parent and the book to fill.
     shares: Option<(Target, Arc<ShareBook>)>,
+    /// Counts the shares found.
+    metrics: Arc<Metrics>,
     reply: oneshot::Sender<Reply>,
 }
 
@@ -118,8 +120,10 @@ fn run_job(job: &Job) -> Reply {
             share_target,
             &job.cancel,
             &mut |nonce, _| {
-                if let Ok(share) = SealedHeader::from_bytes(&with_nonce(&template, nonce)) {
-                    book.record(share);
+                if let Ok(share) = SealedHeader::from_bytes(&with_nonce(&template, nonce))
+                    && book.record(share)
+                {
+                    job.metrics.shares_found.inc();
                 }
             },
         );
@@ -351,6 +355,7 @@ async fn idle(
             start: crate::worker::random_seed()? >> 1,
             cancel: Arc::clone(&cancel),
             shares: Some(shares),
+            metrics: Arc::clone(&links.metrics),
             reply: reply_tx,
         })
         .map_err(|_| NodeError::ServiceStopped("hash thread"))?;
@@ -383,6 +388,7 @@ async fn mine(
             start,
             cancel: Arc::clone(&cancel),
             shares: share_job(links, parent),
+            metrics: Arc::clone(&links.metrics),
             reply: reply_tx,
         })
         .map_err(|_| NodeError::ServiceStopped("hash thread"))?;

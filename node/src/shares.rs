@@ -69,12 +69,14 @@ impl ShareBook {
         self.lock().miner
     }
 
-    /// Keeps `share` if it was mined for the current key (up to a bound).
-    pub fn record(&self, share: SealedHeader) {
+    /// Keeps `share` if it was mined for the current key (up to a bound); whether it did.
+    pub fn record(&self, share: SealedHeader) -> bool {
         let mut held = self.lock();
-        if share.miner == held.miner && held.found.len() < MAX_HELD {
+        let keep = share.miner == held.miner && held.found.len() < MAX_HELD;
+        if keep {
             held.found.push(share);
         }
+        keep
     }
 
     /// How many shares the current key holds.

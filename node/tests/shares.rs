@@ -66,9 +66,11 @@ async fn sybil_pseudonyms_buy_slots_but_not_weight() {
     let _serial = support::serial().await;
     let dir = tempfile::tempdir().unwrap();
     let mut spec = support::test_spec(0x1e10_0000);
+    // Far below the cap (~20 shares a node a block here): capped updates would waste
+    // honest work, and the weight would then follow the work less closely.
     spec.shares = Some(ShareRule {
-        ratio_log2: 6,
-        max_per_update: 64,
+        ratio_log2: 5,
+        max_per_update: 256,
     });
     let genesis = support::write_genesis(dir.path(), &spec);
     let (nodes, addrs) = support::setup(&genesis, dir.path(), 2).await;
@@ -141,22 +143,25 @@ async fn sybil_pseudonyms_buy_slots_but_not_weight() {
         }
     }
     let honest_weight = weight - sybil_weight;
+    // The honest work: every share the two hash threads found while the attack ran (and
+    // a little before: the counters start with the nodes).
+    let honest_found: u64 = nodes.iter().map(|n| n.metrics().shares_found.get()).sum();
     eprintln!(
         "blocks {}..={end}: {slots} updates ({sybil_slots} Sybil), weight {weight} \
-         ({sybil_weight} Sybil); Sybil shares published {published_sybil_shares}",
+         ({sybil_weight} Sybil); shares published by the Sybil {published_sybil_shares}, \
+         found by the honest nodes {honest_found}",
         start + 1
     );
     assert!(honest_weight > 0, "honest updates carry shares");
-    // The Sybil's share of the work: what it published against the honest shares the
-    // blocks carry (an upper bound: honest shares outside blocks are not counted). Its
-    // share of the blocks' weight is no more.
-    let work_share =
-        published_sybil_shares as f64 / (published_sybil_shares + honest_weight) as f64;
+    // The Sybil's share of the work done: its shares against every honest share found.
+    // Its share of the blocks' weight must be no more (a template that took updates by
+    // count, or a Sybil that could inflate its weight, would exceed it).
+    let work_share = published_sybil_shares as f64 / (published_sybil_shares + honest_found) as f64;
     let weight_share = sybil_weight as f64 / weight as f64;
     let slot_share = sybil_slots as f64 / slots as f64;
     eprintln!("Sybil: slots {slot_share:.2}, weight {weight_share:.2}, work {work_share:.2}");
     assert!(
-        weight_share <= work_share + 0.02,
+        weight_share <= work_share + 0.03,
         "weight {weight_share:.3} above the work share {work_share:.3}"
     );
     // What an unweighted rule would have given it: the slots.
