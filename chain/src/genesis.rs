@@ -90,8 +90,11 @@ pub struct LimitsConfig {
 impl LimitsConfig {
     /// Most shares one update may carry (0 without a share rule).
     #[must_use]
-    pub fn max_shares(&self) -> u32 {
-        self.shares.map_or(0, |s| s.max_per_update)
+    pub const fn max_shares(&self) -> u32 {
+        match self.shares {
+            Some(rule) => rule.max_per_update,
+            None => 0,
+        }
     }
 }
 
@@ -429,10 +432,7 @@ impl GenesisConfig {
             max_updates: self.limits.max_updates,
             max_msg_bytes: self.limits.max_msg_bytes,
             max_block_bytes: self.limits.max_block_bytes,
-            max_shares: match self.limits.shares {
-                Some(rule) => rule.max_per_update,
-                None => 0,
-            },
+            max_shares: self.limits.max_shares(),
         }
     }
 

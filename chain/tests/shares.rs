@@ -412,6 +412,12 @@ fn weighted_rules_are_the_expanded_unweighted_rules() {
     )
     .unwrap_err();
     assert!(matches!(e, ChainError::UnweightedRule { .. }), "{e}");
+    // Weights beyond exact f32 integers, or none at all, have no defined aggregate.
+    let two = vec![vec![1.0f32]; 2];
+    for weights in [[1 << 23, 1 << 23], [0, 0]] {
+        let e = aggregate(AggregationRule::Mean, &views(&two, &weights)).unwrap_err();
+        assert!(matches!(e, ChainError::BadWeightTotal), "{e}");
+    }
 }
 
 #[test]

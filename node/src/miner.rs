@@ -224,62 +224,42 @@ pub async fn run(
         let tip = tip_rx.borrow_and_update().clone();
         let pool = *pool_rx.borrow_and_update();
         let tip_hash = tip.info.hash;
-        if pool.tip != tip_hash || pool.for_tip < min.max(1) {
-            idle(
-                &links,
-                &hasher,
-                &tip.header,
-                &mut tip_rx,
-                &mut pool_rx,
-                &mut stop,
-                None,
-            )
-            .await?;
-            continue;
-        }
-        let (first, recent) = match first_seen {
-            Some((h, t, n)) if h == tip_hash => (t, n),
-            _ => {
-                let t = Instant::now();
-                let n = recent_contributions(&links.chain, &tip.header).await?;
-                first_seen = Some((tip_hash, t, n));
-                (t, n)
+        // Either a template to mine, or how long to wait (`None`: until something changes).
+        let step: Result<Template, Option<Duration>> = 'step: {
+            if pool.tip != tip_hash || pool.for_tip < min.max(1) {
+                break 'step Err(None);
+            }
+            let (first, recent) = match first_seen {
+                Some((h, t, n)) if h == tip_hash => (t, n),
+                _ => {
+                    let t = Instant::now();
+                    let n = recent_contributions(&links.chain, &tip.header).await?;
+                    first_seen = Some((tip_hash, t, n));
+                    (t, n)
+                }
+            };
+            if pool.for_tip < max {
+                let want = recent.clamp(min.max(1), max);
+                let window = gather_window(&links.metrics);
+                let waited = first.elapsed();
+                if pool.for_tip < want && waited < window {
+                    break 'step Err(Some(window.saturating_sub(waited)));
+                }
+            }
+            let candidates = links.mempool.candidates(tip_hash).await?;
+            match links.chain.template(tip_hash, candidates, now_ms()).await? {
+                Ok(t) => Ok(t),
+                Err(e) => {
+                    debug!(error = %e, "no template");
+                    Err(None)
+                }
             }
         };
-        if pool.for_tip < max {
-            let want = recent.clamp(min.max(1), max);
-            let window = gather_window(&links.metrics);
-            let waited = first.elapsed();
-            if pool.for_tip < want && waited < window {
-                let left = Some(window.saturating_sub(waited));
-                idle(
-                    &links,
-                    &hasher,
-                    &tip.header,
-                    &mut tip_rx,
-                    &mut pool_rx,
-                    &mut stop,
-                    left,
-                )
-                .await?;
-                continue;
-            }
-        }
-        let candidates = links.mempool.candidates(tip_hash).await?;
-        let template = match links.chain.template(tip_hash, candidates, now_ms()).await? {
+        let template = match step {
             Ok(t) => t,
-            Err(e) => {
-                debug!(error = %e, "no template");
-                idle(
-                    &links,
-                    &hasher,
-                    &tip.header,
-                    &mut tip_rx,
-                    &mut pool_rx,
-                    &mut stop,
-                    None,
-                )
-                .await?;
+            Err(timeout) => {
+                let waiting = (&mut tip_rx, &mut pool_rx, &mut stop);
+                idle(&links, &hasher, &tip.header, waiting, timeout).await?;
                 continue;
             }
         };
@@ -324,9 +304,11 @@ async fn idle(
     links: &MinerLinks,
     hasher: &mpsc::UnboundedSender<Job>,
     tip: &SealedHeader,
-    tip_rx: &mut watch::Receiver<crate::chain_service::Tip>,
-    pool_rx: &mut watch::Receiver<crate::mempool::PoolStatus>,
-    stop: &mut watch::Receiver<bool>,
+    (tip_rx, pool_rx, stop): (
+        &mut watch::Receiver<crate::chain_service::Tip>,
+        &mut watch::Receiver<crate::mempool::PoolStatus>,
+        &mut watch::Receiver<bool>,
+    ),
     timeout: Option<Duration>,
 ) -> Result<(), NodeError> {
     let Some(shares) = share_job(links, tip) else {
@@ -346,25 +328,50 @@ async fn idle(
         miner: shares.1.miner(),
         nonce: 0,
     };
+    let search = submit(links, hasher, header.to_bytes(), Target::MIN, Some(shares))?;
+    wait_change(tip_rx, pool_rx, stop, timeout).await;
+    search.cancel(links).await;
+    Ok(())
+}
+
+/// A search running on the hash thread.
+struct Search {
+    cancel: Arc<AtomicBool>,
+    reply: oneshot::Receiver<Reply>,
+}
+
+impl Search {
+    /// Stops the search and records the hashing it did.
+    async fn cancel(self, links: &MinerLinks) {
+        self.cancel.store(true, Ordering::Relaxed);
+        if let Ok((_, tried, took, _)) = self.reply.await {
+            record_rate(&links.metrics, tried, took);
+        }
+    }
+}
+
+/// Hands `template` to the hash thread, from a random nonce.
+fn submit(
+    links: &MinerLinks,
+    hasher: &mpsc::UnboundedSender<Job>,
+    template: [u8; HEADER_LEN],
+    target: Target,
+    shares: Option<(Target, Arc<ShareBook>)>,
+) -> Result<Search, NodeError> {
     let cancel = Arc::new(AtomicBool::new(false));
     let (reply_tx, reply) = oneshot::channel();
     hasher
         .send(Job {
-            template: header.to_bytes(),
-            target: Target::MIN,
+            template,
+            target,
             start: crate::worker::random_seed()? >> 1,
             cancel: Arc::clone(&cancel),
-            shares: Some(shares),
+            shares,
             metrics: Arc::clone(&links.metrics),
             reply: reply_tx,
         })
         .map_err(|_| NodeError::ServiceStopped("hash thread"))?;
-    wait_change(tip_rx, pool_rx, stop, timeout).await;
-    cancel.store(true, Ordering::Relaxed);
-    if let Ok((_, tried, took, _)) = reply.await {
-        record_rate(&links.metrics, tried, took);
-    }
-    Ok(())
+    Ok(Search { cancel, reply })
 }
 
 async fn mine(
@@ -378,26 +385,19 @@ async fn mine(
 ) -> Result<MineEnd, NodeError> {
     let target =
         Target::from_compact(template.header.target).map_err(swarm_chain::ChainError::from)?;
-    let cancel = Arc::new(AtomicBool::new(false));
-    let (reply_tx, mut reply) = oneshot::channel();
-    let start = crate::worker::random_seed()? >> 1;
-    hasher
-        .send(Job {
-            template: template.header.to_bytes(),
-            target,
-            start,
-            cancel: Arc::clone(&cancel),
-            shares: share_job(links, parent),
-            metrics: Arc::clone(&links.metrics),
-            reply: reply_tx,
-        })
-        .map_err(|_| NodeError::ServiceStopped("hash thread"))?;
+    let mut search = submit(
+        links,
+        hasher,
+        template.header.to_bytes(),
+        target,
+        share_job(links, parent),
+    )?;
     let held = template.msgs.len();
     let max = usize::try_from(links.chain.genesis().limits().max_updates).unwrap_or(usize::MAX);
     let started = Instant::now();
     let end = loop {
         tokio::select! {
-            r = &mut reply => {
+            r = &mut search.reply => {
                 let (outcome, tried, took, miner) = r.map_err(|_| NodeError::ServiceStopped("hash thread"))?;
                 record_rate(&links.metrics, tried, took);
                 break found(links, template, outcome, took, miner).await?;
@@ -415,10 +415,7 @@ async fn mine(
         }
     };
     if !matches!(end, MineEnd::Found) {
-        cancel.store(true, Ordering::Relaxed);
-        if let Ok((_, tried, took, _)) = reply.await {
-            record_rate(&links.metrics, tried, took);
-        }
+        search.cancel(links).await;
         debug!(
             elapsed_ms = started.elapsed().as_millis(),
             "search cancelled"

@@ -80,8 +80,8 @@ impl ShareBook {
     }
 
     /// How many shares the current key holds.
-    #[must_use]
-    pub fn held(&self) -> usize {
+    #[cfg(test)]
+    fn held(&self) -> usize {
         self.lock().found.len()
     }
 

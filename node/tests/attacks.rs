@@ -373,18 +373,6 @@ async fn base_of(h1: &Node) -> Base {
     }
 }
 
-/// A fresh attacker connected to H1 (and known to be subscribed there).
-async fn attacker(h1: &Node, h1_addr: &libp2p::Multiaddr) -> RawPeer {
-    let a = RawPeer::spawn(h1.chain().genesis(), vec![h1_addr.clone()]).await;
-    a.wait_connected(h1.net().unwrap().local_peer_id()).await;
-    let id = a.id();
-    support::eventually(VERDICT, "H1 sees the attacker", || async {
-        score_at(h1.net().unwrap(), id).await.is_some()
-    })
-    .await;
-    a
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn invalid_gossip_is_rejected_not_forwarded_and_the_sender_is_banned() {
     support::init_logs();
@@ -426,7 +414,7 @@ async fn run() {
 
     let mut sent: Vec<([u8; 32], Attack)> = Vec::new();
     let mut banned = 0;
-    let mut a = attacker(&h1, &h1_addr).await;
+    let mut a = RawPeer::attach(&h1, &h1_addr).await;
     // H1's Reject verdicts so far (updates and blocks).
     let h1_rejections = || {
         let m = h1.metrics();
@@ -477,14 +465,14 @@ async fn run() {
             banned += 1;
             refused_on_redial(&h1_net, &a).await;
             a.stop();
-            a = attacker(&h1, &h1_addr).await;
+            a = RawPeer::attach(&h1, &h1_addr).await;
         }
     }
     a.stop();
 
     // An offence only gossipsub sees (over the topic's size limit: the application never
     // gets the message) must still end in a ban.
-    let a = attacker(&h1, &h1_addr).await;
+    let a = RawPeer::attach(&h1, &h1_addr).await;
     let mut oversize = 0;
     while connected(&h1_net, a.id()).await {
         assert!(
@@ -646,7 +634,7 @@ async fn replays() {
     let tip = h1.chain().tip().hash;
     let spy = RawPeer::spawn(&g, vec![h1_addr.clone()]).await;
     spy.wait_connected(h1_net.local_peer_id()).await;
-    let a = attacker(&h1, &h1_addr).await;
+    let a = RawPeer::attach(&h1, &h1_addr).await;
 
     // The path works: a fresh update on the tip crosses H1 to the spy.
     let n = params(&g);

@@ -108,21 +108,7 @@ async fn a_byzantine_miner_is_held_to_the_step_bound_and_honest_nodes_keep_minin
     let (nodes, addrs) = support::setup(&genesis, dir.path(), 2).await;
     let g = Arc::clone(nodes[0].chain().genesis());
     let w0 = g.state().params().to_vec();
-    let attacker = RawPeer::spawn(&g, vec![addrs[0].clone()]).await;
-    attacker
-        .wait_connected(nodes[0].net().unwrap().local_peer_id())
-        .await;
-    let id = attacker.id();
-    support::eventually(
-        Duration::from_secs(20),
-        "node 0 sees the attacker",
-        || async {
-            support::raw::score_at(nodes[0].net().unwrap(), id)
-                .await
-                .is_some()
-        },
-    )
-    .await;
+    let attacker = RawPeer::attach(&nodes[0], &addrs[0]).await;
 
     // The attack: on every third height until LANDED of its blocks are on node 0's best
     // chain (a block that loses a race to an honest one at its height is retried at a

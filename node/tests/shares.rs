@@ -75,21 +75,7 @@ async fn sybil_pseudonyms_buy_slots_but_not_weight() {
     let genesis = support::write_genesis(dir.path(), &spec);
     let (nodes, addrs) = support::setup(&genesis, dir.path(), 2).await;
     let g = Arc::clone(nodes[0].chain().genesis());
-    let attacker = RawPeer::spawn(&g, vec![addrs[0].clone()]).await;
-    attacker
-        .wait_connected(nodes[0].net().unwrap().local_peer_id())
-        .await;
-    let id = attacker.id();
-    support::eventually(
-        Duration::from_secs(20),
-        "node 0 sees the attacker",
-        || async {
-            support::raw::score_at(nodes[0].net().unwrap(), id)
-                .await
-                .is_some()
-        },
-    )
-    .await;
+    let attacker = RawPeer::attach(&nodes[0], &addrs[0]).await;
 
     let start = nodes[0].chain().tip().height;
     let mut sybil_keys = HashSet::new();

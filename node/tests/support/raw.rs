@@ -130,6 +130,22 @@ impl RawPeer {
         }
     }
 
+    /// A raw peer of `node`'s chain dialling `addr` (`node`'s), once `node` has it among
+    /// its scored peers (so it is subscribed there and its gossip is heard).
+    pub async fn attach(node: &swarm_node::node::Node, addr: &Multiaddr) -> Self {
+        let net = node.net().expect("networked node");
+        let peer = Self::spawn(node.chain().genesis(), vec![addr.clone()]).await;
+        peer.wait_connected(net.local_peer_id()).await;
+        let id = peer.id();
+        super::eventually(
+            Duration::from_secs(20),
+            "the node sees the raw peer",
+            || async { score_at(net, id).await.is_some() },
+        )
+        .await;
+        peer
+    }
+
     pub fn id(&self) -> PeerId {
         self.client.local_peer_id()
     }
