@@ -1,7 +1,6 @@
 #![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
 //! A Byzantine miner among real nodes: a peer that mines a block from nothing but its own
-//! updates on every fourth height it sees (a quarter of the blocks, more than any miner
-//! with a quarter of the hash rate would get), each block aiming the model back at genesis
+//! updates on every third height it sees until five of its blocks are on the chain, each block aiming the model back at genesis
 //! as far as the rules allow. Its blocks are valid, so the honest nodes take them: the
 //! genesis step bound is what limits them. Asserted: the attacker's blocks are on the
 //! honest best chain, each moved the model at most `limits.max_step_norm` although it
@@ -24,19 +23,18 @@ use swarm_node::network::TopicKind;
 /// The genesis step bound of this test: honest blocks of this small model step 0.40-0.50
 /// (median) and at most 1.28 in the runs measured.
 const STEP: f64 = 1.5;
-/// Heights the honest chain must reach.
-const HEIGHT: u64 = 48;
+/// Heights the honest chain must reach: at 48 the learning margin was too thin (rises down
+/// to 2.7 and last thirds down to 7.9 in 1 of 21 runs), at 72 it is wide.
+const HEIGHT: u64 = 72;
 /// Attacker blocks that must make the honest best chain.
 const LANDED: usize = 5;
 /// The honest chain's mean return must rise this much from the first third of the blocks
 /// to the last, and reach [`MIN_LAST_RETURN`] there. Measured (this genesis, 5 attacker
-/// blocks of ~48): rises 6.6-13.5 and last thirds 11.8-17.3 over 11 runs (9 on the
-/// portable kernel, 2 on the AVX-512 model); with no attacker 8.8-12.3 and 15.9-17.8
-/// (3 runs); without the step bound one attacker block moves the model 282.6 (the step
-/// assertion fails on it).
-const MIN_RISE: f64 = 3.0;
+/// blocks of 72): rises 9.4-16.1 and last thirds 15.8-20.9 over 16 runs (8 on the
+/// portable kernel, 8 on AVX-512); the least an honest node mined was 12 blocks.
+const MIN_RISE: f64 = 5.0;
 /// See [`MIN_RISE`].
-const MIN_LAST_RETURN: f64 = 10.0;
+const MIN_LAST_RETURN: f64 = 12.0;
 
 /// How many of `attacked` are on `chain`'s best chain.
 async fn landed(
@@ -223,6 +221,11 @@ async fn a_byzantine_miner_is_held_to_the_step_bound_and_honest_nodes_keep_minin
             .unwrap_or(0.0),
         honest_steps.last().copied().unwrap_or(0.0),
     );
+    let mined: Vec<u64> = nodes
+        .iter()
+        .map(|n| n.metrics().blocks_mined.get())
+        .collect();
+    println!("blocks mined per honest node {mined:?}");
     assert!(
         on_chain >= LANDED,
         "{on_chain} of {} attacker blocks on the honest best chain",
