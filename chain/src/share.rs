@@ -24,14 +24,18 @@
 //! [`weight`]; the node's hash thread collects shares with
 //! `swarm_consensus::pow::search_with_shares` and [`share_target`].
 
+use std::ops::Range;
+use std::sync::atomic::AtomicBool;
+
 use serde::{Deserialize, Serialize};
 use swarm_consensus::Target;
+use swarm_consensus::pow::search_with_shares;
 
 use crate::error::ChainError;
 use crate::genesis::Genesis;
-use crate::hash::BlockHash;
-use crate::header::SealedHeader;
-use crate::update::UpdateMsg;
+use crate::hash::{BlockHash, ModelRoot, MsgsRoot};
+use crate::header::{HEADER_VERSION, Header, SealedHeader};
+use crate::update::{Pseudonym, UpdateMsg};
 use crate::validate::next_target_for;
 
 /// Most shares one update may ever carry, whatever genesis says (bounds message size and
@@ -61,6 +65,66 @@ pub fn share_target(genesis: &Genesis, rule: &ShareRule, parent: &SealedHeader) 
     let block = Target::from_compact(block)
         .unwrap_or_else(|_| genesis.config().difficulty.asert.pow_limit_target());
     block.easier_by_log2(rule.ratio_log2)
+}
+
+/// A header on `base` for `miner` that can only ever be a share: no body, and its block
+/// target field is ignored by whoever hashes it against [`Target::MIN`]. What a miner
+/// hashes while it has no block to build, so its worker's next update still gains weight.
+#[must_use]
+pub fn share_only_header(base: &SealedHeader, miner: Pseudonym, timestamp_ms: u64) -> Header {
+    Header {
+        version: HEADER_VERSION,
+        height: base.height.saturating_add(1),
+        parent: base.hash(),
+        timestamp_ms,
+        target: base.target,
+        msgs_root: MsgsRoot::from_bytes([0; 32]),
+        model_root: ModelRoot::from_bytes([0; 32]),
+        update_count: 0,
+        body_bytes: 0,
+        miner,
+        nonce: 0,
+    }
+}
+
+/// Hashes the `nonces` of [`share_only_header`] on `base` for `miner` and returns the
+/// shares found, at most `max` (the first found), in the strictly ascending hash order
+/// rule 6d wants. Without a share rule there are none.
+#[must_use]
+pub fn mine(
+    genesis: &Genesis,
+    base: &SealedHeader,
+    miner: Pseudonym,
+    nonces: Range<u64>,
+    max: usize,
+) -> Vec<SealedHeader> {
+    let Some(rule) = genesis.limits().shares else {
+        return Vec::new();
+    };
+    let header = share_only_header(base, miner, base.timestamp_ms.saturating_add(1));
+    let target = share_target(genesis, &rule, base);
+    let cancel = AtomicBool::new(false);
+    let mut found = Vec::new();
+    let _ = search_with_shares(
+        &header.to_bytes(),
+        nonces,
+        &Target::MIN,
+        &target,
+        &cancel,
+        &mut |nonce, hash| {
+            if found.len() < max {
+                found.push((hash, nonce));
+            }
+            if found.len() >= max {
+                cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+        },
+    );
+    found.sort_unstable();
+    found
+        .into_iter()
+        .map(|(_, nonce)| Header { nonce, ..header }.seal())
+        .collect()
 }
 
 /// An update's aggregation weight: its share count when genesis weighs by shares,

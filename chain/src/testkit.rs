@@ -29,7 +29,7 @@ use crate::{
 };
 use ed25519_dalek::SigningKey;
 use swarm_consensus::Target;
-use swarm_consensus::pow::{SearchOutcome, search, search_with_shares};
+use swarm_consensus::pow::{SearchOutcome, search};
 
 /// Parameters of the tiny genesis.
 pub const DIM: usize = 64;
@@ -187,8 +187,7 @@ pub fn seal_with_pow(header: Header) -> SealedHeader {
 }
 
 /// `k` proof-of-work shares for `miner` on `base` under `g`'s share rule (which must be
-/// set), in ascending hash order: headers of a would-be child of `base`, nonces searched
-/// from `from` (vary it to get other shares).
+/// set), in ascending hash order, nonces searched from `from` (vary it to get other shares).
 pub fn mine_shares(
     g: &Genesis,
     base: &SealedHeader,
@@ -196,48 +195,13 @@ pub fn mine_shares(
     k: usize,
     from: u64,
 ) -> Vec<SealedHeader> {
-    let rule = g.limits().shares.expect("a share rule");
-    let header = share_header(g, base, miner);
-    let share_target = crate::share::share_target(g, &rule, base);
-    let cancel = AtomicBool::new(false);
-    let mut nonces = Vec::new();
-    let _ = search_with_shares(
-        &header.to_bytes(),
-        from..u64::MAX,
-        &Target::MIN,
-        &share_target,
-        &cancel,
-        &mut |nonce, _| {
-            nonces.push(nonce);
-            if nonces.len() >= k {
-                cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-            }
-        },
-    );
-    let mut shares: Vec<SealedHeader> = nonces
-        .into_iter()
-        .take(k)
-        .map(|nonce| Header { nonce, ..header }.seal())
-        .collect();
-    shares.sort_by_key(|s| s.hash().to_bytes());
-    shares
+    assert!(g.limits().shares.is_some(), "a share rule");
+    crate::share::mine(g, base, miner, from..u64::MAX, k)
 }
 
 /// The header a share on `base` for `miner` starts from (nonce 0).
-pub fn share_header(g: &Genesis, base: &SealedHeader, miner: Pseudonym) -> Header {
-    Header {
-        version: crate::header::HEADER_VERSION,
-        height: base.height + 1,
-        parent: base.hash(),
-        timestamp_ms: next_ts(base),
-        target: crate::validate::next_target_for(g, base),
-        msgs_root: crate::MsgsRoot::from_bytes([0; 32]),
-        model_root: crate::ModelRoot::from_bytes([0; 32]),
-        update_count: 0,
-        body_bytes: 0,
-        miner,
-        nonce: 0,
-    }
+pub fn share_header(base: &SealedHeader, miner: Pseudonym) -> Header {
+    crate::share::share_only_header(base, miner, next_ts(base))
 }
 
 /// A valid message on `base` signed by `key(seed)`, carrying `k` of its shares.

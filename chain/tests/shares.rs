@@ -173,7 +173,7 @@ fn every_broken_share_rule_has_its_own_error() {
     // A header that misses the share target, after a good share.
     let rule = g.limits().shares.unwrap();
     let target = share_target(&g, &rule, &h1);
-    let mut weak = share_header(&g, &h1, pseudonym(24));
+    let mut weak = share_header(&h1, pseudonym(24));
     while target.is_met_by(weak.hash().as_bytes()) {
         weak.nonce += 1;
     }

@@ -26,9 +26,8 @@ use swarm_chain::Encode;
 use swarm_chain::block::Block;
 use swarm_chain::blocktree::Accepted;
 use swarm_chain::hash::BlockHash;
-use swarm_chain::hash::{ModelRoot, MsgsRoot};
-use swarm_chain::header::{HEADER_LEN, HEADER_VERSION, Header, SealedHeader};
-use swarm_chain::share::share_target;
+use swarm_chain::header::{HEADER_LEN, SealedHeader};
+use swarm_chain::share::{share_only_header, share_target};
 use swarm_chain::template::Template;
 use swarm_consensus::pow::{NONCE_OFFSET, SearchOutcome, with_nonce};
 use swarm_consensus::target::Target;
@@ -315,19 +314,7 @@ async fn idle(
         wait_change(tip_rx, pool_rx, stop, timeout).await;
         return Ok(());
     };
-    let header = Header {
-        version: HEADER_VERSION,
-        height: tip.height.saturating_add(1),
-        parent: tip.hash(),
-        timestamp_ms: now_ms(),
-        target: tip.target,
-        msgs_root: MsgsRoot::from_bytes([0; 32]),
-        model_root: ModelRoot::from_bytes([0; 32]),
-        update_count: 0,
-        body_bytes: 0,
-        miner: shares.1.miner(),
-        nonce: 0,
-    };
+    let header = share_only_header(tip, shares.1.miner(), now_ms());
     let search = submit(links, hasher, header.to_bytes(), Target::MIN, Some(shares))?;
     wait_change(tip_rx, pool_rx, stop, timeout).await;
     search.cancel(links).await;
