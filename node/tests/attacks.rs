@@ -33,7 +33,7 @@ use swarm_chain::{
 };
 use swarm_consensus::CompactTarget;
 use swarm_node::chain_service::{Tip, now_ms};
-use swarm_node::network::{TopicKind, message_id};
+use swarm_node::network::{ScoreConfig, TopicKind, message_id};
 use swarm_node::node::Node;
 
 const BUDGET: Duration = Duration::from_secs(180);
@@ -461,6 +461,15 @@ async fn run() {
             score_at(&h1_net, id).await
         );
         sent.push((gid, attack));
+        // A score below the floor bans, but the disconnect lands a moment after the score
+        // shows: wait for it, so the next attack does not go to a closing connection.
+        let floor = ScoreConfig::default().disconnect_below;
+        if score_at(&h1_net, id).await.is_some_and(|s| s < floor) {
+            support::eventually(VERDICT, "H1 disconnects a peer below the floor", || async {
+                !connected(&h1_net, id).await
+            })
+            .await;
+        }
         if !connected(&h1_net, id).await {
             banned += 1;
             refused_on_redial(&h1_net, &a).await;
