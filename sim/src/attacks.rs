@@ -94,6 +94,14 @@ pub struct Window {
     pub episodes_per_worker: f64,
     /// Blocks the Byzantine miner built.
     pub byzantine_blocks: u64,
+    /// Aggregation weight of every block, summed.
+    pub weight: u64,
+    /// Of that, the Byzantine workers' updates'.
+    pub byzantine_weight: u64,
+    /// Updates in all blocks.
+    pub updates: u64,
+    /// Of those, the Byzantine workers'.
+    pub byzantine_updates: u64,
 }
 
 /// Runs `net` on `genesis` for `rounds` rounds and returns the mean deterministic success
@@ -113,11 +121,16 @@ pub fn success_window(
     let mut swarm = Swarm::new(genesis.clone(), net)?;
     let mut total = 0u64;
     let mut byzantine_blocks = 0u64;
+    let (mut weight, mut byzantine_weight, mut updates, mut byzantine_updates) = (0, 0, 0, 0);
     let mut sum = 0.0f32;
     for round in 1..=rounds {
         let r = swarm.round()?;
         total += r.episodes;
         byzantine_blocks += u64::from(r.byzantine_block);
+        weight += r.weight;
+        byzantine_weight += r.byzantine_weight;
+        updates += u64::from(r.updates);
+        byzantine_updates += u64::from(r.byzantine_updates);
         if eval_at.contains(&round) {
             sum += swarm.evaluate(episodes, eval_seed)?.success_rate;
         }
@@ -130,6 +143,10 @@ pub fn success_window(
         success: if n == 0 { 0.0 } else { sum / n as f32 },
         episodes_per_worker: total as f64 / net.workers as f64,
         byzantine_blocks,
+        weight,
+        byzantine_weight,
+        updates,
+        byzantine_updates,
     })
 }
 

@@ -8,6 +8,7 @@ use std::path::Path;
 
 use serde_json::Value;
 use swarm_chain::aggregate::AggregationRule;
+use swarm_chain::share::ShareRule;
 use swarm_chain::state::ServerOptimizer;
 use swarm_rl::config::PpoConfig;
 use swarm_worker::genesis::{GenesisSpec, NodeGenesis, build_config, devnet_spec};
@@ -41,6 +42,10 @@ pub struct Overrides {
     /// `limits.max_step_norm` (the bounded block step): `Some(None)` removes the
     /// devnet's bound, `Some(Some(s))` sets it to `s`.
     pub max_step_norm: Option<Option<f64>>,
+    /// `limits.shares` (updates weighed by proof-of-work shares): `Some(None)` as the
+    /// simulation's default (every update weighs 1), `Some(Some(rule))` to weigh by shares
+    /// (the simulated workers then hash, see `NetworkConfig::share_nonces`).
+    pub shares: Option<Option<ShareRule>>,
 }
 
 impl Overrides {
@@ -79,6 +84,9 @@ impl Overrides {
         if let Some(s) = self.max_step_norm {
             spec.max_step_norm = s;
         }
+        if let Some(r) = self.shares {
+            spec.shares = r;
+        }
         Ok(())
     }
 
@@ -104,9 +112,18 @@ fn merge_ppo(
     serde_json::from_value(v).map_err(|e| SimError::config("ppo", e.to_string()))
 }
 
+/// The share rule simulated chains weigh by when asked to: at the devnet's initial target
+/// (a block per 2^20 hashes, which simulated timestamps keep) a share costs 2^4 hashes, so
+/// an honest worker's [`crate::swarm::DEFAULT_SHARE_NONCES`] find about 32 shares, half the
+/// devnet's cap: cheap to simulate, and each weight a count with little noise.
+pub const SIM_SHARES: ShareRule = ShareRule {
+    ratio_log2: 16,
+    max_per_update: 64,
+};
+
 /// The devnet genesis with `overrides` applied, at [`SIM_GENESIS_MS`], without its share
-/// rule: simulated workers do not hash, so every update weighs 1 (as before the rule
-/// existed: the simulated chain id and block orders do not move with it).
+/// rule unless the overrides set one: every update then weighs 1, as before the rule
+/// existed, so the simulated chain ids and block orders of earlier results still hold.
 ///
 /// # Errors
 /// An override that does not parse, or a genesis the node's checks reject.

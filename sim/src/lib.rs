@@ -24,14 +24,15 @@
 //! run_until: evaluate the tip every k rounds, stop at 90 % or a budget   run
 //!    |
 //!    v
-//! experiment (N x seeds -> csv, svg, md) | byzantine (rules x attacks) | nodes (real
+//! experiment (N x seeds -> csv, svg, md) | byzantine (rules x attacks) | trust (a
+//! Byzantine miner) | sybil (compute x pseudonyms) | nodes (real
 //! swarm-node processes, the same evaluation)                         report, plot
 //! ```
 //!
 //! Modules: [`genesis`] (which chain), [`ledger`] (an in-memory `ChainView`), [`swarm`]
 //! (the round), [`byzantine`] (harmful-but-valid updates), [`miner`] (a Byzantine miner's
 //! blocks), [`run`] (stop rule, curve),
-//! [`experiment`], [`attacks`] and [`trust`] (the grids and their files), [`plot`] (SVG),
+//! [`experiment`], [`attacks`], [`trust`] and [`sybil`] (the grids and their files), [`plot`] (SVG),
 //! [`nodes`] (the same measurement against real node processes).
 
 pub mod attacks;
@@ -45,6 +46,7 @@ pub mod nodes;
 pub mod plot;
 pub mod run;
 pub mod swarm;
+pub mod sybil;
 pub mod trust;
 
 pub use error::SimError;

@@ -5,6 +5,7 @@
 //! swarm-sim experiment --out results                 N in 1,2,3,4,8 x seeds -> csv/svg/md
 //! swarm-sim byzantine --out results                  rules x attacks -> csv/md
 //! swarm-sim trust --out results                      Byzantine miner: f x attacks x seeds
+//! swarm-sim sybil --out results                      Sybil: compute x pseudonyms x seeds
 //! ```
 //! Learning-value overrides (`--aggregation`, `--optimizer`, `--ppo`, ...) take JSON in
 //! genesis.json's own forms; without them the devnet genesis (`devnet_spec`) is used.
@@ -38,6 +39,8 @@ enum Cmd {
     Byzantine(ByzantineArgs),
     /// A Byzantine miner: its share of blocks x attacks x seeds -> trust.csv, .md, .svg.
     Trust(TrustArgs),
+    /// A Sybil: its compute x pseudonyms x configurations x seeds -> sybil.csv, .md, .svg.
+    Sybil(SybilArgs),
     /// Confirms a simulated figure with real swarm-node processes on 127.0.0.1.
     Nodes(NodesArgs),
 }
@@ -140,6 +143,46 @@ struct TrustArgs {
 }
 
 #[derive(Debug, Args)]
+struct SybilArgs {
+    /// Honest workers.
+    #[arg(long, default_value_t = 3)]
+    workers: usize,
+    /// Run seeds.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5,6,7,8")]
+    seeds: Vec<u64>,
+    /// The attacker's shares of all compute (beta).
+    #[arg(long, value_delimiter = ',', default_value = "0.1,0.25,0.4")]
+    computes: Vec<f64>,
+    /// Pseudonyms it signs with a round (K).
+    #[arg(long, value_delimiter = ',', default_value = "1,16,64")]
+    pseudonyms: Vec<usize>,
+    /// What its updates carry: sign_flip, noise, copy, sign_flip_edge.
+    #[arg(long, value_delimiter = ',', default_value = "sign_flip")]
+    attacks: Vec<String>,
+    /// Configurations: per_update (every update weighs 1), shares (the genesis rule
+    /// weighed by proof-of-work shares), shares_median (the same with the weighted median).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "per_update,shares,shares_median"
+    )]
+    configs: Vec<String>,
+    /// Rounds after the honest-only run reaches the threshold (the averaging window).
+    #[arg(long, default_value_t = 20)]
+    settle: u64,
+    /// Training threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Output directory.
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
+    #[command(flatten)]
+    genesis: GenesisArgs,
+    #[command(flatten)]
+    stop: StopArgs,
+}
+
+#[derive(Debug, Args)]
 struct NodesArgs {
     /// Worker nodes (1 = --solo).
     #[arg(long, default_value_t = 3)]
@@ -197,6 +240,10 @@ struct GenesisArgs {
     /// `limits.max_step_norm` (the bounded block step), e.g. 5.
     #[arg(long)]
     max_step_norm: Option<f64>,
+    /// Weigh updates by proof-of-work shares (the simulation's share rule; the workers
+    /// then hash for their updates).
+    #[arg(long)]
+    weigh_by_shares: bool,
 }
 
 impl GenesisArgs {
@@ -217,6 +264,7 @@ impl GenesisArgs {
             staleness_blocks: self.staleness_blocks,
             max_norm_to_median: self.max_norm_to_median,
             max_step_norm: self.max_step_norm.map(Some),
+            shares: self.weigh_by_shares.then_some(Some(genesis::SIM_SHARES)),
             ..Overrides::default()
         })
     }
@@ -279,6 +327,10 @@ struct RunArgs {
     /// Their attack: sign_flip, noise, copy, sign_flip_edge.
     #[arg(long, default_value = "sign_flip")]
     attack: String,
+    /// Their share of all hashing under a share rule (a Sybil's compute, beta); without
+    /// it each hashes as an honest worker does.
+    #[arg(long)]
+    byzantine_compute: Option<f64>,
     /// Share of the blocks a Byzantine miner builds from its own updates (0: none).
     #[arg(long, default_value_t = 0.0)]
     miner_share: f64,
@@ -322,6 +374,8 @@ fn run(args: &RunArgs) -> Result<(), SimError> {
         threads: args.threads,
         rounds_per_block: args.rounds_per_block,
         byzantine_miner: miner_config(args.miner_share, &args.miner_attack)?,
+        byzantine_compute: args.byzantine_compute,
+        ..NetworkConfig::honest(args.workers, args.seed)
     };
     let c = g.genesis.config();
     println!(
@@ -581,6 +635,108 @@ fn trust(args: &TrustArgs) -> Result<(), SimError> {
     Ok(())
 }
 
+fn sybil(args: &SybilArgs) -> Result<(), SimError> {
+    use swarm_chain::aggregate::AggregationRule;
+    use swarm_sim::sybil::{SybilGrid, csv, markdown, run_sybil, svg};
+    use swarm_sim::trust::TrustConfig;
+    let base = args.genesis.overrides()?;
+    let attacks = args
+        .attacks
+        .iter()
+        .map(|a| {
+            Attack::parse(a).ok_or_else(|| {
+                SimError::config("--attacks", "sign_flip, noise, copy or sign_flip_edge")
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let configs = args
+        .configs
+        .iter()
+        .map(|name| {
+            let overrides = match name.as_str() {
+                "per_update" => Overrides {
+                    shares: Some(None),
+                    ..base.clone()
+                },
+                "shares" => Overrides {
+                    shares: Some(Some(genesis::SIM_SHARES)),
+                    ..base.clone()
+                },
+                "shares_median" => Overrides {
+                    shares: Some(Some(genesis::SIM_SHARES)),
+                    aggregation: Some(AggregationRule::Median),
+                    ..base.clone()
+                },
+                other => {
+                    return Err(SimError::config(
+                        "--configs",
+                        format!("{other}: per_update, shares or shares_median"),
+                    ));
+                }
+            };
+            Ok(TrustConfig {
+                name: name.clone(),
+                overrides,
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let grid = SybilGrid {
+        honest: args.workers,
+        seeds: args.seeds.clone(),
+        computes: args.computes.clone(),
+        pseudonyms: args.pseudonyms.clone(),
+        attacks,
+        configs,
+        stop: args.stop.rule(),
+        settle: args.settle,
+        threads: args.threads,
+    };
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| SimError::io(format!("creating {}", args.out.display()), e))?;
+    let mut done = Vec::new();
+    let rows = run_sybil(&grid, |r| {
+        println!(
+            "{} seed {} {:>14} beta={:<5} K={:<3} weight {:.3} slots {:.3} honest-only {:.2} attacked {:.2} ({:+.2})",
+            r.config,
+            r.seed,
+            r.attack,
+            r.compute.map_or_else(|| "-".to_owned(), |b| b.to_string()),
+            r.pseudonyms,
+            r.weight_share,
+            r.slot_share,
+            r.honest_only,
+            r.attacked,
+            r.delta()
+        );
+        done.push(r.clone());
+        // Every row on disk as it comes: a long grid can be stopped and still read.
+        let _ = std::fs::write(args.out.join("sybil.csv"), csv(&done));
+    })?;
+    write(&args.out.join("sybil.csv"), &csv(&rows))?;
+    let g = genesis::devnet(&base)?;
+    let note = format!(
+        "Simulated (`swarm-sim sybil`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds as the mean success over the evaluations of those last {} rounds. Every round the attacker signs K crafted updates under fresh pseudonyms and they reach the miner first (sign_flip = minus the honest updates' sum at the per-update bound {}). `per_update`: every update weighs 1, so compute does not count (one beta is run). `shares`: genesis weighs updates by proof-of-work shares (ratio_log2 {}, at most {} a update; each honest worker hashes {} nonces a round, the attacker beta/(1-beta) times all honest hashing, split over its K pseudonyms; the miner takes the heaviest updates first, at most {} a block). `shares_median`: the same with the weighted median. weight share = the attacker's share of all block weight over the run, slot share = of all block updates. Genesis as the devnet's otherwise ({}).",
+        args.workers,
+        args.seeds,
+        args.stop.threshold * 100.0,
+        args.stop.eval_episodes,
+        args.stop.eval_every,
+        args.settle,
+        args.settle,
+        g.genesis.limits().max_update_norm,
+        genesis::SIM_SHARES.ratio_log2,
+        genesis::SIM_SHARES.max_per_update,
+        swarm_sim::swarm::DEFAULT_SHARE_NONCES,
+        g.genesis.limits().max_updates,
+        genesis_note(&g)
+    );
+    let md = markdown(&rows, &note);
+    write(&args.out.join("sybil.md"), &md)?;
+    svg(&args.out.join("sybil.svg"), &rows)?;
+    println!("{md}");
+    Ok(())
+}
+
 fn nodes(args: &NodesArgs) -> Result<(), SimError> {
     let cfg = swarm_sim::nodes::NodesConfig {
         workers: args.workers,
@@ -637,6 +793,7 @@ fn main() -> ExitCode {
         Cmd::Experiment(a) => experiment(a),
         Cmd::Byzantine(a) => byzantine(a),
         Cmd::Trust(a) => trust(a),
+        Cmd::Sybil(a) => sybil(a),
         Cmd::Nodes(a) => nodes(a),
     };
     match result {

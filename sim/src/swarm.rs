@@ -23,13 +23,14 @@
 //! Training runs on worker threads (which set flush-to-zero inside `run_round`); signing
 //! and the template run on the caller's thread, which never sets it (DESIGN.md §3).
 
+use std::collections::HashSet;
 use std::time::Instant;
 
 use ed25519_dalek::SigningKey;
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::{ChaCha8Rng, ChaCha20Rng};
-use swarm_chain::update::{UpdateMsg, UpdateParts, UpdateStats};
-use swarm_chain::{BlockHash, ChainId, SealedHeader, build_template};
+use swarm_chain::update::{Pseudonym, UpdateMsg, UpdateParts, UpdateStats};
+use swarm_chain::{ChainId, SealedHeader, build_template};
 use swarm_rl::arm::ArmEnv;
 use swarm_rl::policy::Policy;
 use swarm_rl::round::{EvalStats, RoundOutput, Worker, evaluate};
@@ -61,7 +62,19 @@ pub struct NetworkConfig {
     /// A Byzantine miner: the share of blocks it builds (each round's block is its with
     /// this probability, from a stream of its own) and what they aim at.
     pub byzantine_miner: Option<(f64, MinerAttack)>,
+    /// Nonces each honest worker hashes per round for its update's proof-of-work shares,
+    /// when genesis weighs updates by them (ignored otherwise): the hash rate of one
+    /// node in a block interval.
+    pub share_nonces: u64,
+    /// A Sybil's compute: the Byzantine workers together do this share `beta` of all the
+    /// hashing (`share_nonces * workers * beta / (1 - beta)` nonces a round, split evenly
+    /// over their pseudonyms) and their updates reach the miner before the honest ones.
+    /// `None`: each Byzantine worker hashes as much as an honest one.
+    pub byzantine_compute: Option<f64>,
 }
+
+/// Nonces an honest simulated worker hashes per round (see [`NetworkConfig::share_nonces`]).
+pub const DEFAULT_SHARE_NONCES: u64 = 512;
 
 impl NetworkConfig {
     /// `workers` honest workers, no lateness, no attackers, two threads.
@@ -74,6 +87,8 @@ impl NetworkConfig {
             threads: 2,
             rounds_per_block: 1,
             byzantine_miner: None,
+            share_nonces: DEFAULT_SHARE_NONCES,
+            byzantine_compute: None,
         }
     }
 }
@@ -109,6 +124,12 @@ pub struct RoundReport {
     pub step_norm: f64,
     /// The block was the Byzantine miner's.
     pub byzantine_block: bool,
+    /// The block's total aggregation weight (its update count without a share rule).
+    pub weight: u64,
+    /// Of that, what the Byzantine workers' updates carry.
+    pub byzantine_weight: u64,
+    /// Byzantine workers' updates in the block.
+    pub byzantine_updates: u32,
 }
 
 /// One simulated network and its chain.
@@ -122,6 +143,10 @@ pub struct Swarm {
     rounds_per_block: usize,
     byzantine: Option<(usize, Attack)>,
     byzantine_miner: Option<(f64, MinerAttack)>,
+    share_nonces: u64,
+    byzantine_compute: Option<f64>,
+    /// Pseudonyms the Byzantine workers signed with, so blocks can be scored.
+    byzantine_keys: HashSet<Pseudonym>,
     /// Decides which blocks the Byzantine miner builds (its own stream, so a run with the
     /// miner keeps the honest side's randomness).
     miner_chance: ChaCha8Rng,
@@ -152,6 +177,14 @@ impl Swarm {
         if cfg.rounds_per_block == 0 {
             return Err(SimError::config("rounds_per_block", "at least one"));
         }
+        if let Some(beta) = cfg.byzantine_compute
+            && !(0.0..1.0).contains(&beta)
+        {
+            return Err(SimError::config(
+                "byzantine_compute",
+                format!("{beta} not in [0, 1)"),
+            ));
+        }
         if !(0.0..1.0).contains(&cfg.late_fraction) {
             return Err(SimError::config(
                 "late_fraction",
@@ -181,6 +214,9 @@ impl Swarm {
             workers,
             byzantine: cfg.byzantine,
             byzantine_miner: cfg.byzantine_miner,
+            share_nonces: cfg.share_nonces,
+            byzantine_compute: cfg.byzantine_compute,
+            byzantine_keys: HashSet::new(),
             miner_chance: ChaCha8Rng::seed_from_u64(stream(0x6d69_6e65)),
             genesis_params,
             late_fraction: cfg.late_fraction,
@@ -248,7 +284,7 @@ impl Swarm {
 
         // 2.-3. Sign, and let some updates miss this block.
         let started = Instant::now();
-        let (on_time, late) = self.sign_updates(base, &outputs);
+        let (on_time, late) = self.sign_updates(&tip, &outputs);
         let mut chain_s = started.elapsed().as_secs_f64();
 
         // The rounds trained while the block is on its way (pipelining).
@@ -313,9 +349,9 @@ impl Swarm {
         let Some((samples, stats)) = stats.filter(|_| !v.is_empty()) else {
             return Ok(None);
         };
-        let base = tip.hash();
+        let nonces = self.share_nonces;
         let msgs: Vec<UpdateMsg> = (0..copies)
-            .map(|_| self.sign(base, v.clone(), samples, stats))
+            .map(|_| self.sign(tip, v.clone(), samples, stats, nonces).0)
             .collect();
         let now_ms = tip.timestamp_ms.saturating_add(
             self.genesis
@@ -338,17 +374,18 @@ impl Swarm {
             updates: template.header.update_count,
             stale: 0,
             byzantine: true,
+            weight: self.weigh(&template.msgs),
         };
         self.ledger.push(template);
         Ok(Some(sealed))
     }
 
-    /// The round's messages on `base`: each honest worker's progress since its last update,
-    /// then the Byzantine ones crafted from them; split into those that make this block and
-    /// the late ones that reach the next.
+    /// The round's messages on `tip`: each honest worker's progress since its last update,
+    /// then the Byzantine ones crafted from them (first, for a Sybil with its own compute);
+    /// split into those that make this block and the late ones that reach the next.
     fn sign_updates(
         &mut self,
-        base: BlockHash,
+        tip: &SealedHeader,
         outputs: &[RoundOutput],
     ) -> (Vec<UpdateMsg>, Vec<UpdateMsg>) {
         let max_norm = self.genesis.genesis.limits().max_update_norm;
@@ -364,7 +401,8 @@ impl Swarm {
             };
             local.sent(&update);
             sent.push(update.clone());
-            let msg = self.sign(base, update, out.env_steps, stats_of(out));
+            let nonces = self.share_nonces;
+            let (msg, _) = self.sign(tip, update, out.env_steps, stats_of(out), nonces);
             // 3. Some updates miss this block and reach the next.
             if self.late_fraction > 0.0 && self.chance.random_bool(self.late_fraction) {
                 late.push(msg);
@@ -378,10 +416,27 @@ impl Swarm {
                 .first()
                 .map(|o| (o.env_steps, stats_of(o)))
                 .unwrap_or_default();
+            let nonces = match self.byzantine_compute {
+                None => self.share_nonces,
+                Some(beta) => {
+                    let all = self.share_nonces as f64 * self.workers.len() as f64;
+                    let theirs = all * beta / (1.0 - beta);
+                    (theirs / count.max(1) as f64).round() as u64
+                }
+            };
+            let mut crafted = Vec::with_capacity(count);
             for _ in 0..count {
                 let ratio = self.genesis.genesis.limits().max_norm_to_median;
                 let v = attack.craft(&honest, max_norm, ratio, &mut self.chance);
-                on_time.push(self.sign(base, v, samples, stats));
+                let (msg, pseudonym) = self.sign(tip, v, samples, stats, nonces);
+                self.byzantine_keys.insert(pseudonym);
+                crafted.push(msg);
+            }
+            if self.byzantine_compute.is_some() {
+                crafted.append(&mut on_time);
+                on_time = crafted;
+            } else {
+                on_time.append(&mut crafted);
             }
         }
         (on_time, late)
@@ -401,6 +456,11 @@ impl Swarm {
         let base = tip.hash();
         let mut candidates = std::mem::take(&mut self.pending);
         candidates.extend(on_time);
+        // The node's miner offers its template the heaviest updates first (a stable sort:
+        // among equals, the first to arrive).
+        if self.genesis.genesis.limits().shares.is_some() {
+            candidates.sort_by_key(|m| std::cmp::Reverse(m.shares().len()));
+        }
         let now_ms = tip.timestamp_ms.saturating_add(
             self.genesis
                 .genesis
@@ -440,36 +500,70 @@ impl Swarm {
             updates: template.header.update_count,
             stale: u32::try_from(stale).unwrap_or(u32::MAX),
             byzantine: false,
+            weight: self.weigh(&template.msgs),
         };
         self.ledger.push(template);
         Ok(Some(sealed))
     }
 
-    /// An `UpdateMsg` on `base`, signed by a fresh key (a new pseudonym every message).
+    /// An `UpdateMsg` on `tip`, signed by a fresh key (a new pseudonym every message),
+    /// with the proof-of-work shares `nonces` hashes find for it when genesis weighs
+    /// updates by shares; and its pseudonym.
     fn sign(
         &mut self,
-        base: BlockHash,
+        tip: &SealedHeader,
         update: Vec<f32>,
         samples: u64,
         stats: UpdateStats,
-    ) -> UpdateMsg {
+        nonces: u64,
+    ) -> (UpdateMsg, Pseudonym) {
         let mut secret = [0u8; 32];
         self.keys.fill_bytes(&mut secret);
         let key = SigningKey::from_bytes(&secret);
         secret.fill(0);
-        UpdateMsg::sign(
+        let pseudonym = key.verifying_key().to_bytes();
+        let g = &self.genesis.genesis;
+        let cap = g.limits().shares.map_or(0, |r| {
+            usize::try_from(r.max_per_update).unwrap_or(usize::MAX)
+        });
+        let shares = swarm_chain::share::mine(g, tip, pseudonym, 0..nonces, cap);
+        let msg = UpdateMsg::sign(
             UpdateParts {
                 chain_id: self.chain_id,
-                base,
-                pseudonym: [0; 32],
+                base: tip.hash(),
+                pseudonym,
                 update,
                 samples,
                 stats,
-                shares: Vec::new(),
+                shares,
             },
             &key,
-        )
+        );
+        (msg, pseudonym)
     }
+
+    /// The aggregation weight of `msgs`: in all, and the Byzantine workers' part, and
+    /// how many of them are theirs.
+    fn weigh(&self, msgs: &[UpdateMsg]) -> Weight {
+        let mut w = Weight::default();
+        for m in msgs {
+            let x = swarm_chain::share::weight(&self.genesis.genesis, m);
+            w.total += x;
+            if self.byzantine_keys.contains(m.pseudonym()) {
+                w.byzantine += x;
+                w.byzantine_updates += 1;
+            }
+        }
+        w
+    }
+}
+
+/// What a block's updates weigh (see [`Swarm::weigh`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct Weight {
+    total: u64,
+    byzantine: u64,
+    byzantine_updates: u32,
 }
 
 /// The statistics a worker's message reports (as the node's worker fills them).
@@ -488,6 +582,7 @@ struct Sealed {
     updates: u32,
     stale: u32,
     byzantine: bool,
+    weight: Weight,
 }
 
 /// The round's report: the block (`None`: no block this round, the tip stays at
@@ -514,6 +609,9 @@ fn report(
             chain_s,
             step_norm: 0.0,
             byzantine_block: false,
+            weight: 0,
+            byzantine_weight: 0,
+            byzantine_updates: 0,
         };
     };
     let weighted = |f: fn(&RoundOutput) -> f32| {
@@ -540,6 +638,9 @@ fn report(
         chain_s,
         step_norm: 0.0,
         byzantine_block: block.byzantine,
+        weight: block.weight.total,
+        byzantine_weight: block.weight.byzantine,
+        byzantine_updates: block.weight.byzantine_updates,
     }
 }
 
