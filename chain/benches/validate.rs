@@ -193,7 +193,7 @@ fn bench(c: &mut Criterion) {
             // the headers is decode's part.
             grp.bench_function(format!("part: share checks, 1 update x {k} shares"), |x| {
                 x.iter(|| {
-                    check_shares(&g, g.header(), |h| view.header(h), black_box(m), 0).unwrap();
+                    check_shares(&g, g.header(), |h| view.header(h), black_box(m), 0, 1).unwrap();
                 });
             });
             grp.bench_function(format!("part: {k} share hashes (decode time)"), |x| {
@@ -206,7 +206,7 @@ fn bench(c: &mut Criterion) {
             });
         }
         grp.bench_function("part: aggregate + apply", |x| {
-            x.iter(|| apply_updates(&g, g.state(), black_box(b.msgs())).unwrap());
+            x.iter(|| apply_updates(&g, 1, g.state(), black_box(b.msgs())).unwrap());
         });
         grp.finish();
     }

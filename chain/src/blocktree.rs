@@ -675,7 +675,7 @@ impl Chain {
         parent: &ModelState,
         block: &Block<Checked>,
     ) -> Result<ModelState, ChainError> {
-        apply_updates(&self.genesis, parent, block.msgs())
+        apply_updates(&self.genesis, block.header().height, parent, block.msgs())
     }
 
     /// Number of orphans held.

@@ -312,6 +312,27 @@ pub enum ChainError {
         /// The update's base.
         expected: crate::hash::BlockHash,
     },
+    /// A share's height is not its parent's height + 1.
+    #[error("update {index} share {share} has height {got}, expected {expected}")]
+    ShareHeight {
+        /// Position in block order.
+        index: usize,
+        /// Position in the update's shares.
+        share: usize,
+        /// The share's height.
+        got: u64,
+        /// Its parent's height + 1.
+        expected: u64,
+    },
+    /// None of an update's shares is on the block's parent or grandparent, so it would
+    /// weigh nothing in a block at this height.
+    #[error("update {index} has no share on a parent of a block at height {height}")]
+    SharesTooOld {
+        /// Position in block order.
+        index: usize,
+        /// The block's height.
+        height: u64,
+    },
     /// A share was mined for another key than the update's pseudonym.
     #[error("update {index} share {share} names another miner than the update's pseudonym")]
     ShareMiner {
@@ -606,6 +627,8 @@ impl ChainError {
             | Self::TooManyShares { .. }
             | Self::NoShares { .. }
             | Self::ShareParent { .. }
+            | Self::ShareHeight { .. }
+            | Self::SharesTooOld { .. }
             | Self::ShareMiner { .. }
             | Self::ShareAboveTarget { .. }
             | Self::ShareOrder { .. }
@@ -931,6 +954,22 @@ mod tests {
                     share: 0,
                     got: BlockHash::ZERO,
                     expected: BlockHash::ZERO,
+                },
+                Invalid,
+            ),
+            (
+                ChainError::ShareHeight {
+                    index: 0,
+                    share: 0,
+                    got: 1,
+                    expected: 2,
+                },
+                Invalid,
+            ),
+            (
+                ChainError::SharesTooOld {
+                    index: 0,
+                    height: 9,
                 },
                 Invalid,
             ),

@@ -19,6 +19,11 @@
 //! carry both, so every honest update is weighed by about one interval of its node's
 //! hashing, whenever in the interval it is sent.
 //!
+//! In a block, an update weighs only its shares on the block's parent or grandparent
+//! ([`weight`]): an update stays includable for the whole staleness window, and counting
+//! every share on its base would let a withholding attacker weigh several intervals of
+//! its hashing in one block.
+//!
 //! Where it sits: genesis holds the [`ShareRule`]; `validate` runs [`check_shares`] on
 //! every message of a block with the message's base header (rule 6d); aggregation reads
 //! [`weight`]; the node's hash thread collects shares with
@@ -127,32 +132,46 @@ pub fn mine(
         .collect()
 }
 
-/// An update's aggregation weight: its share count when genesis weighs by shares,
-/// otherwise 1 (every update counts the same).
+/// An update's aggregation weight in a block at `height`: when genesis weighs by shares,
+/// how many of its shares sit on the block's parent or grandparent (share height
+/// `>= height - 1`; rule 6d ties a share's height to its parent's); otherwise 1 (every
+/// update counts the same).
+///
+/// Why a window relative to the block and not to the update's base: an update stays
+/// includable while its base is within the staleness window, so counting every share on
+/// its base would let an attacker that withholds updates pour the hashing of
+/// `staleness + 2` block intervals into one block. Counted from the block, any block
+/// weighs at most two intervals of anyone's hashing; an honest update, sent about one
+/// interval after its previous one, loses only the shares of a late arrival.
 #[must_use]
-pub fn weight(genesis: &Genesis, m: &UpdateMsg) -> u64 {
+pub fn weight(genesis: &Genesis, m: &UpdateMsg, height: u64) -> u64 {
     if genesis.limits().shares.is_some() {
-        m.shares().len() as u64
+        m.shares()
+            .iter()
+            .filter(|s| s.height.saturating_add(1) >= height)
+            .count() as u64
     } else {
         1
     }
 }
 
-/// Rule 6d for message `m` (at `index` in its block) whose base header is `base`: without
-/// a share rule, no shares; with one, between 1 and `max_per_update` shares, each a header
-/// whose parent is the base or the base's parent (`header_of` finds the latter; storage as
-/// a closure) and whose miner is the pseudonym, meeting its parent's share target, in
-/// strictly ascending hash order.
+/// Rule 6d for message `m` (at `index` in a block at `height`) whose base header is
+/// `base`: without a share rule, no shares; with one, between 1 and `max_per_update`
+/// shares, each a header whose parent is the base or the base's parent (`header_of` finds
+/// the latter; storage as a closure), whose height is its parent's + 1 and whose miner is
+/// the pseudonym, meeting its parent's share target, in strictly ascending hash order;
+/// and at least one of them counting in a block at `height` ([`weight`]).
 ///
 /// # Errors
-/// `TooManyShares`, `NoShares`, `ShareParent`, `ShareMiner`, `ShareAboveTarget`,
-/// `ShareOrder`.
+/// `TooManyShares`, `NoShares`, `ShareParent`, `ShareHeight`, `ShareMiner`,
+/// `ShareAboveTarget`, `ShareOrder`, `SharesTooOld`.
 pub fn check_shares(
     genesis: &Genesis,
     base: &SealedHeader,
     header_of: impl Fn(&BlockHash) -> Option<SealedHeader>,
     m: &UpdateMsg,
     index: usize,
+    height: u64,
 ) -> Result<(), ChainError> {
     let got = m.shares().len();
     let Some(rule) = genesis.limits().shares else {
@@ -175,15 +194,15 @@ pub fn check_shares(
             max: rule.max_per_update,
         });
     }
-    let on_base = share_target(genesis, &rule, base);
+    let on_base = (share_target(genesis, &rule, base), base.height);
     // The base's parent, when the base has one (genesis has none).
     let grandparent = (base.height > 0)
         .then(|| header_of(&base.parent))
         .flatten()
-        .map(|p| (p.hash(), share_target(genesis, &rule, &p)));
+        .map(|p| (p.hash(), (share_target(genesis, &rule, &p), p.height)));
     let mut previous: Option<[u8; 32]> = None;
     for (share, s) in m.shares().iter().enumerate() {
-        let target = if s.parent == base.hash() {
+        let (target, parent_height) = if s.parent == base.hash() {
             on_base
         } else if let Some((_, t)) = grandparent.filter(|(h, _)| *h == s.parent) {
             t
@@ -195,6 +214,15 @@ pub fn check_shares(
                 expected: base.hash(),
             });
         };
+        let expected = parent_height.saturating_add(1);
+        if s.height != expected {
+            return Err(ChainError::ShareHeight {
+                index,
+                share,
+                got: s.height,
+                expected,
+            });
+        }
         if s.miner != *m.pseudonym() {
             return Err(ChainError::ShareMiner { index, share });
         }
@@ -211,6 +239,9 @@ pub fn check_shares(
             return Err(ChainError::ShareOrder { index, share });
         }
         previous = Some(hash);
+    }
+    if weight(genesis, m, height) == 0 {
+        return Err(ChainError::SharesTooOld { index, height });
     }
     Ok(())
 }

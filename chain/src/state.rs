@@ -364,13 +364,15 @@ pub fn apply(
     state.clone().into_applied(aggregate, optimizer)
 }
 
-/// The aggregate of `msgs` (block order) applied to `parent_state`: the state after a block.
+/// The aggregate of `msgs` (block order) applied to `parent_state`: the state after a block
+/// at `height` (which decides the updates' share weights, `share::weight`).
 ///
 /// # Errors
 /// Aggregation errors (too few updates for the rule, a zero sample total) or a non-finite
 /// resulting state: the block is invalid.
 pub fn apply_updates(
     genesis: &Genesis,
+    height: u64,
     parent_state: &ModelState,
     msgs: &[UpdateMsg],
 ) -> Result<ModelState, ChainError> {
@@ -379,7 +381,7 @@ pub fn apply_updates(
         .map(|m| UpdateView {
             values: m.update(),
             samples: m.samples(),
-            weight: crate::share::weight(genesis, m),
+            weight: crate::share::weight(genesis, m, height),
         })
         .collect();
     let cfg = genesis.config();

@@ -58,6 +58,7 @@ pub fn build_template<V: ChainView + ?Sized>(
 ) -> Result<Template, ChainError> {
     let limits = genesis.limits();
     let window = BaseWindow::new(view, parent, limits.staleness_blocks)?;
+    let height = parent.height.saturating_add(1);
     // Selection follows the caller's order (the node's mempool puts its own worker first,
     // then relaying peers in turn), never the MsgId: an id is free to grind, so choosing by
     // it would let an attacker with many candidates take every slot.
@@ -71,7 +72,7 @@ pub fn build_template<V: ChainView + ?Sized>(
     let valid = |m: &UpdateMsg| {
         window.check(m, 0).is_ok_and(|base| {
             check_msg(genesis, m, 0).is_ok()
-                && check_shares(genesis, base, |h| window.header(h), m, 0).is_ok()
+                && check_shares(genesis, base, |h| window.header(h), m, 0, height).is_ok()
         })
     };
     // With rule 6c every candidate is checked up front (below); the loop then only cuts.
@@ -82,7 +83,7 @@ pub fn build_template<V: ChainView + ?Sized>(
         // of it until they are the median.
         let mut seen = HashSet::new();
         pool.retain(|m| valid(m) && seen.insert(*m.pseudonym()));
-        drop_norm_outliers(genesis, &mut pool, ratio);
+        drop_norm_outliers(genesis, height, &mut pool, ratio);
     }
     let max_updates = usize::try_from(limits.max_updates).unwrap_or(usize::MAX);
     let max_body = usize::try_from(limits.max_block_bytes)
@@ -114,7 +115,7 @@ pub fn build_template<V: ChainView + ?Sized>(
         msgs.push(m);
     }
     if let Some(ratio) = limits.max_norm_to_median {
-        drop_norm_outliers(genesis, &mut msgs, ratio);
+        drop_norm_outliers(genesis, height, &mut msgs, ratio);
         body_len = body_encoded_len(&msgs);
     }
     msgs.sort_by_key(UpdateMsg::id);
@@ -126,12 +127,12 @@ pub fn build_template<V: ChainView + ?Sized>(
         });
     }
 
-    let state = apply_updates(genesis, parent_state, &msgs)?;
+    let state = apply_updates(genesis, height, parent_state, &msgs)?;
     let mtp = median_time_past(view, parent);
     let ids: Vec<_> = msgs.iter().map(UpdateMsg::id).collect();
     let header = Header {
         version: HEADER_VERSION,
-        height: parent.height.saturating_add(1),
+        height,
         parent: parent.hash(),
         timestamp_ms: now_ms.max(mtp.saturating_add(1)),
         target: next_target_for(genesis, parent),
@@ -151,10 +152,10 @@ pub fn build_template<V: ChainView + ?Sized>(
 
 /// Rule 6c for a template: drops the updates longer than `ratio` times the median norm
 /// until none is (dropping the longest lowers the median, which may condemn another).
-fn drop_norm_outliers(genesis: &Genesis, msgs: &mut Vec<UpdateMsg>, ratio: f64) {
+fn drop_norm_outliers(genesis: &Genesis, height: u64, msgs: &mut Vec<UpdateMsg>, ratio: f64) {
     let mut norms: Vec<(f64, u64)> = msgs
         .iter()
-        .map(|m| (l2_norm(m.update()), weight(genesis, m)))
+        .map(|m| (l2_norm(m.update()), weight(genesis, m, height)))
         .collect();
     loop {
         let max = weighted_norm_bound(&norms, ratio);

@@ -217,7 +217,7 @@ pub fn msg_with_shares(g: &Genesis, base: &SealedHeader, seed: u64, k: usize) ->
 pub fn replay(g: &Genesis, blocks: &[Block<Unchecked>]) -> ModelState {
     let mut s = g.state().clone();
     for b in blocks {
-        s = crate::apply_updates(g, &s, b.msgs()).unwrap();
+        s = crate::apply_updates(g, b.header().height, &s, b.msgs()).unwrap();
     }
     s
 }
@@ -388,7 +388,7 @@ pub fn commit_body_and_state(
     msgs: Vec<UpdateMsg>,
 ) -> Block<Unchecked> {
     let mut h = header;
-    if let Ok(s) = crate::apply_updates(g, parent_state, &msgs) {
+    if let Ok(s) = crate::apply_updates(g, h.height, parent_state, &msgs) {
         h.model_root = s.model_root();
     }
     commit_body(h, msgs)

@@ -27,8 +27,9 @@
 //!
 //!    6d. shares ([`crate::share::check_shares`], with the message's base header): none
 //!    without genesis `limits.shares`; with it, 1 to `max_per_update` headers on the base
-//!    or its parent, mined by the pseudonym, meeting that parent's share target, in
-//!    ascending hash order;
+//!    or its parent (at that parent's height + 1), mined by the pseudonym, meeting that
+//!    parent's share target, in ascending hash order, at least one of them on the
+//!    block's parent or grandparent (what the update weighs in this block);
 //! 7. `model_root == apply(parent_state, aggregate(updates)).model_root()`, through
 //!    `state::apply_updates`, the same code the miner runs (with `max_step_norm` set, the
 //!    block's step bounded there).
@@ -131,7 +132,7 @@ pub fn check_block<V: ChainView + ?Sized>(
         .ok_or(ChainError::MissingState {
             block: parent.hash(),
         })?;
-    let state = apply_updates(genesis, &parent_state, block.msgs())?;
+    let state = apply_updates(genesis, block.header().height, &parent_state, block.msgs())?;
     let got = state.model_root();
     if got != block.header().model_root {
         return Err(ChainError::ModelRootMismatch {
@@ -309,15 +310,16 @@ pub fn check_body<V: ChainView + ?Sized>(
         }
     }
     let window = BaseWindow::new(view, parent, limits.staleness_blocks)?;
+    let height = parent.height.saturating_add(1);
     for (index, m) in msgs.iter().enumerate() {
         let base = window.check(m, index)?;
         check_msg(genesis, m, index)?;
-        check_shares(genesis, base, |h| window.header(h), m, index)?;
+        check_shares(genesis, base, |h| window.header(h), m, index, height)?;
     }
     if let Some(ratio) = limits.max_norm_to_median {
         let norms: Vec<(f64, u64)> = msgs
             .iter()
-            .map(|m| (l2_norm(m.update()), weight(genesis, m)))
+            .map(|m| (l2_norm(m.update()), weight(genesis, m, height)))
             .collect();
         let max = weighted_norm_bound(&norms, ratio);
         if let Some((index, &(got, _))) = norms.iter().enumerate().find(|&(_, &(n, _))| n > max) {

@@ -1,6 +1,7 @@
 //! Proof-of-work shares as the aggregation weight (genesis `limits.shares`, rule 6d):
 //! a valid share (on the update's base or the base's parent) weighs its update in the
-//! state rule exactly as DESIGN.md §3 writes it;
+//! state rule exactly as DESIGN.md §3 writes it, in a block on its parent or the
+//! parent's child;
 //! every broken share rule is rejected with its own error, changes nothing and never
 //! enters a template; decoding refuses a share count above the cap before allocating;
 //! and an attacker that splits its shares over many pseudonyms gets no more median weight
@@ -162,6 +163,42 @@ fn every_broken_share_rule_has_its_own_error() {
         "{e}"
     );
 
+    // A share whose height is not its parent's + 1 (it would dodge the weight window).
+    let rule = g.limits().shares.unwrap();
+    let mut tall = share_header(&h1, pseudonym(27));
+    tall.height += 5;
+    while !share_target(&g, &rule, &h1).is_met_by(tall.hash().as_bytes()) {
+        tall.nonce += 1;
+    }
+    let e = reject_in_block(&g, &view, &h1, signed(&g, &h1, 27, vec![tall.seal()]));
+    assert!(
+        matches!(
+            e,
+            ChainError::ShareHeight {
+                index: 0,
+                share: 0,
+                got: 7,
+                expected: 2
+            }
+        ),
+        "{e}"
+    );
+
+    // A late update on block 1 whose only shares sit on genesis weighs nothing in a
+    // block on block 2.
+    let old = mine_shares(&g, g.header(), pseudonym(28), 2, 0);
+    let e = reject_in_block(&g, &view, &h2, signed(&g, &h1, 28, old));
+    assert!(
+        matches!(
+            e,
+            ChainError::SharesTooOld {
+                index: 0,
+                height: 3
+            }
+        ),
+        "{e}"
+    );
+
     // Another key's shares (the work of someone else).
     let stolen = mine_shares(&g, &h1, pseudonym(1), 2, 0);
     let e = reject_in_block(&g, &view, &h1, signed(&g, &h1, 23, stolen));
@@ -171,7 +208,6 @@ fn every_broken_share_rule_has_its_own_error() {
     );
 
     // A header that misses the share target, after a good share.
-    let rule = g.limits().shares.unwrap();
     let target = share_target(&g, &rule, &h1);
     let mut weak = share_header(&h1, pseudonym(24));
     while target.is_met_by(weak.hash().as_bytes()) {
@@ -221,10 +257,40 @@ fn shares_on_the_base_and_its_parent_both_count() {
     let mut p = parts(&g, h1.hash(), 50, update_vec(50));
     p.shares = shares;
     let m = UpdateMsg::sign(p, &key);
-    assert_eq!(swarm_chain::share::weight(&g, &m), 5);
+    assert_eq!(swarm_chain::share::weight(&g, &m, 2), 5);
     let b2 = block_on(&g, &view, &h1, vec![m]);
     let h2 = accept(&g, &mut view, b2);
     assert_eq!(h2.height, 2);
+}
+
+/// A block counts only the shares on its parent and grandparent: an update that arrives
+/// a block late keeps the weight of its shares on its base and loses those on the base's
+/// parent, so no block weighs more than two intervals of anyone's hashing. The state
+/// rule uses those weights: the block committed to the weights its updates had one block
+/// earlier is invalid.
+#[test]
+fn a_block_counts_only_the_shares_on_its_parent_and_grandparent() {
+    let (g, mut view, h1) = setup();
+    let b2 = block_on(&g, &view, &h1, vec![msg_with_shares(&g, &h1, 2, 1)]);
+    let h2 = accept(&g, &mut view, b2);
+    let mut shares = mine_shares(&g, &h1, pseudonym(60), 2, 0);
+    shares.extend(mine_shares(&g, g.header(), pseudonym(60), 3, 0));
+    shares.sort_by_key(|s| s.hash().to_bytes());
+    let late = signed(&g, &h1, 60, shares);
+    let fresh = msg_with_shares(&g, &h2, 61, 1);
+    assert_eq!(swarm_chain::share::weight(&g, &late, 2), 5);
+    assert_eq!(swarm_chain::share::weight(&g, &late, 3), 2);
+    let b3 = block_on(&g, &view, &h2, vec![late, fresh]);
+    let parent_state = view.state_of(&h2.hash());
+    let counted_from_base = swarm_chain::apply_updates(&g, 2, &parent_state, b3.msgs()).unwrap();
+    assert_ne!(counted_from_base.model_root(), b3.header().model_root);
+    let bad = remine(b3.clone(), |h| {
+        h.model_root = counted_from_base.model_root()
+    });
+    let e = reject(&g, &view, bad);
+    assert!(matches!(e, ChainError::ModelRootMismatch { .. }), "{e}");
+    let h3 = accept(&g, &mut view, b3);
+    assert_eq!(h3.height, 3);
 }
 
 #[test]

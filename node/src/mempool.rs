@@ -32,7 +32,7 @@ use libp2p::PeerId;
 use swarm_chain::genesis::Genesis;
 use swarm_chain::hash::{BlockHash, MsgId};
 use swarm_chain::header::SealedHeader;
-use swarm_chain::share::check_shares;
+use swarm_chain::share::{check_shares, weight};
 use swarm_chain::update::{Pseudonym, UpdateMsg};
 use swarm_chain::validate::check_msg;
 use swarm_chain::{ChainError, Encode};
@@ -135,7 +135,7 @@ enum Request {
         MsgId,
         BlockHash,
         Pseudonym,
-        oneshot::Sender<Result<Window, Admission>>,
+        oneshot::Sender<Result<(Window, u64), Admission>>,
     ),
     Insert(Box<UpdateMsg>, Origin, oneshot::Sender<Admission>),
     Get(Vec<MsgId>, oneshot::Sender<Vec<Option<UpdateMsg>>>),
@@ -179,10 +179,13 @@ struct Pool {
     /// Messages in the best chain whose base is still inside the window.
     mined: HashMap<MsgId, BlockHash>,
     tip: BlockHash,
+    /// The height of a block on the tip: an update's share weight is counted for it.
+    next_height: u64,
     allowed: Arc<HashSet<BlockHash>>,
     window: Window,
     /// Genesis weighs updates by shares: candidates go heaviest first.
     weighted: bool,
+    genesis: Arc<Genesis>,
     bytes: usize,
     seq: u64,
     version: u64,
@@ -209,9 +212,11 @@ pub fn spawn(
         per_origin: HashMap::new(),
         mined: HashMap::new(),
         tip: current.info.hash,
+        next_height: current.info.height.saturating_add(1),
         allowed: current.allowed_bases,
         window: current.window,
         weighted: genesis.limits().shares.is_some(),
+        genesis: Arc::clone(&genesis),
         bytes: 0,
         seq: 0,
         version: 0,
@@ -292,7 +297,7 @@ impl Pool {
             Request::Precheck(id, base, pseudonym, reply) => {
                 let verdict = match self.precheck(id, base, &pseudonym) {
                     Some(refused) => Err(refused),
-                    None => Ok(Arc::clone(&self.window)),
+                    None => Ok((Arc::clone(&self.window), self.next_height)),
                 };
                 let _ = reply.send(verdict);
             }
@@ -479,7 +484,7 @@ impl Pool {
             }
         }
         if self.weighted {
-            out.sort_by_key(|m| std::cmp::Reverse(m.shares().len()));
+            out.sort_by_key(|m| std::cmp::Reverse(weight(&self.genesis, m, self.next_height)));
         }
         out.truncate(max);
         out
@@ -487,12 +492,18 @@ impl Pool {
 
     fn retip(&mut self, t: &Tip) {
         self.tip = t.info.hash;
+        self.next_height = t.info.height.saturating_add(1);
         self.allowed = Arc::clone(&t.allowed_bases);
         self.window = Arc::clone(&t.window);
+        // Gone: what no block on the new tip may take (its base, or under a share rule
+        // every share, is too old for it).
         let stale: Vec<MsgId> = self
             .entries
             .iter()
-            .filter(|(_, e)| !self.allowed.contains(&e.msg.base()))
+            .filter(|(_, e)| {
+                !self.allowed.contains(&e.msg.base())
+                    || weight(&self.genesis, &e.msg, self.next_height) == 0
+            })
             .map(|(id, _)| *id)
             .collect();
         for id in &stale {
@@ -556,26 +567,33 @@ impl MempoolHandle {
         origin: Origin,
     ) -> Result<Admission, NodeError> {
         let (id, base, pseudonym) = (msg.id(), msg.base(), *msg.pseudonym());
-        let window = match self
+        let (window, height) = match self
             .ask(|r| Request::Precheck(id, base, pseudonym, r))
             .await?
         {
-            Ok(window) => window,
+            Ok(found) => found,
             Err(refused) => return Ok(refused),
         };
         let genesis = Arc::clone(&self.genesis);
         let (msg, checked) = tokio::task::spawn_blocking(move || {
-            // Rule 6d against the base the precheck allowed (the insert re-checks the base).
+            // Rule 6d against the base the precheck allowed (the insert re-checks the base),
+            // for a block on the tip.
             let r = check_msg(&genesis, &msg, 0).and_then(|()| match window.get(&msg.base()) {
-                Some(base) => check_shares(&genesis, base, |h| window.get(h).copied(), &msg, 0),
+                Some(base) => {
+                    check_shares(&genesis, base, |h| window.get(h).copied(), &msg, 0, height)
+                }
                 None => Ok(()),
             });
             (msg, r)
         })
         .await
         .map_err(|_| NodeError::ServiceStopped("mempool check"))?;
-        if let Err(e) = checked {
-            return Ok(Admission::Invalid(e));
+        match checked {
+            // Shares too old for a block on the tip: late, not a broken rule (as a base
+            // the tip has left behind).
+            Err(ChainError::SharesTooOld { .. }) => return Ok(Admission::NotForTip),
+            Err(e) => return Ok(Admission::Invalid(e)),
+            Ok(()) => {}
         }
         self.ask(|r| Request::Insert(Box::new(msg), origin, r))
             .await

@@ -114,8 +114,8 @@ async fn sybil_pseudonyms_buy_slots_but_not_weight() {
     for h in start + 1..=end {
         let block = nodes[0].chain().block_at(h).await.unwrap().unwrap();
         for m in block.msgs() {
-            let w = m.shares().len() as u64;
-            assert!(w >= 1, "an update without shares in block {h}");
+            let w = swarm_chain::share::weight(&g, m, h);
+            assert!(w >= 1, "an update of no weight in block {h}");
             assert!(
                 !unweighted.contains(m.pseudonym()),
                 "a share-less update was mined"

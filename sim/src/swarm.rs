@@ -374,7 +374,7 @@ impl Swarm {
             updates: template.header.update_count,
             stale: 0,
             byzantine: true,
-            weight: self.weigh(&template.msgs),
+            weight: self.weigh(&template.msgs, template.header.height),
         };
         self.ledger.push(template);
         Ok(Some(sealed))
@@ -459,7 +459,8 @@ impl Swarm {
         // The node's miner offers its template the heaviest updates first (a stable sort:
         // among equals, the first to arrive).
         if self.genesis.genesis.limits().shares.is_some() {
-            candidates.sort_by_key(|m| std::cmp::Reverse(m.shares().len()));
+            let (g, height) = (&self.genesis.genesis, tip.height.saturating_add(1));
+            candidates.sort_by_key(|m| std::cmp::Reverse(swarm_chain::share::weight(g, m, height)));
         }
         let now_ms = tip.timestamp_ms.saturating_add(
             self.genesis
@@ -500,7 +501,7 @@ impl Swarm {
             updates: template.header.update_count,
             stale: u32::try_from(stale).unwrap_or(u32::MAX),
             byzantine: false,
-            weight: self.weigh(&template.msgs),
+            weight: self.weigh(&template.msgs, template.header.height),
         };
         self.ledger.push(template);
         Ok(Some(sealed))
@@ -542,12 +543,12 @@ impl Swarm {
         (msg, pseudonym)
     }
 
-    /// The aggregation weight of `msgs`: in all, and the Byzantine workers' part, and
-    /// how many of them are theirs.
-    fn weigh(&self, msgs: &[UpdateMsg]) -> Weight {
+    /// The aggregation weight of `msgs` in a block at `height`: in all, and the Byzantine
+    /// workers' part, and how many of them are theirs.
+    fn weigh(&self, msgs: &[UpdateMsg], height: u64) -> Weight {
         let mut w = Weight::default();
         for m in msgs {
-            let x = swarm_chain::share::weight(&self.genesis.genesis, m);
+            let x = swarm_chain::share::weight(&self.genesis.genesis, m, height);
             w.total += x;
             if self.byzantine_keys.contains(m.pseudonym()) {
                 w.byzantine += x;
