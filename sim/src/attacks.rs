@@ -102,6 +102,9 @@ pub struct Window {
     pub updates: u64,
     /// Of those, the Byzantine workers'.
     pub byzantine_updates: u64,
+    /// The largest share of one block's weight the Byzantine workers held (what a robust
+    /// rule must keep under its breakdown point).
+    pub byzantine_peak: f64,
 }
 
 /// Runs `net` on `genesis` for `rounds` rounds and returns the mean deterministic success
@@ -122,6 +125,7 @@ pub fn success_window(
     let mut total = 0u64;
     let mut byzantine_blocks = 0u64;
     let (mut weight, mut byzantine_weight, mut updates, mut byzantine_updates) = (0, 0, 0, 0);
+    let mut byzantine_peak = 0.0f64;
     let mut sum = 0.0f32;
     for round in 1..=rounds {
         let r = swarm.round()?;
@@ -131,6 +135,9 @@ pub fn success_window(
         byzantine_weight += r.byzantine_weight;
         updates += u64::from(r.updates);
         byzantine_updates += u64::from(r.byzantine_updates);
+        if r.weight > 0 {
+            byzantine_peak = byzantine_peak.max(r.byzantine_weight as f64 / r.weight as f64);
+        }
         if eval_at.contains(&round) {
             sum += swarm.evaluate(episodes, eval_seed)?.success_rate;
         }
@@ -147,6 +154,7 @@ pub fn success_window(
         byzantine_weight,
         updates,
         byzantine_updates,
+        byzantine_peak,
     })
 }
 

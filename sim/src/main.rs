@@ -159,6 +159,10 @@ struct SybilArgs {
     /// What its updates carry: sign_flip, noise, copy, sign_flip_edge.
     #[arg(long, value_delimiter = ',', default_value = "sign_flip")]
     attacks: Vec<String>,
+    /// Attacker timings: steady (every round), burst (every other round with both
+    /// rounds' hashing; only where a share rule weighs hashing).
+    #[arg(long, value_delimiter = ',', default_value = "steady,burst")]
+    timings: Vec<String>,
     /// Configurations: per_update (every update weighs 1), shares (the genesis rule
     /// weighed by proof-of-work shares), shares_median (the same with the weighted median).
     #[arg(
@@ -680,12 +684,25 @@ fn sybil(args: &SybilArgs) -> Result<(), SimError> {
             })
         })
         .collect::<Result<Vec<_>, _>>()?;
+    let bursts = args
+        .timings
+        .iter()
+        .map(|t| match t.as_str() {
+            "steady" => Ok(false),
+            "burst" => Ok(true),
+            other => Err(SimError::config(
+                "--timings",
+                format!("{other}: steady or burst"),
+            )),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     let grid = SybilGrid {
         honest: args.workers,
         seeds: args.seeds.clone(),
         computes: args.computes.clone(),
         pseudonyms: args.pseudonyms.clone(),
         attacks,
+        bursts,
         configs,
         stop: args.stop.rule(),
         settle: args.settle,
@@ -696,12 +713,13 @@ fn sybil(args: &SybilArgs) -> Result<(), SimError> {
     let mut done = Vec::new();
     let rows = run_sybil(&grid, |r| {
         println!(
-            "{} seed {} {:>14} beta={:<5} K={:<3} weight {:.3} slots {:.3} honest-only {:.2} attacked {:.2} ({:+.2})",
+            "{} seed {} {:>14} beta={:<5} K={:<3} {} weight {:.3} slots {:.3} honest-only {:.2} attacked {:.2} ({:+.2})",
             r.config,
             r.seed,
             r.attack,
             r.compute.map_or_else(|| "-".to_owned(), |b| b.to_string()),
             r.pseudonyms,
+            if r.burst { "burst " } else { "steady" },
             r.weight_share,
             r.slot_share,
             r.honest_only,
@@ -715,7 +733,7 @@ fn sybil(args: &SybilArgs) -> Result<(), SimError> {
     write(&args.out.join("sybil.csv"), &csv(&rows))?;
     let g = genesis::devnet(&base)?;
     let note = format!(
-        "Simulated (`swarm-sim sybil`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds as the mean success over the evaluations of those last {} rounds. Every round the attacker signs K crafted updates under fresh pseudonyms and they reach the miner first (sign_flip = minus the honest updates' sum at the per-update bound {}). `per_update`: every update weighs 1, so compute does not count (one beta is run). `shares`: genesis weighs updates by proof-of-work shares (ratio_log2 {}, at most {} a update; each honest worker hashes {} nonces a round, the attacker beta/(1-beta) times all honest hashing, split over its K pseudonyms; the miner takes the heaviest updates first, at most {} a block). `shares_median`: the same with the weighted median. weight share = the attacker's share of all block weight over the run, slot share = of all block updates. Genesis as the devnet's otherwise ({}).",
+        "Simulated (`swarm-sim sybil`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds as the mean success over the evaluations of those last {} rounds. Every round the attacker signs K crafted updates under fresh pseudonyms and they reach the miner first (sign_flip = minus the honest updates' sum at the per-update bound {}). `per_update`: every update weighs 1, so compute does not count (one beta is run). `shares`: genesis weighs updates by proof-of-work shares (ratio_log2 {}, at most {} an update; each honest worker hashes {} nonces a round, the attacker beta/(1-beta) times all honest hashing, split over its K pseudonyms; the miner takes the heaviest updates first, at most {} a block; `burst`: the attacker publishes every other round, each update carrying both rounds' hashing, the most one block may count). `shares_median`: the same with the weighted median. weight share = the attacker's share of all block weight over the run (median over seeds, and the largest seed), most of one block = the largest share of a single block's weight it held on any seed, slot share = of all block updates. Genesis as the devnet's otherwise ({}).",
         args.workers,
         args.seeds,
         args.stop.threshold * 100.0,

@@ -30,7 +30,8 @@ use ed25519_dalek::SigningKey;
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::{ChaCha8Rng, ChaCha20Rng};
 use swarm_chain::update::{Pseudonym, UpdateMsg, UpdateParts, UpdateStats};
-use swarm_chain::{ChainId, SealedHeader, build_template};
+use swarm_chain::validate::ChainView;
+use swarm_chain::{BlockHash, ChainId, SealedHeader, build_template};
 use swarm_rl::arm::ArmEnv;
 use swarm_rl::policy::Policy;
 use swarm_rl::round::{EvalStats, RoundOutput, Worker, evaluate};
@@ -71,6 +72,10 @@ pub struct NetworkConfig {
     /// over their pseudonyms) and their updates reach the miner before the honest ones.
     /// `None`: each Byzantine worker hashes as much as an honest one.
     pub byzantine_compute: Option<f64>,
+    /// The Byzantine workers publish only every other round, each update carrying the
+    /// shares of both rounds' hashing (on the tip's parent and on the tip): the most of
+    /// its hashing the consensus weight window lets an attacker put into one block.
+    pub byzantine_burst: bool,
 }
 
 /// Nonces an honest simulated worker hashes per round (see [`NetworkConfig::share_nonces`]).
@@ -89,6 +94,7 @@ impl NetworkConfig {
             byzantine_miner: None,
             share_nonces: DEFAULT_SHARE_NONCES,
             byzantine_compute: None,
+            byzantine_burst: false,
         }
     }
 }
@@ -145,6 +151,9 @@ pub struct Swarm {
     byzantine_miner: Option<(f64, MinerAttack)>,
     share_nonces: u64,
     byzantine_compute: Option<f64>,
+    byzantine_burst: bool,
+    /// A bursting attacker held back last round's hashing (on the current tip's parent).
+    banked: bool,
     /// Pseudonyms the Byzantine workers signed with, so blocks can be scored.
     byzantine_keys: HashSet<Pseudonym>,
     /// Decides which blocks the Byzantine miner builds (its own stream, so a run with the
@@ -216,6 +225,8 @@ impl Swarm {
             byzantine_miner: cfg.byzantine_miner,
             share_nonces: cfg.share_nonces,
             byzantine_compute: cfg.byzantine_compute,
+            byzantine_burst: cfg.byzantine_burst,
+            banked: false,
             byzantine_keys: HashSet::new(),
             miner_chance: ChaCha8Rng::seed_from_u64(stream(0x6d69_6e65)),
             genesis_params,
@@ -351,7 +362,7 @@ impl Swarm {
         };
         let nonces = self.share_nonces;
         let msgs: Vec<UpdateMsg> = (0..copies)
-            .map(|_| self.sign(tip, v.clone(), samples, stats, nonces).0)
+            .map(|_| self.sign(&[(*tip, nonces)], v.clone(), samples, stats).0)
             .collect();
         let now_ms = tip.timestamp_ms.saturating_add(
             self.genesis
@@ -401,8 +412,8 @@ impl Swarm {
             };
             local.sent(&update);
             sent.push(update.clone());
-            let nonces = self.share_nonces;
-            let (msg, _) = self.sign(tip, update, out.env_steps, stats_of(out), nonces);
+            let work = [(*tip, self.share_nonces)];
+            let (msg, _) = self.sign(&work, update, out.env_steps, stats_of(out));
             // 3. Some updates miss this block and reach the next.
             if self.late_fraction > 0.0 && self.chance.random_bool(self.late_fraction) {
                 late.push(msg);
@@ -411,7 +422,12 @@ impl Swarm {
             }
         }
         if let Some((count, attack)) = self.byzantine {
-            let honest: Vec<&[f32]> = sent.iter().map(Vec::as_slice).collect();
+            // A burst: this round's hashing is banked for the next (its shares sit on
+            // this tip, the next block's grandparent).
+            if self.byzantine_burst && !self.banked {
+                self.banked = true;
+                return (on_time, late);
+            }
             let (samples, stats) = outputs
                 .first()
                 .map(|o| (o.env_steps, stats_of(o)))
@@ -424,11 +440,18 @@ impl Swarm {
                     (theirs / count.max(1) as f64).round() as u64
                 }
             };
+            let mut work = vec![(*tip, nonces)];
+            if std::mem::take(&mut self.banked)
+                && let Some(parent) = self.ledger.header(&tip.parent)
+            {
+                work.push((parent, nonces));
+            }
+            let honest: Vec<&[f32]> = sent.iter().map(Vec::as_slice).collect();
             let mut crafted = Vec::with_capacity(count);
             for _ in 0..count {
                 let ratio = self.genesis.genesis.limits().max_norm_to_median;
                 let v = attack.craft(&honest, max_norm, ratio, &mut self.chance);
-                let (msg, pseudonym) = self.sign(tip, v, samples, stats, nonces);
+                let (msg, pseudonym) = self.sign(&work, v, samples, stats);
                 self.byzantine_keys.insert(pseudonym);
                 crafted.push(msg);
             }
@@ -507,17 +530,18 @@ impl Swarm {
         Ok(Some(sealed))
     }
 
-    /// An `UpdateMsg` on `tip`, signed by a fresh key (a new pseudonym every message),
-    /// with the proof-of-work shares `nonces` hashes find for it when genesis weighs
-    /// updates by shares; and its pseudonym.
+    /// An `UpdateMsg` on the first of `work`'s headers (the tip), signed by a fresh key (a
+    /// new pseudonym every message), with the proof-of-work shares its hashing finds when
+    /// genesis weighs updates by shares (`work`: each parent and the nonces hashed on it;
+    /// at most the cap, the lowest hashes); and its pseudonym.
     fn sign(
         &mut self,
-        tip: &SealedHeader,
+        work: &[(SealedHeader, u64)],
         update: Vec<f32>,
         samples: u64,
         stats: UpdateStats,
-        nonces: u64,
     ) -> (UpdateMsg, Pseudonym) {
+        let base = work.first().map_or(BlockHash::ZERO, |(h, _)| h.hash());
         let mut secret = [0u8; 32];
         self.keys.fill_bytes(&mut secret);
         let key = SigningKey::from_bytes(&secret);
@@ -527,11 +551,18 @@ impl Swarm {
         let cap = g.limits().shares.map_or(0, |r| {
             usize::try_from(r.max_per_update).unwrap_or(usize::MAX)
         });
-        let shares = swarm_chain::share::mine(g, tip, pseudonym, 0..nonces, cap);
+        let mut shares: Vec<SealedHeader> = work
+            .iter()
+            .flat_map(|(parent, nonces)| {
+                swarm_chain::share::mine(g, parent, pseudonym, 0..*nonces, cap)
+            })
+            .collect();
+        shares.sort_by_key(|s| s.hash().to_bytes());
+        shares.truncate(cap);
         let msg = UpdateMsg::sign(
             UpdateParts {
                 chain_id: self.chain_id,
-                base: tip.hash(),
+                base,
                 pseudonym,
                 update,
                 samples,

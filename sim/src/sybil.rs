@@ -12,7 +12,9 @@
 //! template the heaviest updates first, as the node's does. Measured as the trust grid
 //! is (`crate::attacks::reference_run`: the honest-only run to the threshold and `settle`
 //! rounds beyond; the attacked run at the same rounds); a row also gives the attacker's
-//! share of all block weight and of all block slots. Files: `sybil.csv`, `sybil.md`,
+//! share of all block weight and of all block slots. Under a share rule the attacker also
+//! runs in bursts: every other round, with both rounds' hashing in one block, the most
+//! the consensus weight window (shares on the block's parent and grandparent) allows. Files: `sybil.csv`, `sybil.md`,
 //! `sybil.svg`.
 
 use std::fmt::Write as _;
@@ -42,6 +44,9 @@ pub struct SybilGrid {
     pub pseudonyms: Vec<usize>,
     /// What its updates carry.
     pub attacks: Vec<Attack>,
+    /// Its timings: steady (every round) and burst (every other round, with both rounds'
+    /// hashing; `NetworkConfig::byzantine_burst`).
+    pub bursts: Vec<bool>,
     /// Genesis configurations.
     pub configs: Vec<TrustConfig>,
     /// The reference's stop rule.
@@ -65,6 +70,8 @@ pub struct SybilRow {
     pub compute: Option<f64>,
     /// Its pseudonyms a round.
     pub pseudonyms: usize,
+    /// It published every other round with two rounds' hashing.
+    pub burst: bool,
     /// Rounds run.
     pub rounds: u64,
     /// Honest episodes per worker the reference needed to reach the threshold.
@@ -77,6 +84,8 @@ pub struct SybilRow {
     pub weight_share: f64,
     /// Its share of the updates in all blocks.
     pub slot_share: f64,
+    /// The largest share of one block's weight it held.
+    pub peak_share: f64,
 }
 
 impl SybilRow {
@@ -115,6 +124,12 @@ pub fn run_sybil(
         } else {
             vec![grid.computes.first().copied()]
         };
+        // Timing only matters where hashing does.
+        let bursts: Vec<bool> = if weighed {
+            grid.bursts.clone()
+        } else {
+            vec![false]
+        };
         for &seed in &grid.seeds {
             let base = NetworkConfig {
                 threads: grid.threads,
@@ -122,37 +137,38 @@ pub fn run_sybil(
             };
             let r = reference_run(&g, &base, &grid.stop, grid.settle)?;
             for &attack in &grid.attacks {
-                for &compute in &computes {
-                    for &k in &grid.pseudonyms {
-                        let net = NetworkConfig {
-                            byzantine: Some((k, attack)),
-                            byzantine_compute: compute,
-                            ..base.clone()
-                        };
-                        let w = success_window(
-                            &g,
-                            &net,
-                            r.total_rounds,
-                            &r.eval_at,
-                            r.fixed.eval_episodes,
-                            r.fixed.eval_seed,
-                        )?;
-                        let row = SybilRow {
-                            config: config.name.clone(),
-                            seed,
-                            attack: attack.name(),
-                            compute: compute.filter(|_| weighed),
-                            pseudonyms: k,
-                            rounds: r.total_rounds,
-                            reference_episodes: r.reached.episodes_per_worker,
-                            honest_only: r.honest_only,
-                            attacked: w.success,
-                            weight_share: ratio(w.byzantine_weight, w.weight),
-                            slot_share: ratio(w.byzantine_updates, w.updates),
-                        };
-                        progress(&row);
-                        rows.push(row);
-                    }
+                for (&compute, &k, &burst) in grid_points(&computes, &grid.pseudonyms, &bursts) {
+                    let net = NetworkConfig {
+                        byzantine: Some((k, attack)),
+                        byzantine_compute: compute,
+                        byzantine_burst: burst,
+                        ..base.clone()
+                    };
+                    let w = success_window(
+                        &g,
+                        &net,
+                        r.total_rounds,
+                        &r.eval_at,
+                        r.fixed.eval_episodes,
+                        r.fixed.eval_seed,
+                    )?;
+                    let row = SybilRow {
+                        config: config.name.clone(),
+                        seed,
+                        attack: attack.name(),
+                        compute: compute.filter(|_| weighed),
+                        pseudonyms: k,
+                        burst,
+                        rounds: r.total_rounds,
+                        reference_episodes: r.reached.episodes_per_worker,
+                        honest_only: r.honest_only,
+                        attacked: w.success,
+                        weight_share: ratio(w.byzantine_weight, w.weight),
+                        slot_share: ratio(w.byzantine_updates, w.updates),
+                        peak_share: w.byzantine_peak,
+                    };
+                    progress(&row);
+                    rows.push(row);
                 }
             }
         }
@@ -161,7 +177,25 @@ pub fn run_sybil(
 }
 
 /// The CSV header of [`csv`].
-pub const CSV_HEADER: &str = "config,seed,attack,compute,pseudonyms,rounds,reference_episodes,honest_only,attacked,delta,weight_share,slot_share";
+pub const CSV_HEADER: &str = "config,seed,attack,compute,pseudonyms,timing,rounds,reference_episodes,honest_only,attacked,delta,weight_share,slot_share,peak_share";
+
+/// A timing as the reports print it.
+fn timing(burst: bool) -> &'static str {
+    if burst { "burst" } else { "steady" }
+}
+
+/// Every (compute, pseudonyms, timing) of the grid, in that nesting order.
+fn grid_points<'a>(
+    computes: &'a [Option<f64>],
+    pseudonyms: &'a [usize],
+    bursts: &'a [bool],
+) -> impl Iterator<Item = (&'a Option<f64>, &'a usize, &'a bool)> {
+    computes.iter().flat_map(move |c| {
+        pseudonyms
+            .iter()
+            .flat_map(move |k| bursts.iter().map(move |b| (c, k, b)))
+    })
+}
 
 /// `beta` as the reports print it (`-` where compute does not count).
 fn compute_label(c: Option<f64>) -> String {
@@ -174,19 +208,21 @@ pub fn csv(rows: &[SybilRow]) -> String {
     for r in rows {
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{:.1},{:.3},{:.3},{:.3},{:.4},{:.4}",
+            "{},{},{},{},{},{},{},{:.1},{:.3},{:.3},{:.3},{:.4},{:.4},{:.4}",
             r.config,
             r.seed,
             r.attack,
             compute_label(r.compute),
             r.pseudonyms,
+            timing(r.burst),
             r.rounds,
             r.reference_episodes,
             r.honest_only,
             r.attacked,
             r.delta(),
             r.weight_share,
-            r.slot_share
+            r.slot_share,
+            r.peak_share
         );
     }
     s
@@ -203,6 +239,8 @@ pub struct Cell {
     pub compute: Option<f64>,
     /// Its pseudonyms a round.
     pub pseudonyms: usize,
+    /// Its timing.
+    pub burst: bool,
     /// Median delta (points, negative: harm).
     pub delta: f64,
     /// Worst seed's delta.
@@ -213,6 +251,8 @@ pub struct Cell {
     pub weight_max: f64,
     /// Median share of the block slots.
     pub slot_share: f64,
+    /// Largest share of one block's weight on any seed.
+    pub peak_share: f64,
     /// Seeds.
     pub seeds: usize,
 }
@@ -225,6 +265,7 @@ pub fn cells(rows: &[SybilRow]) -> Vec<Cell> {
             r.attack,
             r.compute.map(f64::to_bits),
             r.pseudonyms,
+            r.burst,
         )
     };
     let mut out: Vec<Cell> = Vec::new();
@@ -243,11 +284,13 @@ pub fn cells(rows: &[SybilRow]) -> Vec<Cell> {
             attack: r.attack,
             compute: r.compute,
             pseudonyms: r.pseudonyms,
+            burst: r.burst,
             delta: median(&deltas),
             worst: deltas.iter().copied().fold(f64::INFINITY, f64::min),
             weight_share: median(&weights),
             weight_max: weights.iter().copied().fold(0.0, f64::max),
             slot_share: median(&of(|x| x.slot_share)),
+            peak_share: of(|x| x.peak_share).into_iter().fold(0.0, f64::max),
             seeds: same.len(),
         });
     }
@@ -260,19 +303,21 @@ pub fn markdown(rows: &[SybilRow], note: &str) -> String {
     let _ = writeln!(s, "{note}\n");
     let _ = writeln!(
         s,
-        "| config | attack | compute beta | pseudonyms K | weight share (median, max) | slot share | median delta (points) | worst seed |"
+        "| config | attack | compute beta | pseudonyms K | timing | weight share (median, max) | most of one block | slot share | median delta (points) | worst seed |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
     for c in cells(rows) {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.3}, {:.3} | {:.3} | {:+.1} | {:+.1} |",
+            "| {} | {} | {} | {} | {} | {:.3}, {:.3} | {:.3} | {:.3} | {:+.1} | {:+.1} |",
             c.config,
             c.attack,
             compute_label(c.compute),
             c.pseudonyms,
+            timing(c.burst),
             c.weight_share,
             c.weight_max,
+            c.peak_share,
             c.slot_share,
             c.delta * 100.0,
             c.worst * 100.0
@@ -321,26 +366,29 @@ pub fn svg(path: &Path, rows: &[SybilRow]) -> Result<(), SimError> {
         .map_err(plot_err)?
         .label("weight = compute")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.mix(0.4)));
-    let mut lines: Vec<(String, &'static str, usize)> = Vec::new();
+    let mut lines: Vec<(String, &'static str, usize, bool)> = Vec::new();
     for c in &cells {
-        if !lines
-            .iter()
-            .any(|(n, a, k)| *n == c.config && *a == c.attack && *k == c.pseudonyms)
-        {
-            lines.push((c.config.clone(), c.attack, c.pseudonyms));
+        let line = (c.config.clone(), c.attack, c.pseudonyms, c.burst);
+        if !lines.contains(&line) {
+            lines.push(line);
         }
     }
-    for (i, (config, attack, k)) in lines.iter().enumerate() {
+    for (i, (config, attack, k, burst)) in lines.iter().enumerate() {
         let color = crate::plot::palette(i);
         let pts: Vec<(f64, f64)> = cells
             .iter()
-            .filter(|c| c.config == *config && c.attack == *attack && c.pseudonyms == *k)
+            .filter(|c| {
+                c.config == *config
+                    && c.attack == *attack
+                    && c.pseudonyms == *k
+                    && c.burst == *burst
+            })
             .filter_map(|c| c.compute.map(|b| (b, c.weight_share)))
             .collect();
         chart
             .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
             .map_err(plot_err)?
-            .label(format!("{config} / {attack} / K={k}"))
+            .label(format!("{config} / {attack} / K={k} / {}", timing(*burst)))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
         chart
             .draw_series(pts.iter().map(|&p| Circle::new(p, 3, color.filled())))
