@@ -840,4 +840,106 @@ mod tests {
             .collect();
         assert_eq!(ids, [own.id(), flood[0].id(), other.id(), flood[1].id()]);
     }
+
+    /// A header on `parent` standing in for a block (the mempool checks no proof of work).
+    fn child(parent: &SealedHeader) -> SealedHeader {
+        swarm_chain::share::share_only_header(parent, [1; 32], parent.timestamp_ms + 1).seal()
+    }
+
+    /// `key`'s update on `base` carrying two shares on `on`.
+    fn weighed(
+        g: &Genesis,
+        base: &SealedHeader,
+        on: &SealedHeader,
+        key: &ed25519_dalek::SigningKey,
+    ) -> UpdateMsg {
+        let pseudonym = key.verifying_key().to_bytes();
+        let shares = swarm_chain::share::mine(g, on, pseudonym, 0..u64::MAX, 2);
+        UpdateMsg::sign(
+            UpdateParts {
+                shares,
+                ..msg(g, base.hash(), key).parts().clone()
+            },
+            key,
+        )
+    }
+
+    /// Under a share rule the mempool weighs an update for a block on its tip: shares
+    /// too old for that block make it late (Ignore, not Reject), a new tip evicts what
+    /// it no longer weighs, and candidates go heaviest first.
+    #[tokio::test]
+    async fn under_a_share_rule_weights_count_for_a_block_on_the_tip() {
+        let mut spec = devnet_spec(1_700_000_000_000);
+        spec.hidden = vec![4];
+        let g = Arc::new(
+            NodeGenesis::from_config(build_config(&spec).unwrap())
+                .unwrap()
+                .genesis,
+        );
+        assert!(g.limits().shares.is_some());
+        let h0 = *g.header();
+        let h1 = child(&h0);
+        let h2 = child(&h1);
+        let tip = |h: &SealedHeader, window: &[SealedHeader]| Tip {
+            info: TipInfo {
+                hash: h.hash(),
+                height: h.height,
+                work: Work::ZERO,
+                model_root: g.state().model_root(),
+            },
+            header: *h,
+            state: Arc::new(g.state().clone()),
+            allowed_bases: Arc::new(window.iter().map(SealedHeader::hash).collect()),
+            window: Arc::new(window.iter().map(|w| (w.hash(), *w)).collect()),
+            median_time_past: 0,
+            msg_ids: Arc::from([]),
+        };
+        let (tip_tx, tip_rx) = watch::channel(tip(&h1, &[h1, h0]));
+        let (_ev_tx, ev_rx) = mpsc::channel(8);
+        let (sup, _exits) = Supervisor::new();
+        let cfg = MempoolConfig::for_genesis(&g);
+        let pool = spawn(Arc::clone(&g), cfg, tip_rx, ev_rx, sup.guard("mempool"));
+        let key = || crate::worker::fresh_key().unwrap();
+
+        // On the tip h1: shares on h1's parent count in a block on h1.
+        let on_parent = weighed(&g, &h1, &h0, &key());
+        assert!(pool.insert(on_parent.clone()).await.unwrap().is_added());
+        let one = {
+            let k = key();
+            let shares =
+                swarm_chain::share::mine(&g, &h1, k.verifying_key().to_bytes(), 0..u64::MAX, 1);
+            UpdateMsg::sign(
+                UpdateParts {
+                    shares,
+                    ..msg(&g, h1.hash(), &k).parts().clone()
+                },
+                &k,
+            )
+        };
+        assert!(pool.insert(one.clone()).await.unwrap().is_added());
+        let order: Vec<MsgId> = pool
+            .candidates(h1.hash())
+            .await
+            .unwrap()
+            .iter()
+            .map(UpdateMsg::id)
+            .collect();
+        assert_eq!(order, [on_parent.id(), one.id()], "heaviest first");
+
+        // The tip moves to h2: a block on it no longer counts shares on h0.
+        tip_tx.send_replace(tip(&h2, &[h2, h1, h0]));
+        assert_eq!(pool.get(on_parent.id()).await.unwrap(), None, "evicted");
+        assert_eq!(pool.get(one.id()).await.unwrap(), Some(one.clone()));
+        // Late, not misbehaving: the same kind of update arriving now is not Reject.
+        let late = weighed(&g, &h1, &h0, &key());
+        let a = pool.insert(late).await.unwrap();
+        assert!(matches!(a, Admission::NotForTip), "{a:?}");
+        // Shares on h1 still count for an update based on h1.
+        assert!(
+            pool.insert(weighed(&g, &h1, &h1, &key()))
+                .await
+                .unwrap()
+                .is_added()
+        );
+    }
 }
