@@ -3,18 +3,25 @@
 #
 #   scripts/devnet.sh up [N]     build once (release), start N nodes (3..8, default 3)
 #   scripts/devnet.sh status     height, tip, peers, mean return, success rate per node
+#   scripts/devnet.sh intervals [S]  node 0's block intervals after the first S seconds
+#                                (default 120) against the genesis target_block_ms
 #   scripts/devnet.sh logs I     follow node I's log
 #   scripts/devnet.sh rpc I      print node I's RPC URL
 #   scripts/devnet.sh down       stop the nodes this script started (by recorded pid)
 #
-# State lives in .devnet/ (ignored by git): node-I/ data dirs, node-I.log, node-I.pid.
+# State lives in .devnet/ (ignored by git): genesis.json, node-I/ data dirs, node-I.log,
+# node-I.pid. Every `up` writes a fresh devnet genesis (timestamp now, so the difficulty
+# rule is on schedule from the first block and blocks come at target_block_ms, as with
+# `geth --dev`); set DEVNET_GENESIS to run on a given one, e.g. the committed genesis.json.
 # Inspect a node with swarm-cli: `swarm-cli --rpc "$(scripts/devnet.sh rpc 0)" blocks`, or
-# after `down`, `swarm-cli --data-dir .devnet/node-0 verify`.
+# after `down`, `swarm-cli --data-dir .devnet/node-0 --genesis .devnet/genesis.json verify`.
 #
 # Environment (for tests and for running a second devnet beside the first):
 #   DEVNET_DIR        state directory (default: .devnet in the repository)
 #   DEVNET_PORT_BASE  node I listens on p2p port BASE+I and RPC port BASE+100+I (default 47100)
-#   SWARM_BIN_DIR     directory holding prebuilt swarm-node and swarm-cli: skips the build
+#   DEVNET_GENESIS    genesis file to run on instead of a fresh one
+#   SWARM_BIN_DIR     directory holding prebuilt swarm-node, swarm-genesis and swarm-cli:
+#                     skips the build
 set -euo pipefail
 
 root="$(cd "$(dirname "$0")/.." && pwd)"
@@ -51,13 +58,20 @@ up() {
   fi
   [ -x "$bin" ] || die "no swarm-node binary at $bin"
   mkdir -p "$dir" && rm -rf "$dir"/node-*
+  local genesis="${DEVNET_GENESIS:-$dir/genesis.json}"
+  if [ -n "${DEVNET_GENESIS:-}" ]; then
+    [ -f "$genesis" ] || die "DEVNET_GENESIS: no file at $genesis"
+    echo "genesis: $genesis"
+  else
+    "$bin_dir/swarm-genesis" "$genesis" || die "could not write $genesis"
+  fi
   local i j peers
   for ((i = 0; i < n; i++)); do
     peers=()
     for ((j = 0; j < n; j++)); do
       [ "$j" -ne "$i" ] && peers+=(--peer "/ip4/127.0.0.1/tcp/$((p2p_base + j))")
     done
-    RUST_LOG="${RUST_LOG:-info}" "$bin" --genesis "$root/genesis.json" \
+    RUST_LOG="${RUST_LOG:-info}" "$bin" --genesis "$genesis" \
       --data-dir "$dir/node-$i" --listen "/ip4/127.0.0.1/tcp/$((p2p_base + i))" \
       --rpc "127.0.0.1:$((rpc_base + i))" --no-mdns --seed "$((i + 1))" "${peers[@]}" \
       >"$dir/node-$i.log" 2>&1 &
@@ -81,6 +95,36 @@ print("%-5s %-7s %-18s %-6s %-12s %-8s" % (sys.argv[1], s["height"], s["tip"][:1
       printf '%-5s %s\n' "$i" "(no answer on $(rpc_url "$i"))"
     fi
   done
+}
+
+# Block intervals on node 0's best chain, from the blocks stamped at least `skip` seconds
+# after genesis (the difficulty rule needs a few half-lives to find the swarm's hash rate).
+intervals() {
+  local skip="${1:-120}"
+  [[ "$skip" =~ ^[0-9]+$ ]] || die "intervals: seconds must be a number, got '$skip'"
+  running || die "no devnet is running (scripts/devnet.sh up)"
+  local url; url="$(rpc_url 0)"
+  local genesis height
+  genesis=$(curl -fsS --max-time 5 "$url/genesis") || die "node 0 does not answer on $url"
+  height=$(curl -fsS --max-time 5 "$url/status" | python3 -c 'import json,sys; print(json.load(sys.stdin)["height"])')
+  local from=0 headers="" page
+  while [ "$from" -le "$height" ]; do
+    page=$(curl -fsS --max-time 10 "$url/headers?from=$from&count=2000") || die "reading headers from $url"
+    headers="$headers$page"$'\n'
+    from=$((from + 2000))
+  done
+  python3 -c 'import json,statistics,sys
+g=json.loads(sys.argv[1]); skip=int(sys.argv[2])*1000
+target=g["difficulty"]["asert"]["target_block_ms"]; t0=g["timestamp_ms"]
+hs=[h for line in sys.stdin if line.strip() for h in json.loads(line)]
+ts=[h["timestamp_ms"] for h in sorted(hs, key=lambda h: h["height"]) if h["height"]>0]
+late=[b-a for a,b in zip(ts,ts[1:]) if a-t0>=skip]
+if not late: sys.exit("devnet: no blocks yet %d s after genesis (height %d)" % (skip//1000, len(ts)))
+med=statistics.median(late); mean=statistics.mean(late)
+win=[statistics.mean(late[i:i+10]) for i in range(0, len(late)-9)]
+w=statistics.median(win) if win else mean
+pc=lambda x: 100.0*(x-target)/target
+print("blocks %d, %d after the first %d s; target %d ms; mean interval %.0f ms (%+.0f %%); median of 10-block means %.0f ms (%+.0f %%); median interval %.0f ms (for memoryless proof of work ln 2 = 0.69 of the mean); targets %s .. %s" % (len(ts), len(late)+1, skip//1000, target, mean, pc(mean), w, pc(w), med, hs[1]["target"] if len(hs)>1 else "-", hs[-1]["target"]))' "$genesis" "$skip" <<<"$headers"
 }
 
 # Alive and not a zombie (an exited node whose parent has not reaped it yet holds no lock).
@@ -113,8 +157,9 @@ down() {
 case "${1:-}" in
   up) up "${2:-3}" ;;
   status) status ;;
+  intervals) intervals "${2:-120}" ;;
   logs) [ -n "${2:-}" ] || die "usage: devnet.sh logs I"; exec tail -F "$dir/node-$2.log" ;;
   rpc) [ -n "${2:-}" ] || die "usage: devnet.sh rpc I"; rpc_url "$2" ;;
   down) down ;;
-  *) die "usage: devnet.sh up [N] | status | logs I | rpc I | down" ;;
+  *) die "usage: devnet.sh up [N] | status | intervals [S] | logs I | rpc I | down" ;;
 esac

@@ -6,6 +6,7 @@
 #   scripts/experiment.sh --seeds 1,2      any `swarm-sim experiment` flag passes through
 #   scripts/experiment.sh byzantine        the Byzantine-worker runs -> results/byzantine.{csv,md}
 #   scripts/experiment.sh trust            the Byzantine-miner grid -> results/trust.{csv,md,svg}
+#   scripts/experiment.sh sybil            the Sybil grid (compute x pseudonyms x timing) -> results/sybil.{csv,md,svg}
 #   scripts/experiment.sh nodes --workers 3 --seed 1   the same measure on real swarm-node processes
 #
 # Builds in release once. Long: run it in the background, e.g.
@@ -15,7 +16,7 @@ cd "$(dirname "$0")/.."
 target="${CARGO_TARGET_DIR:-target}"
 cmd=experiment
 case "${1:-}" in
-  byzantine|trust|nodes|run) cmd="$1"; shift ;;
+  byzantine|trust|sybil|nodes|run) cmd="$1"; shift ;;
 esac
 if [ "$cmd" = nodes ]; then
   cargo build --release -p swarm-node -p swarm-sim

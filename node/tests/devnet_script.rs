@@ -1,5 +1,6 @@
 //! `scripts/devnet.sh` end to end, with the binaries cargo built for this test (no nested
-//! build): `up 3` in a temporary devnet dir on free ports, wait until all three nodes report
+//! build): `up 3` in a temporary devnet dir on free ports (with a genesis written at `up`),
+//! wait until all three nodes report
 //! the same tip at height >= 5, `swarm-cli status --json` against a node's RPC, `down`, and
 //! `swarm-cli verify` on a stopped node's data dir. A guard runs `down` however the test
 //! ends, so no node outlives it; a user's own devnet (other dir, other ports) is never
@@ -152,6 +153,18 @@ fn devnet_script_runs_three_nodes_that_agree_and_verify() {
         3,
         "{text}"
     );
+    // A fresh genesis (written now, so the difficulty rule is on schedule): not the
+    // committed one, whose timestamp is fixed.
+    assert!(
+        text.contains("wrote ") && text.contains("chain id"),
+        "{text}"
+    );
+    let committed = swarm_worker::genesis::NodeGenesis::load(&repo().join("genesis.json")).unwrap();
+    let fresh = swarm_worker::genesis::NodeGenesis::load(&net.dir().join("genesis.json")).unwrap();
+    assert_ne!(fresh.genesis.chain_id(), committed.genesis.chain_id());
+    let age =
+        swarm_node::chain_service::now_ms().saturating_sub(fresh.genesis.header().timestamp_ms);
+    assert!(age < 60_000, "the devnet genesis is {age} ms old");
     let again = net.script(&["up", "3"]);
     assert!(!again.success());
     assert!(again.stderr.contains("already running"));
@@ -173,13 +186,22 @@ fn devnet_script_runs_three_nodes_that_agree_and_verify() {
     let table = &st.stdout;
     assert_eq!(table.lines().count(), 4, "header + 3 nodes:\n{table}");
 
+    // The block intervals node 0's chain shows, against the genesis target.
+    let iv = net.script(&["intervals", "0"]);
+    assert!(iv.success(), "intervals: {}{}", iv.stdout, iv.stderr);
+    assert!(
+        iv.stdout.contains("mean interval") && iv.stdout.contains("target 1000 ms"),
+        "{}",
+        iv.stdout
+    );
+
     let down = net.script(&["down"]);
     assert!(down.success());
     assert_eq!(down.stdout.matches("stopped pid").count(), 3);
 
-    // The stopped node's store re-validates from genesis.
+    // The stopped node's store re-validates from the devnet's own genesis.
     let node0 = net.dir().join("node-0");
-    let genesis = repo().join("genesis.json");
+    let genesis = net.dir().join("genesis.json");
     let out = procs::cli(&[
         "--data-dir",
         node0.to_str().unwrap(),

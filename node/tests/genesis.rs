@@ -17,7 +17,7 @@ fn repo_genesis() -> String {
 #[test]
 fn repo_genesis_loads_and_matches_rl() {
     let g = NodeGenesis::from_json(&repo_genesis()).unwrap_or_else(|e| {
-        panic!("genesis.json no longer matches rl/chain ({e}); regenerate it with `cargo run --release -p swarm-node --example devnet_genesis -- genesis.json`")
+        panic!("genesis.json no longer matches rl/chain ({e}); regenerate it with `cargo run --release -p swarm-node --bin swarm-genesis -- genesis.json --timestamp-ms T` (T: the timestamp it has)")
     });
     let values = compute_values(g.genesis.config()).unwrap();
     assert_eq!(values.param_count, g.genesis.config().model.param_count);
