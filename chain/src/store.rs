@@ -47,6 +47,12 @@ const META: TableDefinition<'_, &str, &[u8]> = TableDefinition::new("meta");
 const FORMAT: u32 = 1;
 /// The database file inside the data directory.
 pub const DB_FILE: &str = "chain.redb";
+/// redb's page cache, in bytes. redb's own default is 1 GiB, a ceiling the node reached:
+/// every block written (~0.9 MB on the devnet) stayed cached, and a devnet node's RSS grew
+/// to ~1.2 GB in 12 minutes. The reads that matter are the table trees' interior pages
+/// and the last few blocks (their bodies' keys for the replay window, the states of a
+/// replay, what sync serves); 64 MiB holds those many times over.
+pub const CACHE_BYTES: usize = 64 * 1024 * 1024;
 
 const RECORD_LEN: usize = HEADER_LEN + 32 + 8;
 
@@ -158,7 +164,9 @@ impl Store {
     pub fn open(dir: &Path, genesis: GenesisInit<'_>) -> Result<Self, ChainError> {
         std::fs::create_dir_all(dir)
             .map_err(|e| ChainError::StoreIo(format!("creating {}: {e}", dir.display())))?;
-        let db = Database::create(dir.join(DB_FILE))?;
+        let db = redb::Builder::new()
+            .set_cache_size(CACHE_BYTES)
+            .create(dir.join(DB_FILE))?;
         let store = Self {
             db,
             limits: genesis.limits,
