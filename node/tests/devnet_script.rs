@@ -186,6 +186,34 @@ fn devnet_script_runs_three_nodes_that_agree_and_verify() {
     let table = &st.stdout;
     assert_eq!(table.lines().count(), 4, "header + 3 nodes:\n{table}");
 
+    // The blocks follow their schedule: the chain came faster than one a second, so the
+    // difficulty rule has made the tip's target harder than the genesis one (on the
+    // committed genesis, written days earlier, every target stays at the floor).
+    let target_of = |hex: &str| {
+        let bits = u32::from_str_radix(hex.trim_start_matches("0x"), 16).unwrap();
+        swarm_consensus::Target::from_compact(swarm_consensus::CompactTarget(bits)).unwrap()
+    };
+    let initial =
+        swarm_consensus::Target::from_compact(fresh.genesis.config().difficulty.initial_target)
+            .unwrap();
+    let start = Instant::now();
+    let tip_target = loop {
+        let s = status(&urls[0]).expect("node 0 answers");
+        let height = s["height"].as_u64().unwrap();
+        let out = procs::cli(&["--rpc", &urls[0], "head", "--json"]);
+        let head: Value = serde_json::from_str(&out.stdout).unwrap();
+        let t = target_of(head["target"].as_str().unwrap());
+        if (height >= 20 && t < initial) || start.elapsed() > AGREE_WITHIN {
+            break (height, t);
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    };
+    assert!(
+        tip_target.1 < initial,
+        "at height {} the tip's target is still the genesis one",
+        tip_target.0
+    );
+
     // The block intervals node 0's chain shows, against the genesis target.
     let iv = net.script(&["intervals", "0"]);
     assert!(iv.success(), "intervals: {}{}", iv.stdout, iv.stderr);
