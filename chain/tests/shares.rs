@@ -285,7 +285,7 @@ fn a_block_counts_only_the_shares_on_its_parent_and_grandparent() {
     let counted_from_base = swarm_chain::apply_updates(&g, 2, &parent_state, b3.msgs()).unwrap();
     assert_ne!(counted_from_base.model_root(), b3.header().model_root);
     let bad = remine(b3.clone(), |h| {
-        h.model_root = counted_from_base.model_root()
+        h.model_root = counted_from_base.model_root();
     });
     let e = reject(&g, &view, bad);
     assert!(matches!(e, ChainError::ModelRootMismatch { .. }), "{e}");
