@@ -183,8 +183,6 @@ struct Pool {
     next_height: u64,
     allowed: Arc<HashSet<BlockHash>>,
     window: Window,
-    /// Genesis weighs updates by shares: candidates go heaviest first.
-    weighted: bool,
     genesis: Arc<Genesis>,
     bytes: usize,
     seq: u64,
@@ -215,7 +213,6 @@ pub fn spawn(
         next_height: current.info.height.saturating_add(1),
         allowed: current.allowed_bases,
         window: current.window,
-        weighted: genesis.limits().shares.is_some(),
         genesis: Arc::clone(&genesis),
         bytes: 0,
         seq: 0,
@@ -474,7 +471,9 @@ impl Pool {
         let max = usize::try_from(self.max_updates).unwrap_or(usize::MAX);
         // Weighted by shares, every candidate competes (the order above breaks ties): the
         // block takes the heaviest, so an update split over pseudonyms only loses.
-        let want = if self.weighted { usize::MAX } else { max };
+        // Genesis weighs updates by shares: candidates go heaviest first.
+        let weighted = self.genesis.limits().shares.is_some();
+        let want = if weighted { usize::MAX } else { max };
         let mut out: Vec<UpdateMsg> = local.iter().map(|e| e.msg.clone()).collect();
         while out.len() < want && peers.iter().any(|g| !g.is_empty()) {
             for g in &mut peers {
@@ -483,7 +482,7 @@ impl Pool {
                 }
             }
         }
-        if self.weighted {
+        if weighted {
             out.sort_by_key(|m| std::cmp::Reverse(weight(&self.genesis, m, self.next_height)));
         }
         out.truncate(max);

@@ -527,8 +527,7 @@ fn byzantine(args: &ByzantineArgs) -> Result<(), SimError> {
                 r.rounds
             );
         })?);
-        std::fs::create_dir_all(&args.out)
-            .map_err(|e| SimError::io(format!("creating {}", args.out.display()), e))?;
+        create_out(&args.out)?;
         write(&args.out.join("byzantine.csv"), &csv(&rows))?;
     }
     let g = genesis::devnet(&overrides)?;
@@ -597,8 +596,7 @@ fn trust(args: &TrustArgs) -> Result<(), SimError> {
         settle: args.settle,
         threads: args.threads,
     };
-    std::fs::create_dir_all(&args.out)
-        .map_err(|e| SimError::io(format!("creating {}", args.out.display()), e))?;
+    create_out(&args.out)?;
     let mut done = Vec::new();
     let rows = run_trust(&grid, |r| {
         println!(
@@ -617,7 +615,6 @@ fn trust(args: &TrustArgs) -> Result<(), SimError> {
         // Every row on disk as it comes: a long grid can be stopped and still read.
         let _ = std::fs::write(args.out.join("trust.csv"), csv(&done));
     })?;
-    write(&args.out.join("trust.csv"), &csv(&rows))?;
     let g = genesis::devnet(&base)?;
     let note = format!(
         "Simulated (`swarm-sim trust`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds, so at the same honest episodes per worker, as the mean success over the evaluations of those last {} rounds. The attacker builds each block with probability f (its own random stream) from {} copies of its crafted update under fresh pseudonyms, through the real template, so every block it makes is valid: sign_flip = minus the honest updates' sum at the per-update bound ({}), sign_flip_edge = minus the honest aggregate at the honest block's own length, reset = back toward the genesis model as far as the rules allow. Its blocks hold none of the honest updates, which stay candidates for the next honest block. Genesis as the devnet's ({}) with its `limits.max_step_norm` removed (`unbounded`) or set to S (`step<=S`).",
@@ -632,16 +629,18 @@ fn trust(args: &TrustArgs) -> Result<(), SimError> {
         g.genesis.limits().max_update_norm,
         genesis_note(&g)
     );
-    let md = markdown(&rows, &note);
-    write(&args.out.join("trust.md"), &md)?;
-    svg(&args.out.join("trust.svg"), &rows)?;
-    println!("{md}");
-    Ok(())
+    write_report(
+        &args.out,
+        "trust",
+        &csv(&rows),
+        &markdown(&rows, &note),
+        |p| svg(p, &rows),
+    )
 }
 
 fn sybil(args: &SybilArgs) -> Result<(), SimError> {
     use swarm_chain::aggregate::AggregationRule;
-    use swarm_sim::sybil::{SybilGrid, csv, markdown, run_sybil, svg};
+    use swarm_sim::sybil::{SybilGrid, compute_label, csv, markdown, run_sybil, svg, timing};
     use swarm_sim::trust::TrustConfig;
     let base = args.genesis.overrides()?;
     let attacks = args
@@ -708,18 +707,17 @@ fn sybil(args: &SybilArgs) -> Result<(), SimError> {
         settle: args.settle,
         threads: args.threads,
     };
-    std::fs::create_dir_all(&args.out)
-        .map_err(|e| SimError::io(format!("creating {}", args.out.display()), e))?;
+    create_out(&args.out)?;
     let mut done = Vec::new();
     let rows = run_sybil(&grid, |r| {
         println!(
-            "{} seed {} {:>14} beta={:<5} K={:<3} {} weight {:.3} slots {:.3} honest-only {:.2} attacked {:.2} ({:+.2})",
+            "{} seed {} {:>14} beta={:<5} K={:<3} {:<6} weight {:.3} slots {:.3} honest-only {:.2} attacked {:.2} ({:+.2})",
             r.config,
             r.seed,
             r.attack,
-            r.compute.map_or_else(|| "-".to_owned(), |b| b.to_string()),
+            compute_label(r.compute),
             r.pseudonyms,
-            if r.burst { "burst " } else { "steady" },
+            timing(r.burst),
             r.weight_share,
             r.slot_share,
             r.honest_only,
@@ -730,7 +728,6 @@ fn sybil(args: &SybilArgs) -> Result<(), SimError> {
         // Every row on disk as it comes: a long grid can be stopped and still read.
         let _ = std::fs::write(args.out.join("sybil.csv"), csv(&done));
     })?;
-    write(&args.out.join("sybil.csv"), &csv(&rows))?;
     let g = genesis::devnet(&base)?;
     let note = format!(
         "Simulated (`swarm-sim sybil`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds as the mean success over the evaluations of those last {} rounds. Every round the attacker signs K crafted updates under fresh pseudonyms and they reach the miner first (sign_flip = minus the honest updates' sum at the per-update bound {}). `per_update`: every update weighs 1, so compute does not count (one beta is run). `shares`: genesis weighs updates by proof-of-work shares (ratio_log2 {}, at most {} an update; each honest worker hashes {} nonces a round, the attacker beta/(1-beta) times all honest hashing, split over its K pseudonyms; the miner takes the heaviest updates first, at most {} a block; `burst`: the attacker publishes every other round, each update carrying both rounds' hashing, the most one block may count). `shares_median`: the same with the weighted median. weight share = the attacker's share of all block weight over the run (median over seeds, and the largest seed), most of one block = the largest share of a single block's weight it held on any seed, slot share = of all block updates. Genesis as the devnet's otherwise ({}).",
@@ -748,11 +745,13 @@ fn sybil(args: &SybilArgs) -> Result<(), SimError> {
         g.genesis.limits().max_updates,
         genesis_note(&g)
     );
-    let md = markdown(&rows, &note);
-    write(&args.out.join("sybil.md"), &md)?;
-    svg(&args.out.join("sybil.svg"), &rows)?;
-    println!("{md}");
-    Ok(())
+    write_report(
+        &args.out,
+        "sybil",
+        &csv(&rows),
+        &markdown(&rows, &note),
+        |p| svg(p, &rows),
+    )
 }
 
 fn nodes(args: &NodesArgs) -> Result<(), SimError> {
@@ -798,6 +797,27 @@ fn genesis_note(g: &swarm_worker::genesis::NodeGenesis) -> String {
         g.ppo.learning_rate,
         c.model.hidden
     )
+}
+
+/// Creates a grid's output directory.
+fn create_out(out: &std::path::Path) -> Result<(), SimError> {
+    std::fs::create_dir_all(out).map_err(|e| SimError::io(format!("creating {}", out.display()), e))
+}
+
+/// A finished grid's files in `out`: NAME.csv, NAME.md, NAME.svg (drawn by `svg`), and the
+/// report on stdout.
+fn write_report(
+    out: &std::path::Path,
+    name: &str,
+    csv: &str,
+    md: &str,
+    svg: impl FnOnce(&std::path::Path) -> Result<(), SimError>,
+) -> Result<(), SimError> {
+    write(&out.join(format!("{name}.csv")), csv)?;
+    write(&out.join(format!("{name}.md")), md)?;
+    svg(&out.join(format!("{name}.svg")))?;
+    println!("{md}");
+    Ok(())
 }
 
 fn write(path: &std::path::Path, text: &str) -> Result<(), SimError> {

@@ -180,7 +180,8 @@ pub fn run_sybil(
 pub const CSV_HEADER: &str = "config,seed,attack,compute,pseudonyms,timing,rounds,reference_episodes,honest_only,attacked,delta,weight_share,slot_share,peak_share";
 
 /// A timing as the reports print it.
-fn timing(burst: bool) -> &'static str {
+#[must_use]
+pub fn timing(burst: bool) -> &'static str {
     if burst { "burst" } else { "steady" }
 }
 
@@ -198,7 +199,8 @@ fn grid_points<'a>(
 }
 
 /// `beta` as the reports print it (`-` where compute does not count).
-fn compute_label(c: Option<f64>) -> String {
+#[must_use]
+pub fn compute_label(c: Option<f64>) -> String {
     c.map_or_else(|| "-".to_owned(), |b| b.to_string())
 }
 
