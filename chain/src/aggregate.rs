@@ -37,7 +37,8 @@ use crate::ChainError;
 /// How a block's updates combine into one vector (genesis `aggregation`). A consensus rule.
 ///
 /// JSON: `{"rule":"mean"}`, `{"rule":"sqrt_scaled_mean"}`, `{"rule":"weighted_mean"}`,
-/// `{"rule":"median"}`, `{"rule":"trimmed_mean","k":1}`, `{"rule":"krum","f":1}`.
+/// `{"rule":"median"}`, `{"rule":"sqrt_scaled_median"}`, `{"rule":"trimmed_mean","k":1}`,
+/// `{"rule":"krum","f":1}`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "rule", rename_all = "snake_case", deny_unknown_fields)]
 pub enum AggregationRule {
@@ -54,6 +55,13 @@ pub enum AggregationRule {
     WeightedMean,
     /// Coordinate-wise median (the mean of the two middle values for an even count).
     Median,
+    /// The median scaled by `sqrt(n_eff)`, `n_eff = (sum w)^2 / sum w^2` (Kish's effective
+    /// count; `n` with equal weights): the median's robustness with sqrt_scaled_mean's
+    /// growth of the step with the number of independent updates. Pseudonyms that split a
+    /// fixed weight into many small updates raise `n_eff` at most to the block's update
+    /// count, so they can inflate the step by at most `sqrt(max_updates / n_honest)`,
+    /// under the step bound; they cannot steer its direction past the median's.
+    SqrtScaledMedian,
     /// Coordinate-wise mean after dropping the `k` smallest and `k` largest values.
     /// Needs at least `2k + 1` updates.
     TrimmedMean {
@@ -75,7 +83,11 @@ impl AggregationRule {
     #[must_use]
     pub fn min_updates(&self) -> usize {
         let need = match *self {
-            Self::Mean | Self::SqrtScaledMean | Self::WeightedMean | Self::Median => 1,
+            Self::Mean
+            | Self::SqrtScaledMean
+            | Self::WeightedMean
+            | Self::Median
+            | Self::SqrtScaledMedian => 1,
             Self::TrimmedMean { k } => u64::from(k).saturating_mul(2).saturating_add(1),
             Self::Krum { f } => u64::from(f).saturating_mul(2).saturating_add(3),
         };
@@ -85,12 +97,15 @@ impl AggregationRule {
 
 impl AggregationRule {
     /// Whether the rule is defined for per-update weights (genesis `limits.shares`):
-    /// the means weigh each update, the median counts it as many times as its weight.
+    /// the means weigh each update, the medians count it as many times as its weight.
     /// Trimmed mean and krum trim or pick by update count and `weighted_mean` weighs by
     /// self-reported samples, so none of them may run on share weights.
     #[must_use]
     pub const fn takes_weights(&self) -> bool {
-        matches!(self, Self::Mean | Self::SqrtScaledMean | Self::Median)
+        matches!(
+            self,
+            Self::Mean | Self::SqrtScaledMean | Self::Median | Self::SqrtScaledMedian
+        )
     }
 }
 
@@ -101,6 +116,7 @@ impl std::fmt::Display for AggregationRule {
             Self::SqrtScaledMean => f.write_str("sqrt_scaled_mean"),
             Self::WeightedMean => f.write_str("weighted_mean"),
             Self::Median => f.write_str("median"),
+            Self::SqrtScaledMedian => f.write_str("sqrt_scaled_median"),
             Self::TrimmedMean { k } => write!(f, "trimmed_mean(k={k})"),
             Self::Krum { f: byz } => write!(f, "krum(f={byz})"),
         }
@@ -161,6 +177,11 @@ pub fn aggregate(
                 Ok(weighted_sum_divided(updates, dim, total, n.sqrt()))
             }
             AggregationRule::Median => Ok(weighted_median(updates, dim, total)),
+            AggregationRule::SqrtScaledMedian => {
+                let mut g = weighted_median(updates, dim, total);
+                scale(&mut g, effective_count(updates, total).sqrt());
+                Ok(g)
+            }
             other => Err(ChainError::UnweightedRule {
                 rule: other.to_string(),
             }),
@@ -170,26 +191,11 @@ pub fn aggregate(
         AggregationRule::Mean => mean(updates, dim),
         AggregationRule::SqrtScaledMean => sqrt_scaled_mean(updates, dim),
         AggregationRule::WeightedMean => weighted_mean(updates, dim)?,
-        AggregationRule::Median => {
-            let n = updates.len();
-            // n >= 1 checked above; for odd n both middles are the same row.
-            let lo = n.saturating_sub(1) / 2;
-            let hi = n / 2;
-            per_coordinate_sorted(updates, dim, |rows, out| {
-                let (Some(&a), Some(&b)) = (rows.get(lo), rows.get(hi)) else {
-                    return;
-                };
-                if lo == hi {
-                    for (o, &ka) in out.iter_mut().zip(a) {
-                        *o = from_key(ka);
-                    }
-                } else {
-                    for ((o, &ka), &kb) in out.iter_mut().zip(a).zip(b) {
-                        // Halve before adding: no overflow, exact unless subnormal.
-                        *o = from_key(ka) * 0.5 + from_key(kb) * 0.5;
-                    }
-                }
-            })
+        AggregationRule::Median => median(updates, dim),
+        AggregationRule::SqrtScaledMedian => {
+            let mut g = median(updates, dim);
+            scale(&mut g, (updates.len() as f32).sqrt());
+            g
         }
         AggregationRule::TrimmedMean { k } => {
             let n = updates.len();
@@ -212,6 +218,51 @@ pub fn aggregate(
         }
         AggregationRule::Krum { f } => krum(updates, usize::try_from(f).unwrap_or(usize::MAX)),
     })
+}
+
+/// The unweighted median: per coordinate the middle value, or `a * 0.5 + b * 0.5` of the
+/// two middle ones for an even count.
+fn median(updates: &[UpdateView<'_>], dim: usize) -> Vec<f32> {
+    let n = updates.len();
+    // n >= 1 checked above; for odd n both middles are the same row.
+    let lo = n.saturating_sub(1) / 2;
+    let hi = n / 2;
+    per_coordinate_sorted(updates, dim, |rows, out| {
+        let (Some(&a), Some(&b)) = (rows.get(lo), rows.get(hi)) else {
+            return;
+        };
+        if lo == hi {
+            for (o, &ka) in out.iter_mut().zip(a) {
+                *o = from_key(ka);
+            }
+        } else {
+            for ((o, &ka), &kb) in out.iter_mut().zip(a).zip(b) {
+                // Halve before adding: no overflow, exact unless subnormal.
+                *o = from_key(ka) * 0.5 + from_key(kb) * 0.5;
+            }
+        }
+    })
+}
+
+/// Multiplies every coordinate by `s` (one rounding each): the medians' sqrt scaling.
+#[allow(clippy::arithmetic_side_effects)] // f32 arithmetic only
+fn scale(g: &mut [f32], s: f32) {
+    for x in g {
+        *x *= s;
+    }
+}
+
+/// Kish's effective count `W^2 / Q` as one f32: `W = sum w_i < 2^24` and `Q = sum w_i^2 <=
+/// W^2 < 2^48` are exact u64, each converted to f32 with one rounding, then one division.
+/// Equal weights `w` give exactly `n` while `(n w)^2 < 2^24` (both integers exact, their
+/// quotient `n` exact); all weights 1 give `n` always, the unweighted rule bit for bit.
+#[allow(clippy::arithmetic_side_effects)] // f32 arithmetic; u64 products below 2^48
+fn effective_count(updates: &[UpdateView<'_>], total: u64) -> f32 {
+    let squares = updates.iter().fold(0u64, |acc, u| {
+        acc.saturating_add(u.weight.saturating_mul(u.weight))
+    });
+    let total_sq = total.saturating_mul(total);
+    total_sq as f32 / squares.max(1) as f32
 }
 
 /// `sum_i u_i` in block order, then `/ n` (n is exact in f32 for any block size < 2^24).
@@ -585,6 +636,62 @@ mod tests {
         );
     }
 
+    fn weighted<'a>(vs: &'a [Vec<f32>], weights: &[u64]) -> Vec<UpdateView<'a>> {
+        vs.iter()
+            .zip(weights)
+            .map(|(v, &w)| UpdateView {
+                values: v,
+                samples: 1,
+                weight: w,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn sqrt_scaled_median_is_the_median_times_root_effective_count() {
+        let vs = vec![vec![5.0, -1.0], vec![1.0, -3.0], vec![3.0, 7.0]];
+        let got = aggregate(AggregationRule::SqrtScaledMedian, &views(&vs, &[1; 3])).unwrap();
+        let root3 = 3.0f32.sqrt();
+        assert_eq!(got, vec![3.0 * root3, -root3]);
+        // One update: the update itself (a solo node trains as plain PPO).
+        assert_eq!(
+            aggregate(AggregationRule::SqrtScaledMedian, &views(&vs[..1], &[1])).unwrap(),
+            vs[0]
+        );
+        // Equal weights are the unweighted rule bit for bit.
+        assert_eq!(
+            aggregate(AggregationRule::SqrtScaledMedian, &weighted(&vs, &[64; 3])).unwrap(),
+            got
+        );
+        // Weights 4, 1, 1: n_eff = 36 / 18 = 2; the weighted median is the heavy update's.
+        let heavy = aggregate(
+            AggregationRule::SqrtScaledMedian,
+            &weighted(&vs, &[4, 1, 1]),
+        );
+        assert_eq!(heavy.unwrap(), vec![5.0 * 2.0f32.sqrt(), -2.0f32.sqrt()]);
+    }
+
+    #[test]
+    fn pseudonyms_splitting_a_weight_raise_the_scale_only_to_the_update_count() {
+        // Three honest updates of weight 10 near +1; an attacker with weight 10 (a quarter)
+        // split over ten pseudonyms of weight 1 at -100.
+        let mut vs = vec![vec![0.9], vec![1.0], vec![1.1]];
+        let mut ws = vec![10u64; 3];
+        vs.extend(std::iter::repeat_n(vec![-100.0], 10));
+        ws.extend([1; 10]);
+        let got = aggregate(AggregationRule::SqrtScaledMedian, &weighted(&vs, &ws)).unwrap();
+        // W = 40, Q = 310: n_eff 5.16 of 13 updates. The median stays between honest
+        // values (positions 19 and 20 of 40: 0.9 and 1.0).
+        let scale = (1600.0f32 / 310.0).sqrt();
+        assert_eq!(got, vec![(0.9f32 * 0.5 + 1.0 * 0.5) * scale]);
+        assert!(scale < 13.0f32.sqrt());
+        let honest = aggregate(
+            AggregationRule::SqrtScaledMedian,
+            &weighted(&vs[..3], &ws[..3]),
+        );
+        assert_eq!(honest.unwrap(), vec![1.0 * 3.0f32.sqrt()]);
+    }
+
     #[test]
     fn trimmed_mean_drops_extremes() {
         let vs = vec![vec![-100.0], vec![1.0], vec![2.0], vec![3.0], vec![1000.0]];
@@ -726,6 +833,10 @@ mod tests {
         let cases = [
             (r#"{"rule":"mean"}"#, AggregationRule::Mean),
             (r#"{"rule":"weighted_mean"}"#, AggregationRule::WeightedMean),
+            (
+                r#"{"rule":"sqrt_scaled_median"}"#,
+                AggregationRule::SqrtScaledMedian,
+            ),
             (
                 r#"{"rule":"sqrt_scaled_mean"}"#,
                 AggregationRule::SqrtScaledMean,

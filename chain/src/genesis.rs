@@ -365,7 +365,7 @@ impl GenesisConfig {
                 return Err(field(
                     "aggregation",
                     &self.aggregation,
-                    "mean, sqrt_scaled_mean or median (the rules defined for share weights)",
+                    "mean, sqrt_scaled_mean, median or sqrt_scaled_median (the rules defined for share weights)",
                 ));
             }
         }
