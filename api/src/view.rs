@@ -10,6 +10,7 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 use swarm_chain::blocktree::TipInfo;
+use swarm_chain::summary::BodySummary;
 use swarm_chain::validate::l2_norm;
 use swarm_chain::{
     Block, BlockHash, ChainId, Checked, Genesis, ModelRoot, MsgId, SealedHeader, UpdateMsg,
@@ -231,31 +232,21 @@ impl BlockSummary {
     /// The summary of a block.
     #[must_use]
     pub fn from_block(b: &Block<Checked>) -> Self {
-        let h = b.header();
-        let (mut steps, mut episodes) = (0u64, 0u64);
-        let (mut ret, mut succ) = (0.0f64, 0.0f64);
-        for m in b.msgs() {
-            let s = m.stats();
-            steps = steps.saturating_add(m.samples());
-            episodes = episodes.saturating_add(u64::from(s.episodes));
-            ret += f64::from(s.mean_return) * f64::from(s.episodes);
-            succ += f64::from(s.success_rate) * f64::from(s.episodes);
-        }
-        #[allow(
-            clippy::cast_precision_loss,
-            reason = "episode counts are far below 2^52"
-        )]
-        let n = episodes as f64;
-        let per_episode = |x: f64| (episodes > 0).then(|| x / n);
+        Self::from_parts(b.header(), &BodySummary::of(b))
+    }
+
+    /// The summary from a header and its body's stored sums (all a pruned block keeps).
+    #[must_use]
+    pub fn from_parts(h: &SealedHeader, s: &BodySummary) -> Self {
         Self {
             height: h.height,
             hash: h.hash(),
             timestamp_ms: h.timestamp_ms,
             updates: h.update_count,
-            env_steps: steps,
-            episodes,
-            mean_return: per_episode(ret),
-            success_rate: per_episode(succ),
+            env_steps: s.env_steps,
+            episodes: s.episodes,
+            mean_return: s.mean_return(),
+            success_rate: s.success_rate(),
         }
     }
 }

@@ -85,6 +85,7 @@ fn bench(c: &mut Criterion) {
                             connect: vec![(height, hash)],
                             tip: hash,
                         }),
+                        prune: None,
                     };
                     store.commit(&commit).unwrap();
                     prev = hash;

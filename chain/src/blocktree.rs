@@ -46,7 +46,8 @@ use crate::header::SealedHeader;
 use crate::orphans::{DEFAULT_MAX_ORPHAN_BYTES, DEFAULT_MAX_ORPHANS, OrphanPool};
 use crate::state::ModelState;
 use crate::state::apply_updates;
-use crate::store::{BestChange, Commit, GenesisInit, IndexRecord, Store};
+use crate::store::{BestChange, Commit, GenesisInit, IndexRecord, Prune, Store};
+use crate::summary::BodySummary;
 use crate::update::{Pseudonym, UpdateMsg};
 use crate::validate::{self, ChainView};
 
@@ -60,7 +61,16 @@ pub struct ChainOptions {
     pub max_orphans: usize,
     /// Most orphan bytes held in memory.
     pub max_orphan_bytes: usize,
+    /// Keep the bodies of (at least) this many blocks below the best tip and delete older
+    /// ones (Bitcoin Core's `-prune`); `None` keeps every body (an archival node).
+    pub keep_blocks: Option<u64>,
 }
+
+/// Bodies kept below the tip by default: Bitcoin Core's floor (`MIN_BLOCKS_TO_KEEP`). Far
+/// beyond any reorg a proof-of-work chain sees in practice, and beyond the replay rule's
+/// window (`staleness_blocks + 2`); the floor moves in steps of the snapshot interval,
+/// so between `keep` and `keep + interval - 1` bodies are kept.
+pub const DEFAULT_KEEP_BLOCKS: u64 = 288;
 
 impl Default for ChainOptions {
     fn default() -> Self {
@@ -68,6 +78,7 @@ impl Default for ChainOptions {
             snapshot_interval: 32,
             max_orphans: DEFAULT_MAX_ORPHANS,
             max_orphan_bytes: DEFAULT_MAX_ORPHAN_BYTES,
+            keep_blocks: Some(DEFAULT_KEEP_BLOCKS),
         }
     }
 }
@@ -126,6 +137,13 @@ pub struct Chain {
     store: Store,
     genesis: Genesis,
     snapshot_interval: u64,
+    /// Bodies kept below the tip (`None`: all), at least the replay window plus one
+    /// snapshot interval.
+    keep_blocks: Option<u64>,
+    /// The prune anchor: states below it are gone, and bodies at and below `anchor - W`
+    /// (`W = staleness_blocks + 2`, the replay rule's window: the bodies a child of the
+    /// anchor is checked against stay). 0 until the first prune.
+    anchor: u64,
     index: HashMap<BlockHash, IndexRecord>,
     /// Best chain by height; `best[h]` is the block at height h, the last is the tip.
     best: Vec<BlockHash>,
@@ -202,10 +220,20 @@ impl Chain {
                 tip_rec.header.model_root
             )));
         }
+        let snapshot_interval = opts.snapshot_interval.max(1);
+        let window = u64::from(genesis.limits().staleness_blocks).saturating_add(2);
+        // The anchor trails the tip by `keep .. keep + interval - 1`, and bodies reach
+        // `window` below it.
+        let keep_blocks = opts
+            .keep_blocks
+            .map(|k| k.max(window.saturating_add(snapshot_interval)));
+        let anchor = store.anchor()?;
         Ok(Self {
             store,
             genesis,
-            snapshot_interval: opts.snapshot_interval.max(1),
+            snapshot_interval,
+            keep_blocks,
+            anchor,
             index,
             best,
             tip_state,
@@ -383,6 +411,15 @@ impl Chain {
         if wins {
             let fork = self.fork_point(tip.header.hash(), parent);
             let fork_height = self.height_of(fork);
+            if fork_height < self.anchor {
+                // Its parent's state came from a cache, but the blocks it would disconnect
+                // may have no bodies left to return to the mempool: refuse, as for any
+                // branch forking below the anchor.
+                return Err(ChainError::Pruned {
+                    height: fork_height,
+                    anchor: self.anchor,
+                });
+            }
             let mut connect: Vec<(u64, BlockHash)> = self
                 .path_down_to(parent, fork)
                 .into_iter()
@@ -400,7 +437,11 @@ impl Chain {
             if !old_tip.height.is_multiple_of(self.snapshot_interval) {
                 commit.drop_states.push(old_tip.hash());
             }
+            commit.prune = self.prune_plan(header.height, fork_height);
             self.write(&commit)?;
+            if let Some(p) = &commit.prune {
+                self.anchor = p.anchor;
+            }
             let connect = commit.best.map(|b| b.connect).unwrap_or_default();
             self.best.truncate(
                 usize::try_from(fork_height)
@@ -422,6 +463,50 @@ impl Chain {
         self.next_seen = self.next_seen.saturating_add(1);
         self.remember_keys(hash, &checked);
         Ok(())
+    }
+
+    /// What to delete when the tip reaches `tip_height`: the new anchor is the highest
+    /// multiple of the snapshot interval at least `keep_blocks` below the tip (so the best
+    /// block there has a kept state to replay from), never above the fork point of the
+    /// reorg being committed (its disconnected bodies are still read). Every body at
+    /// heights `(old - W, new - W]` goes, on any branch, and every state at heights
+    /// `[old, new]` except the best block's at the new anchor.
+    fn prune_plan(&self, tip_height: u64, fork_height: u64) -> Option<Prune> {
+        let keep = self.keep_blocks?;
+        let k = self.snapshot_interval;
+        let below = tip_height.checked_sub(keep)?.min(fork_height);
+        // k >= 1 (open_with clamps it), so neither step can fail.
+        let anchor = below.checked_div(k)?.checked_mul(k)?;
+        if anchor <= self.anchor {
+            return None;
+        }
+        let w = self.replay_window();
+        let (old_bodies, new_bodies) = (self.anchor.saturating_sub(w), anchor.saturating_sub(w));
+        let kept_state = self.best_hash(anchor);
+        let mut plan = Prune {
+            anchor,
+            ..Prune::default()
+        };
+        for (hash, r) in &self.index {
+            let h = r.header.height;
+            if h == 0 {
+                continue;
+            }
+            if h > old_bodies && h <= new_bodies {
+                plan.bodies.push(*hash);
+            }
+            // The old anchor's state may sit off the interval's multiples (a snapshot's).
+            let kept = h.is_multiple_of(k) || h == self.anchor;
+            if kept && h >= self.anchor && h <= anchor && Some(*hash) != kept_state {
+                plan.states.push(*hash);
+            }
+        }
+        Some(plan)
+    }
+
+    /// Blocks below a block whose bodies the replay rule reads (`staleness_blocks + 2`).
+    fn replay_window(&self) -> u64 {
+        u64::from(self.genesis.limits().staleness_blocks).saturating_add(2)
     }
 
     /// Caches a connected block's keys and forgets those below the replay window.
@@ -642,6 +727,13 @@ impl Chain {
         let mut path = Vec::new();
         let mut cur = *hash;
         let mut base = loop {
+            let height = self.height_of(cur);
+            if height < self.anchor {
+                return Err(ChainError::Pruned {
+                    height,
+                    anchor: self.anchor,
+                });
+            }
             if let Some(s) = self.store.state(&cur)? {
                 break s;
             }
@@ -676,6 +768,28 @@ impl Chain {
         block: &Block<Checked>,
     ) -> Result<ModelState, ChainError> {
         apply_updates(&self.genesis, block.header().height, parent, block.msgs())
+    }
+
+    /// What a valid block's body reported (kept for every block, pruned or not).
+    ///
+    /// # Errors
+    /// Store error.
+    pub fn summary(&self, hash: &BlockHash) -> Result<Option<BodySummary>, ChainError> {
+        self.store.summary(hash)
+    }
+
+    /// The prune anchor: the lowest height whose state this chain can rebuild (0: every
+    /// height). Bodies are kept above `anchor - (staleness_blocks + 2)`; branches forking
+    /// below the anchor are refused.
+    #[must_use]
+    pub fn anchor(&self) -> u64 {
+        self.anchor
+    }
+
+    /// Whether this chain deletes old bodies.
+    #[must_use]
+    pub fn prunes(&self) -> bool {
+        self.keep_blocks.is_some()
     }
 
     /// Number of orphans held.
@@ -735,14 +849,23 @@ impl ChainView for Chain {
         if let Some((_, keys)) = self.recent_keys.get(hash) {
             return Ok(Some(keys.clone()));
         }
-        Ok(self
-            .block(hash)?
-            .map(|b| b.msgs().iter().map(|m| (m.id(), *m.pseudonym())).collect()))
+        if let Some(b) = self.block(hash)? {
+            return Ok(Some(
+                b.msgs().iter().map(|m| (m.id(), *m.pseudonym())).collect(),
+            ));
+        }
+        match self.header(hash).map(|h| h.height) {
+            Some(height) if height > 0 && height < self.anchor => Err(ChainError::Pruned {
+                height,
+                anchor: self.anchor,
+            }),
+            _ => Ok(None),
+        }
     }
 }
 
 /// The work a header's target proves.
-fn block_work(header: &SealedHeader) -> Result<Work, ChainError> {
+pub(crate) fn block_work(header: &SealedHeader) -> Result<Work, ChainError> {
     let target = Target::from_compact(header.target)?;
     Ok(Work::from_target(&target))
 }

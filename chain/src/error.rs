@@ -400,6 +400,16 @@ pub enum ChainError {
         /// The block whose body is missing.
         block: crate::hash::BlockHash,
     },
+    /// The block's branch leaves the best chain below this node's prune floor: the states
+    /// and bodies it would need are deleted, so it can be neither validated nor reorged to.
+    /// Says nothing about the block (an archival node may accept it).
+    #[error("block at height {height} is below the prune anchor {anchor}")]
+    Pruned {
+        /// Height of the block whose state or body is gone.
+        height: u64,
+        /// The lowest height whose state this node can still rebuild.
+        anchor: u64,
+    },
     /// The parent's header is known but its model state is not (a local store problem).
     #[error("no model state stored for block {block}")]
     MissingState {
@@ -536,6 +546,10 @@ pub enum ChainError {
     /// A file-system operation on the data directory failed.
     #[error("block store: {0}")]
     StoreIo(String),
+    /// A snapshot to start a chain from is not one (no headers, bodies that are not the
+    /// window's, a state of the wrong size) or the store is not empty.
+    #[error("snapshot: {0}")]
+    Snapshot(String),
     /// The store's contents are inconsistent (a record of the wrong size, a missing tip).
     #[error("block store is corrupt: {0}")]
     StoreCorrupt(String),
@@ -647,6 +661,7 @@ impl ChainError {
             | Self::InvalidAncestor { .. } => Invalid,
             // Local: the store, genesis and configuration say nothing about the block.
             Self::MissingBody { .. }
+            | Self::Pruned { .. }
             | Self::MissingState { .. }
             | Self::GenesisIo { .. }
             | Self::GenesisParse { .. }
@@ -659,6 +674,7 @@ impl ChainError {
             | Self::Store(_)
             | Self::StoreIo(_)
             | Self::StoreCorrupt(_)
+            | Self::Snapshot(_)
             | Self::WrongGenesis { .. } => Internal,
         }
     }
@@ -881,6 +897,13 @@ mod tests {
                 Invalid,
             ),
             (ChainError::MissingBody { block: h() }, Internal),
+            (
+                ChainError::Pruned {
+                    height: 3,
+                    anchor: 32,
+                },
+                Internal,
+            ),
             (ChainError::MissingState { block: h() }, Internal),
             (
                 ChainError::GenesisIo {
@@ -1020,6 +1043,7 @@ mod tests {
             ),
             (ChainError::StoreIo(s()), Internal),
             (ChainError::StoreCorrupt(s()), Internal),
+            (ChainError::Snapshot(s()), Internal),
             (
                 ChainError::WrongGenesis {
                     got: h(),

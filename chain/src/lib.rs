@@ -28,8 +28,10 @@
 //! | [`state`] | the model state, its `model_root`, and the state transition (`apply_updates`) |
 //! | [`validate`] | the consensus rules a block must pass, and [`ChainView`] |
 //! | [`template`] | the block template a miner searches nonces for |
-//! | [`store`] | the block store (redb: blocks, index, kept states, tip) |
+//! | [`store`] | the block store (redb: blocks, index, kept states, tip, the prune floor) |
+//! | [`summary`] | what a block's body reported, kept after pruning (the learning curve) |
 //! | [`blocktree`] | [`blocktree::Chain`]: the block tree, fork choice, reorgs, orphans ([`orphans`]) |
+//! | [`snapshot`] | starting a chain from checked headers, one block's state and its window |
 //! | [`error`] | [`ChainError`] and its [`Disposition`] |
 //! | `testkit` (feature `testkit`) | builders for tests: the tiny genesis, a view, signed updates, a block miner |
 
@@ -51,8 +53,10 @@ pub mod header;
 pub mod merkle;
 pub mod orphans;
 pub mod share;
+pub mod snapshot;
 pub mod state;
 pub mod store;
+pub mod summary;
 pub mod template;
 #[cfg(feature = "testkit")]
 pub mod testkit;

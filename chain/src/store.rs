@@ -22,7 +22,14 @@
 //! * `best`: height -> hash of the best chain;
 //! * `states`: (hash, chunk) -> canonical `ModelState` encoding (snapshots and the tip);
 //! * `invalid`: hash -> reason: headers that broke a rule (never a `Mutated` copy);
-//! * `meta`: `genesis`, `tip`, `format`.
+//! * `summaries`: hash -> the body's [`BodySummary`] (36 B): every block, never pruned;
+//! * `meta`: `genesis`, `tip`, `format`, `anchor`.
+//!
+//! Pruning (blocktree.rs decides what): a commit may also delete old bodies and states and
+//! move the `anchor`, the lowest height from which the chain can still rebuild states
+//! and validate. Index records, `best` and summaries stay for every block, so headers,
+//! work, fork choice and the learning curve survive; the anchor is written in the same
+//! transaction as the deletions, so a crash never leaves it out of step with them.
 
 use std::path::Path;
 
@@ -35,6 +42,7 @@ use crate::encode::{Decode, DecodeLimits, Encode};
 use crate::hash::BlockHash;
 use crate::header::{HEADER_LEN, SealedHeader};
 use crate::state::ModelState;
+use crate::summary::BodySummary;
 
 const INDEX: TableDefinition<'_, &[u8; 32], &[u8]> = TableDefinition::new("index");
 const BLOCKS: BlobTable = TableDefinition::new("blocks");
@@ -42,9 +50,10 @@ const BEST: TableDefinition<'_, u64, &[u8; 32]> = TableDefinition::new("best");
 const STATES: BlobTable = TableDefinition::new("states");
 const INVALID: TableDefinition<'_, &[u8; 32], &str> = TableDefinition::new("invalid");
 const META: TableDefinition<'_, &str, &[u8]> = TableDefinition::new("meta");
+const SUMMARIES: TableDefinition<'_, &[u8; 32], &[u8]> = TableDefinition::new("summaries");
 
-/// Store layout version, checked on open.
-const FORMAT: u32 = 1;
+/// Store layout version, checked on open. Format 1 (no `summaries`) is upgraded in place.
+const FORMAT: u32 = 2;
 /// The database file inside the data directory.
 pub const DB_FILE: &str = "chain.redb";
 /// redb's page cache, in bytes. redb's own default is 1 GiB, a ceiling the node reached:
@@ -131,6 +140,19 @@ pub struct Commit<'a> {
     pub drop_states: Vec<BlockHash>,
     /// Best-chain change, if the tip moves.
     pub best: Option<BestChange>,
+    /// Bodies and states to delete below a new prune floor.
+    pub prune: Option<Prune>,
+}
+
+/// What a commit prunes.
+#[derive(Debug, Clone, Default)]
+pub struct Prune {
+    /// The new anchor: the lowest height whose states the chain can still rebuild.
+    pub anchor: u64,
+    /// Blocks whose bodies go.
+    pub bodies: Vec<BlockHash>,
+    /// Blocks whose kept states go.
+    pub states: Vec<BlockHash>,
 }
 
 /// The block store (see the module docs).
@@ -191,7 +213,11 @@ impl Store {
                         expected: store.genesis,
                     });
                 }
-                let format = store.meta_u32("format")?;
+                let mut format = store.meta_u32("format")?;
+                if format == Some(1) {
+                    store.upgrade_from_1()?;
+                    format = store.meta_u32("format")?;
+                }
                 if format != Some(FORMAT) {
                     return Err(ChainError::StoreCorrupt(format!(
                         "store format {format:?}, expected {FORMAT}"
@@ -217,6 +243,10 @@ impl Store {
             tx.open_table(BEST)?.insert(0, hash.as_bytes())?;
             put_blob(&mut tx.open_table(STATES)?, &hash, &g.state.encode())?;
             tx.open_table(INVALID)?;
+            tx.open_table(SUMMARIES)?.insert(
+                hash.as_bytes(),
+                BodySummary::of(g.block).to_bytes().as_slice(),
+            )?;
             let mut meta = tx.open_table(META)?;
             meta.insert("genesis", hash.as_bytes().as_slice())?;
             meta.insert("tip", hash.as_bytes().as_slice())?;
@@ -224,6 +254,62 @@ impl Store {
         }
         tx.commit()?;
         Ok(())
+    }
+
+    /// Format 1 had no summaries: computes them from the stored bodies (all of them: that
+    /// format never pruned), in one transaction with the new format number.
+    fn upgrade_from_1(&self) -> Result<(), ChainError> {
+        let tx = self.db.begin_write()?;
+        {
+            let blocks = tx.open_table(BLOCKS)?;
+            let mut summaries = tx.open_table(SUMMARIES)?;
+            let index = tx.open_table(INDEX)?;
+            for row in index.iter()? {
+                let (k, _) = row?;
+                let hash = BlockHash::from_bytes(*k.value());
+                let Some(bytes) = get_blob(&blocks, &hash)? else {
+                    continue;
+                };
+                let block = Block::<Unchecked>::decode(&bytes, &self.limits)?.assume_checked();
+                summaries.insert(
+                    hash.as_bytes(),
+                    BodySummary::of(&block).to_bytes().as_slice(),
+                )?;
+            }
+            tx.open_table(META)?
+                .insert("format", FORMAT.to_le_bytes().as_slice())?;
+        }
+        tx.commit()?;
+        Ok(())
+    }
+
+    /// The prune anchor (0: nothing pruned).
+    ///
+    /// # Errors
+    /// Database error or a corrupt value.
+    pub fn anchor(&self) -> Result<u64, ChainError> {
+        let rtx = self.db.begin_read()?;
+        let meta = rtx.open_table(META)?;
+        let Some(v) = meta.get("anchor")? else {
+            return Ok(0);
+        };
+        let b: [u8; 8] = v
+            .value()
+            .try_into()
+            .map_err(|_| ChainError::StoreCorrupt("meta anchor".into()))?;
+        Ok(u64::from_le_bytes(b))
+    }
+
+    /// The body summary of a valid block.
+    ///
+    /// # Errors
+    /// Database error or a corrupt value.
+    pub fn summary(&self, hash: &BlockHash) -> Result<Option<BodySummary>, ChainError> {
+        let rtx = self.db.begin_read()?;
+        let t = rtx.open_table(SUMMARIES)?;
+        t.get(hash.as_bytes())?
+            .map(|v| BodySummary::from_bytes(v.value()))
+            .transpose()
     }
 
     /// The genesis hash this store belongs to.
@@ -400,6 +486,47 @@ impl Store {
         Ok(())
     }
 
+    /// Writes a checked snapshot (snapshot.rs) into a store holding only genesis, in one
+    /// transaction: every header's index record and best-chain entry, the window's bodies
+    /// and summaries, the anchor's state, the tip and the anchor (the last header).
+    ///
+    /// # Errors
+    /// Database error; then nothing is stored.
+    pub fn commit_snapshot(
+        &self,
+        records: &[IndexRecord],
+        bodies: &[Block<Checked>],
+        state: &ModelState,
+    ) -> Result<(), ChainError> {
+        let Some(anchor) = records.last() else {
+            return Ok(());
+        };
+        let anchor_hash = anchor.header.hash();
+        let tx = self.db.begin_write()?;
+        {
+            let mut index = tx.open_table(INDEX)?;
+            let mut best = tx.open_table(BEST)?;
+            for r in records {
+                let hash = r.header.hash();
+                index.insert(hash.as_bytes(), r.to_bytes().as_slice())?;
+                best.insert(r.header.height, hash.as_bytes())?;
+            }
+            let mut blocks = tx.open_table(BLOCKS)?;
+            let mut summaries = tx.open_table(SUMMARIES)?;
+            for b in bodies {
+                let hash = b.hash();
+                put_blob(&mut blocks, &hash, &b.encode())?;
+                summaries.insert(hash.as_bytes(), BodySummary::of(b).to_bytes().as_slice())?;
+            }
+            put_blob(&mut tx.open_table(STATES)?, &anchor_hash, &state.encode())?;
+            let mut meta = tx.open_table(META)?;
+            meta.insert("tip", anchor_hash.as_bytes().as_slice())?;
+            meta.insert("anchor", anchor.header.height.to_le_bytes().as_slice())?;
+        }
+        tx.commit()?;
+        Ok(())
+    }
+
     /// Runs the writes of `c` in a transaction and drops it without committing: what a
     /// crash between the writes and the commit leaves behind (crash-safety tests).
     ///
@@ -419,11 +546,20 @@ impl Store {
             tx.open_table(INDEX)?
                 .insert(hash.as_bytes(), record.to_bytes().as_slice())?;
             put_blob(&mut tx.open_table(BLOCKS)?, &hash, &block.encode())?;
+            tx.open_table(SUMMARIES)?.insert(
+                hash.as_bytes(),
+                BodySummary::of(block).to_bytes().as_slice(),
+            )?;
         }
         {
             let mut states = tx.open_table(STATES)?;
             for h in &c.drop_states {
                 delete_blob(&mut states, h)?;
+            }
+            if let Some(p) = &c.prune {
+                for h in &p.states {
+                    delete_blob(&mut states, h)?;
+                }
             }
             for (h, s) in &c.put_states {
                 put_blob(&mut states, h, &s.encode())?;
@@ -438,6 +574,14 @@ impl Store {
             }
             tx.open_table(META)?
                 .insert("tip", best.tip.as_bytes().as_slice())?;
+        }
+        if let Some(p) = &c.prune {
+            let mut blocks = tx.open_table(BLOCKS)?;
+            for h in &p.bodies {
+                delete_blob(&mut blocks, h)?;
+            }
+            tx.open_table(META)?
+                .insert("anchor", p.anchor.to_le_bytes().as_slice())?;
         }
         Ok(())
     }

@@ -34,6 +34,7 @@ fn options(genesis: &Path, dir: PathBuf, peers: Vec<libp2p::Multiaddr>, seed: u6
         mdns: false,
         env: Vec::new(),
         seed: Some(seed),
+        keep_blocks: Some(swarm_chain::blocktree::DEFAULT_KEEP_BLOCKS),
     }
 }
 

@@ -23,6 +23,7 @@ use swarm_chain::genesis::Genesis;
 use swarm_chain::hash::{BlockHash, MsgId};
 use swarm_chain::header::SealedHeader;
 use swarm_chain::state::ModelState;
+use swarm_chain::summary::BodySummary;
 use swarm_chain::template::{Template, build_template};
 use swarm_chain::update::UpdateMsg;
 use swarm_chain::validate::{allowed_bases, median_time_past, share_window};
@@ -120,6 +121,7 @@ enum Request {
         max: usize,
         reply: oneshot::Sender<Result<Vec<Block<Checked>>, ChainError>>,
     },
+    SummaryAt(u64, oneshot::Sender<SummaryReply>),
     Locator(oneshot::Sender<Vec<BlockHash>>),
     HeadersAfter {
         locator: Vec<BlockHash>,
@@ -266,6 +268,9 @@ impl ChainService {
     }
 }
 
+/// A best-chain block's header and what its body reported.
+type SummaryReply = Result<Option<(SealedHeader, BodySummary)>, ChainError>;
+
 /// The updates (with their bases) in the best chain's last blocks whose base a new update
 /// may still name. Announced to the mempool at start as if just connected: the mempool
 /// learns mined ids only from blocks connected while it runs, so after a restart a replay
@@ -353,6 +358,14 @@ fn serve(
             }
             Request::BlockRange { from, max, reply } => {
                 let _ = reply.send(chain.block_range(from, max));
+            }
+            Request::SummaryAt(h, r) => {
+                let found = chain
+                    .header_at(h)
+                    .map(|hd| chain.summary(&hd.hash()).map(|s| s.map(|s| (hd, s))))
+                    .transpose()
+                    .map(Option::flatten);
+                let _ = r.send(found);
             }
             Request::Locator(r) => {
                 let _ = r.send(chain.locator());
@@ -589,6 +602,18 @@ impl ChainHandle {
     /// `ServiceStopped` or a store error.
     pub async fn block_at(&self, height: u64) -> Result<Option<Block<Checked>>, NodeError> {
         Ok(self.ask(|r| Request::BlockAt(height, r)).await??)
+    }
+
+    /// The header and body summary of the best-chain block at `height` (kept for pruned
+    /// blocks too).
+    ///
+    /// # Errors
+    /// `ServiceStopped` or a store error.
+    pub async fn summary_at(
+        &self,
+        height: u64,
+    ) -> Result<Option<(SealedHeader, BodySummary)>, NodeError> {
+        Ok(self.ask(|r| Request::SummaryAt(height, r)).await??)
     }
 
     /// Best-chain blocks at heights `from..from + max` (clipped to the tip).

@@ -45,6 +45,16 @@ pub struct Cli {
     /// Seed of the local environment and training randomness.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Keep every block body (an archival node, for serving full history and `swarm-cli
+    /// verify` from genesis). Without it, bodies older than `--keep-blocks` are deleted;
+    /// headers, summaries and recent model snapshots stay.
+    #[arg(long, conflicts_with = "keep_blocks")]
+    pub archive: bool,
+    /// Block bodies to keep below the tip when pruning (at least 64; branches forking
+    /// deeper are refused).
+    #[arg(long, value_name = "N", default_value_t = swarm_chain::blocktree::DEFAULT_KEEP_BLOCKS,
+        value_parser = clap::value_parser!(u64).range(64..))]
+    pub keep_blocks: u64,
     /// Print the `model` values genesis must carry for its arm and model sections
     /// (obs_dim, param_count, actor_params, model_root) as JSON, and exit.
     #[arg(long)]
@@ -108,8 +118,12 @@ mod tests {
             "link_mass=1.5",
             "--seed",
             "7",
+            "--keep-blocks",
+            "500",
         ])
         .unwrap();
+        assert_eq!(cli.keep_blocks, 500);
+        assert!(!cli.archive);
         assert_eq!(cli.peers.len(), 2);
         assert_eq!(cli.env, [("link_mass".to_owned(), "1.5".to_owned())]);
         assert!(cli.no_mine && cli.no_mdns && !cli.no_train && !cli.solo);
@@ -124,6 +138,8 @@ mod tests {
         assert!(parse(&["--genesis", "g", "--env", "=1"]).is_err());
         assert!(parse(&["--genesis", "g", "--env", "k="]).is_err());
         assert!(parse(&["--genesis", "g", "--solo", "--peer", "/ip4/1.2.3.4/tcp/1"]).is_err());
+        assert!(parse(&["--genesis", "g", "--keep-blocks", "63"]).is_err());
+        assert!(parse(&["--genesis", "g", "--archive", "--keep-blocks", "500"]).is_err());
         let msg = parse_multiaddr("nonsense").unwrap_err().to_string();
         assert!(msg.contains("nonsense") && msg.contains("/ip4/"), "{msg}");
     }

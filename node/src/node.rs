@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use libp2p::Multiaddr;
-use swarm_chain::blocktree::Chain;
+use swarm_chain::blocktree::{Chain, ChainOptions};
 use swarm_rl::arm::ArmConfig;
 use tokio::sync::{mpsc, watch};
 use tracing::{error, info, warn};
@@ -61,6 +61,8 @@ pub struct NodeOptions {
     pub env: Vec<(String, String)>,
     /// Seed of the local envs (random when `None`).
     pub seed: Option<u64>,
+    /// Block bodies kept below the tip (`None`: archival, every body kept).
+    pub keep_blocks: Option<u64>,
 }
 
 impl NodeOptions {
@@ -79,6 +81,7 @@ impl NodeOptions {
             mdns: !cli.no_mdns,
             env: cli.env.clone(),
             seed: cli.seed,
+            keep_blocks: (!cli.archive).then_some(cli.keep_blocks),
         }
     }
 }
@@ -183,7 +186,11 @@ async fn open_chain(
     let chain = {
         let dir = opts.data_dir.clone();
         let g = genesis.genesis.clone();
-        tokio::task::spawn_blocking(move || Chain::open(&dir, g))
+        let chain_opts = ChainOptions {
+            keep_blocks: opts.keep_blocks,
+            ..ChainOptions::default()
+        };
+        tokio::task::spawn_blocking(move || Chain::open_with(&dir, g, chain_opts))
             .await
             .map_err(|_| NodeError::ServiceStopped("chain open"))??
     };

@@ -142,8 +142,8 @@ async fn summaries(
     let mut out = Vec::new();
     // One block per request to the chain service, so other requests interleave.
     for h in heights {
-        match ctx.chain.block_at(h).await? {
-            Some(b) => out.push(BlockSummary::from_block(&b)),
+        match ctx.chain.summary_at(h).await? {
+            Some((header, s)) => out.push(BlockSummary::from_parts(&header, &s)),
             None => break, // the best chain moved under us
         }
     }

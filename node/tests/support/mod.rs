@@ -71,6 +71,7 @@ pub fn options(
         mdns: false,
         env: Vec::new(),
         seed: Some(seed),
+        keep_blocks: Some(swarm_chain::blocktree::DEFAULT_KEEP_BLOCKS),
     }
 }
 

@@ -108,11 +108,15 @@ impl Source for StoreSource {
     fn summaries(&self, from: u64, to: u64) -> Result<Vec<BlockSummary>, NodeError> {
         let mut out = Vec::new();
         for h in from..=to.min(self.chain.tip().height) {
-            let block = self
+            let header = self
                 .chain
-                .block_at(h)?
+                .header_at(h)
                 .ok_or_else(|| not_found(BlockId::Height(h)))?;
-            out.push(BlockSummary::from_block(&block));
+            let summary = self
+                .chain
+                .summary(&header.hash())?
+                .ok_or_else(|| not_found(BlockId::Height(h)))?;
+            out.push(BlockSummary::from_parts(&header, &summary));
         }
         Ok(out)
     }
