@@ -173,6 +173,18 @@ impl RpcClient {
         )
     }
 
+    /// `/model/{id}/state`: the whole model state's canonical encoding, at most `max`
+    /// bytes.
+    ///
+    /// # Errors
+    /// As [`Self::get_bytes`].
+    pub fn model_state(&self, id: BlockId, max: u64) -> Result<Vec<u8>, RpcError> {
+        self.get_bytes(
+            &format!("/model/{}/state", id.segment()),
+            max.saturating_add(1),
+        )
+    }
+
     /// `/headers?from=H&count=N`: best-chain headers from `from` (clipped to the tip).
     ///
     /// # Errors

@@ -10,10 +10,12 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 use swarm_chain::blocktree::TipInfo;
+use swarm_chain::header::CompactTarget;
 use swarm_chain::summary::BodySummary;
 use swarm_chain::validate::l2_norm;
 use swarm_chain::{
-    Block, BlockHash, ChainId, Checked, Genesis, ModelRoot, MsgId, SealedHeader, UpdateMsg,
+    Block, BlockHash, ChainId, Checked, Genesis, Header, ModelRoot, MsgId, MsgsRoot, SealedHeader,
+    UpdateMsg,
 };
 
 /// Serialises an f32 as the shortest decimal that reads back as it (`0.66`, not the f64
@@ -98,6 +100,8 @@ pub struct HeaderView {
     pub update_count: u32,
     /// Encoded body length.
     pub body_bytes: u32,
+    /// The key that mined it (hex; zero in genesis).
+    pub miner: String,
     /// Proof-of-work nonce.
     pub nonce: u64,
 }
@@ -117,8 +121,48 @@ impl HeaderView {
             model_root: h.model_root,
             update_count: h.update_count,
             body_bytes: h.body_bytes,
+            miner: hex::encode(h.miner),
             nonce: h.nonce,
         }
+    }
+
+    /// The header this view shows, checked to hash to `hash` (what a client that
+    /// re-validates headers, such as `verify`, reads).
+    ///
+    /// # Errors
+    /// A field that does not parse, or fields that hash to another block.
+    pub fn to_sealed(&self) -> Result<SealedHeader, String> {
+        let target = u32::from_str_radix(&self.target, 16)
+            .map_err(|e| format!("target {:?}: {e}", self.target))?;
+        let msgs_root = self
+            .msgs_root
+            .parse::<MsgsRoot>()
+            .map_err(|e| format!("msgs_root {:?}: {e}", self.msgs_root))?;
+        let mut miner = [0u8; 32];
+        hex::decode_to_slice(&self.miner, &mut miner)
+            .map_err(|e| format!("miner {:?}: {e}", self.miner))?;
+        let sealed = Header {
+            version: self.version,
+            height: self.height,
+            parent: self.parent,
+            timestamp_ms: self.timestamp_ms,
+            target: CompactTarget(target),
+            msgs_root,
+            model_root: self.model_root,
+            update_count: self.update_count,
+            body_bytes: self.body_bytes,
+            miner,
+            nonce: self.nonce,
+        }
+        .seal();
+        if sealed.hash() != self.hash {
+            return Err(format!(
+                "the fields hash to {}, the view says {}",
+                sealed.hash(),
+                self.hash
+            ));
+        }
+        Ok(sealed)
     }
 }
 
@@ -311,12 +355,16 @@ pub struct ChainStatus {
     pub total_work: String,
     /// Model root after it.
     pub model_root: ModelRoot,
+    /// The lowest height whose model state the node can still rebuild: below it a pruned
+    /// node keeps headers and summaries only (0: every height).
+    #[serde(default)]
+    pub anchor: u64,
 }
 
 impl ChainStatus {
-    /// The status of the chain of `genesis` at best tip `tip`.
+    /// The status of the chain of `genesis` at best tip `tip`, with prune anchor `anchor`.
     #[must_use]
-    pub fn of(genesis: &Genesis, tip: &TipInfo) -> Self {
+    pub fn of(genesis: &Genesis, tip: &TipInfo, anchor: u64) -> Self {
         Self {
             chain_id: genesis.chain_id(),
             chain_name: genesis.config().chain_name.clone(),
@@ -325,6 +373,7 @@ impl ChainStatus {
             height: tip.height,
             total_work: tip.work.to_string(),
             model_root: tip.model_root,
+            anchor,
         }
     }
 }

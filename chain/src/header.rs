@@ -26,13 +26,12 @@
 
 use crate::encode::Reader;
 use crate::error::ChainError;
-use swarm_consensus::CompactTarget;
 
 use crate::hash::{BlockHash, ModelRoot, MsgsRoot, sha256d};
 
 /// Encoded header length in bytes, and the nonce's offset in it (the proof-of-work crate's
 /// constants: it hashes exactly this layout).
-pub use swarm_consensus::{HEADER_LEN, NONCE_OFFSET};
+pub use swarm_consensus::{CompactTarget, HEADER_LEN, NONCE_OFFSET};
 
 const _: () = assert!(HEADER_LEN == 168 && NONCE_OFFSET == 160);
 /// The only header version this code accepts.

@@ -73,6 +73,8 @@ pub struct Tip {
     /// The ids of the tip block's updates (empty for the tip a node starts on), so the
     /// worker can see whether its update made the block without reading it back.
     pub msg_ids: Arc<[MsgId]>,
+    /// The prune anchor (`Chain::anchor`): the lowest height whose state is at hand.
+    pub anchor: u64,
 }
 
 /// What the mempool must learn when the best chain moves.
@@ -310,6 +312,7 @@ fn snapshot(chain: &Chain, msg_ids: Arc<[MsgId]>) -> Tip {
         window: Arc::new(share_window(chain, &header, staleness)),
         median_time_past: median_time_past(chain, &header),
         msg_ids,
+        anchor: chain.anchor(),
     }
 }
 
@@ -536,6 +539,12 @@ impl ChainHandle {
     #[must_use]
     pub fn tip(&self) -> TipInfo {
         self.tip.borrow().info
+    }
+
+    /// The prune anchor at the current tip.
+    #[must_use]
+    pub fn anchor(&self) -> u64 {
+        self.tip.borrow().anchor
     }
 
     /// The current best tip with its state.

@@ -685,6 +685,7 @@ mod tests {
             window: Arc::new([(hash, *g.header())].into_iter().collect()),
             median_time_past: 0,
             msg_ids: Arc::from([]),
+            anchor: 0,
         }
     }
 
@@ -892,6 +893,7 @@ mod tests {
             window: Arc::new(window.iter().map(|w| (w.hash(), *w)).collect()),
             median_time_past: 0,
             msg_ids: Arc::from([]),
+            anchor: 0,
         };
         let (tip_tx, tip_rx) = watch::channel(tip(&h1, &[h1, h0]));
         let (_ev_tx, ev_rx) = mpsc::channel(8);

@@ -15,7 +15,7 @@ use std::sync::Arc;
 
 use ed25519_dalek::SigningKey;
 use serde_json::Value;
-use swarm_chain::blocktree::Chain;
+use swarm_chain::blocktree::{Chain, ChainOptions};
 use swarm_chain::testkit::seal_with_pow;
 use swarm_chain::validate::l2_norm;
 use swarm_chain::{Block, BlockHash, UpdateMsg, UpdateParts, UpdateStats, build_template};
@@ -60,7 +60,7 @@ fn updates(g: &NodeGenesis, base: BlockHash, height: u64) -> Vec<UpdateMsg> {
                 stats: UpdateStats {
                     episodes: 2 + i as u32,
                     mean_return: height as f32 + 0.5 * i as f32,
-                    success_rate: (height * 10 + i) as f32 / 100.0,
+                    success_rate: ((height * 10 + i) % 101) as f32 / 100.0,
                 },
                 shares: Vec::new(),
             };
@@ -70,6 +70,11 @@ fn updates(g: &NodeGenesis, base: BlockHash, height: u64) -> Vec<UpdateMsg> {
 }
 
 fn fixture() -> Fixture {
+    fixture_of(HEIGHT, ChainOptions::default())
+}
+
+/// A stored chain of `height` blocks, kept as `opts` says.
+fn fixture_of(height: u64, opts: ChainOptions) -> Fixture {
     let tmp = tempfile::tempdir().unwrap();
     let root = tmp.path().to_owned();
     let mut spec = support::test_spec(0x207f_ffff);
@@ -77,10 +82,11 @@ fn fixture() -> Fixture {
     let genesis_file = support::write_genesis(&root, &spec);
     let genesis = NodeGenesis::from_config(build_config(&spec).unwrap()).unwrap();
     let data = root.join("data");
-    let mut chain = Chain::open(&data, genesis.genesis.clone()).unwrap();
+    let mut chain = Chain::open_with(&data, genesis.genesis.clone(), opts).unwrap();
     let mut hashes = vec![chain.tip().hash];
     let mut msgs = vec![Vec::new()];
-    for height in 1..=HEIGHT {
+    let tip = height;
+    for height in 1..=tip {
         let parent = chain.tip().hash;
         let ph = chain.header(&parent).unwrap();
         let ps = chain.tip_state().clone();
@@ -94,13 +100,13 @@ fn fixture() -> Fixture {
             ph.timestamp_ms + 300,
         )
         .unwrap();
-        assert_eq!(t.msgs.len(), candidates.len());
+        assert_eq!(t.msgs.len(), candidates.len(), "height {height}");
         let block = Block::new(seal_with_pow(t.header), t.msgs);
         chain.accept_block(block, now_ms()).unwrap();
         hashes.push(chain.tip().hash);
         msgs.push(candidates);
     }
-    assert_eq!(chain.tip().height, HEIGHT);
+    assert_eq!(chain.tip().height, tip);
     Fixture {
         _tmp: tmp,
         root,
@@ -494,6 +500,84 @@ fn verify_says_ok_and_names_the_first_bad_block() {
     assert_eq!(v["ok"], false);
     assert_eq!(v["bad"]["height"], 4);
     assert_eq!(v["tip"], f.hashes[3].to_hex());
+}
+
+/// Flips a byte in the middle of the first chunk of a stored state.
+fn corrupt_state(dir: &Path, hash: &BlockHash) {
+    use redb::ReadableTable;
+    const STATES: redb::TableDefinition<'_, (&[u8; 32], u32), &[u8]> =
+        redb::TableDefinition::new("states");
+    let db = redb::Database::create(dir.join(swarm_chain::store::DB_FILE)).unwrap();
+    let tx = db.begin_write().unwrap();
+    {
+        let mut t = tx.open_table(STATES).unwrap();
+        let mut chunk = t
+            .get((hash.as_bytes(), 0))
+            .unwrap()
+            .unwrap()
+            .value()
+            .to_vec();
+        let at = chunk.len() / 2;
+        chunk[at] ^= 0x40;
+        t.insert((hash.as_bytes(), 0), chunk.as_slice()).unwrap();
+    }
+    tx.commit().unwrap();
+}
+
+#[test]
+fn verify_of_a_pruned_store_starts_from_its_anchor_and_says_so() {
+    // 110 blocks keeping 64: the anchor is 32, the highest multiple of 32 at least 64
+    // below the tip; bodies below the anchor's replay window are gone.
+    let f = fixture_of(
+        110,
+        ChainOptions {
+            keep_blocks: Some(64),
+            ..ChainOptions::default()
+        },
+    );
+    let v = json(&f.dir_args(&["verify"]));
+    assert_eq!(v["ok"], true, "{v}");
+    assert_eq!(v["from_height"], 32);
+    assert_eq!(v["blocks"], 110);
+    assert_eq!(v["tip"], f.hashes[110].to_hex());
+    let text = ok(&f.dir_args(&["verify"]));
+    assert!(
+        text.starts_with("ok, 110 blocks") && text.contains("from the snapshot at height 32"),
+        "{text}"
+    );
+    // The status says where the kept states begin; the curve still covers every block.
+    assert_eq!(json(&f.dir_args(&["status"]))["anchor"], 32);
+    let rows = json(&f.dir_args(&["curve"]));
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 110, "a row per block after genesis");
+    assert_eq!(rows[4]["height"], 5, "pruned heights have their rows");
+    assert_eq!(rows[4]["updates"], f.msgs[5].len());
+
+    // The same through a running node's RPC.
+    let server = serve(&f);
+    let by_rpc = json(&rpc_args(&server.url, &["verify"]));
+    assert_eq!(by_rpc, v);
+    drop(server);
+
+    // A stored anchor state that is not the one its header commits to is named.
+    let bad = f.copy_data("bad-anchor");
+    corrupt_state(&bad, &f.hashes[32]);
+    let args = strs(&[
+        "--data-dir",
+        bad.to_str().unwrap(),
+        "--genesis",
+        f.genesis_file.to_str().unwrap(),
+        "verify",
+    ]);
+    let r = cli(&args);
+    assert_eq!(r.code, 2, "{}{}", r.stdout, r.stderr);
+    assert!(
+        r.stdout
+            .starts_with(&format!("bad block at height 32 ({})", f.hashes[32]))
+            && r.stdout.contains("model_root"),
+        "{}",
+        r.stdout
+    );
 }
 
 #[test]

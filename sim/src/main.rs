@@ -164,7 +164,8 @@ struct SybilArgs {
     #[arg(long, value_delimiter = ',', default_value = "steady,burst")]
     timings: Vec<String>,
     /// Configurations: per_update (every update weighs 1), shares (the genesis rule
-    /// weighed by proof-of-work shares), shares_median (the same with the weighted median).
+    /// weighed by proof-of-work shares), shares_median (the same with the weighted median),
+    /// shares_scaled_median (with sqrt_scaled_median).
     #[arg(
         long,
         value_delimiter = ',',
@@ -670,10 +671,17 @@ fn sybil(args: &SybilArgs) -> Result<(), SimError> {
                     aggregation: Some(AggregationRule::Median),
                     ..base.clone()
                 },
+                "shares_scaled_median" => Overrides {
+                    shares: Some(Some(genesis::SIM_SHARES)),
+                    aggregation: Some(AggregationRule::SqrtScaledMedian),
+                    ..base.clone()
+                },
                 other => {
                     return Err(SimError::config(
                         "--configs",
-                        format!("{other}: per_update, shares or shares_median"),
+                        format!(
+                            "{other}: per_update, shares, shares_median or shares_scaled_median"
+                        ),
                     ));
                 }
             };
@@ -730,7 +738,7 @@ fn sybil(args: &SybilArgs) -> Result<(), SimError> {
     })?;
     let g = genesis::devnet(&base)?;
     let note = format!(
-        "Simulated (`swarm-sim sybil`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds as the mean success over the evaluations of those last {} rounds. Every round the attacker signs K crafted updates under fresh pseudonyms and they reach the miner first (sign_flip = minus the honest updates' sum at the per-update bound {}). `per_update`: every update weighs 1, so compute does not count (one beta is run). `shares`: genesis weighs updates by proof-of-work shares (ratio_log2 {}, at most {} an update; each honest worker hashes {} nonces a round, the attacker beta/(1-beta) times all honest hashing, split over its K pseudonyms; the miner takes the heaviest updates first, at most {} a block; `burst`: the attacker publishes every other round, each update carrying both rounds' hashing, the most one block may count). `shares_median`: the same with the weighted median. weight share = the attacker's share of all block weight over the run (median over seeds, and the largest seed), most of one block = the largest share of a single block's weight it held on any seed, slot share = of all block updates. Genesis as the devnet's otherwise ({}).",
+        "Simulated (`swarm-sim sybil`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds as the mean success over the evaluations of those last {} rounds. Every round the attacker signs K crafted updates under fresh pseudonyms and they reach the miner first (sign_flip = minus the honest updates' sum at the per-update bound {}). `per_update`: every update weighs 1, so compute does not count (one beta is run). `shares`: genesis weighs updates by proof-of-work shares (ratio_log2 {}, at most {} an update; each honest worker hashes {} nonces a round, the attacker beta/(1-beta) times all honest hashing, split over its K pseudonyms; the miner takes the heaviest updates first, at most {} a block; `burst`: the attacker publishes every other round, each update carrying both rounds' hashing, the most one block may count). `shares_median`: the same with the weighted median; `shares_scaled_median`: with sqrt_scaled_median (the weighted median times the root of the effective count). weight share = the attacker's share of all block weight over the run (median over seeds, and the largest seed), most of one block = the largest share of a single block's weight it held on any seed, slot share = of all block updates. Genesis as the devnet's otherwise ({}).",
         args.workers,
         args.seeds,
         args.stop.threshold * 100.0,

@@ -234,9 +234,20 @@ pub fn layout(l: &ModelLayout, out: &Path) -> String {
 #[must_use]
 pub fn verify(r: &VerifyReport) -> String {
     match &r.bad {
-        None => format!(
+        None if r.from_height == 0 => format!(
             "ok, {} blocks (tip {}, model root {})\n",
             r.blocks, r.tip, r.model_root
+        ),
+        None => format!(
+            "ok, {} blocks (tip {}, model root {}) from the snapshot at height {}: headers \
+             1..={} by the header rules, its state by its model_root, blocks {}..={} in full\n",
+            r.blocks,
+            r.tip,
+            r.model_root,
+            r.from_height,
+            r.from_height,
+            r.from_height.saturating_add(1),
+            r.blocks
         ),
         Some(b) => format!(
             "bad block at height {} ({}): {}\n{} blocks before it verified\n",

@@ -4,10 +4,20 @@
 //! (proof of work, difficulty, timestamps, body, signatures, norms, replay, and the state
 //! rule: `model_root` equals the hash of the model the block's updates produce). The
 //! first block that fails is reported with the rule it broke.
+//!
+//! A pruned source has no bodies below its anchor. Its chain is then verified from the
+//! snapshot at the anchor (`swarm_chain::snapshot`): every header from genesis by the
+//! header rules, the anchor's state against its header's `model_root`, the bodies of the
+//! replay window below it against their headers, and every block above it in full. The
+//! report names the anchor, so what was taken on the headers' work is explicit.
 
 use serde::{Deserialize, Serialize};
-use swarm_chain::blocktree::{Accepted, Chain};
-use swarm_chain::{Block, BlockHash, Decode, ModelRoot, Unchecked};
+use std::path::Path;
+
+use swarm_chain::blocktree::{Accepted, Chain, ChainOptions};
+use swarm_chain::snapshot::Snapshot;
+use swarm_chain::state::ModelState;
+use swarm_chain::{Block, BlockHash, Decode, Genesis, ModelRoot, Unchecked};
 
 use super::source::Source;
 use crate::NodeError;
@@ -29,8 +39,12 @@ pub struct BadBlock {
 pub struct VerifyReport {
     /// `true` when every block passed.
     pub ok: bool,
-    /// Blocks after genesis that passed.
+    /// Blocks after genesis that passed (from the anchor on, in full; below it, by their
+    /// headers).
     pub blocks: u64,
+    /// The height whose stored state the replay started from: 0 for a full replay from
+    /// genesis; for a pruned source, its anchor.
+    pub from_height: u64,
     /// The last block that passed (genesis if none did).
     pub tip: BlockHash,
     /// Its model root, as recomputed by the replay.
@@ -53,7 +67,9 @@ impl VerifyReport {
 /// The source failed to answer, or the temporary chain could not be created. A block
 /// that breaks a rule is not an error: it is the report's `bad`.
 pub fn verify(src: &dyn Source) -> Result<VerifyReport, NodeError> {
-    let height = src.status()?.chain.height;
+    let status = src.status()?.chain;
+    let height = status.height;
+    let anchor = status.anchor.min(height);
     let hashes = src.best_hashes(0, height)?;
     let genesis = src.genesis().genesis.clone();
     let limits = genesis.decode_limits();
@@ -61,37 +77,58 @@ pub fn verify(src: &dyn Source) -> Result<VerifyReport, NodeError> {
         context: "creating a temporary directory for the replay".to_owned(),
         source,
     })?;
-    let mut fresh = Chain::open(tmp.path(), genesis)?;
-    let report = |fresh: &Chain, bad: Option<BadBlock>| {
+    let report = |fresh: &Chain, from_height: u64, bad: Option<BadBlock>| {
         let tip = fresh.tip();
         VerifyReport {
             ok: bad.is_none(),
             blocks: tip.height,
+            from_height,
             tip: tip.hash,
             model_root: fresh.tip_state().model_root(),
             bad,
         }
     };
-    let genesis_hash = fresh.tip().hash;
-    match hashes.first() {
-        Some(h) if *h == genesis_hash => {}
-        other => {
-            let bad = BadBlock {
-                height: 0,
-                hash: other.copied().unwrap_or(BlockHash::ZERO),
-                reason: format!("the stored chain does not start at genesis {genesis_hash}"),
-            };
-            return Ok(report(&fresh, Some(bad)));
-        }
+    let genesis_hash = genesis.header().hash();
+    if hashes.first() != Some(&genesis_hash) {
+        let fresh = Chain::open(tmp.path(), genesis)?;
+        let bad = BadBlock {
+            height: 0,
+            hash: hashes.first().copied().unwrap_or(BlockHash::ZERO),
+            reason: format!("the stored chain does not start at genesis {genesis_hash}"),
+        };
+        return Ok(report(&fresh, 0, Some(bad)));
     }
-    for (height, hash) in (0u64..).zip(&hashes).skip(1) {
+    let mut fresh = if anchor == 0 {
+        Chain::open(tmp.path(), genesis)?
+    } else {
+        match open_at_anchor(src, tmp.path(), genesis.clone(), &hashes, anchor) {
+            Ok(c) => c,
+            Err(reason) => {
+                // A refused snapshot wrote nothing: the directory holds genesis alone.
+                let fresh = Chain::open(tmp.path(), genesis)?;
+                let bad = BadBlock {
+                    height: anchor,
+                    hash: hashes
+                        .get(usize::try_from(anchor).unwrap_or(usize::MAX))
+                        .copied()
+                        .unwrap_or(BlockHash::ZERO),
+                    reason: format!("the snapshot at the prune anchor does not check: {reason}"),
+                };
+                return Ok(report(&fresh, anchor, Some(bad)));
+            }
+        }
+    };
+    let skip = usize::try_from(anchor)
+        .unwrap_or(usize::MAX)
+        .saturating_add(1);
+    for (height, hash) in (0u64..).zip(&hashes).skip(skip) {
         if let Err(reason) = replay_one(src, &mut fresh, *hash, &limits) {
             let bad = BadBlock {
                 height,
                 hash: *hash,
                 reason,
             };
-            return Ok(report(&fresh, Some(bad)));
+            return Ok(report(&fresh, anchor, Some(bad)));
         }
     }
     let missing = u64::try_from(hashes.len()).map_or(true, |n| n != height.saturating_add(1));
@@ -100,7 +137,54 @@ pub fn verify(src: &dyn Source) -> Result<VerifyReport, NodeError> {
         hash: BlockHash::ZERO,
         reason: format!("the best-chain index ends before the tip height {height}"),
     });
-    Ok(report(&fresh, bad))
+    Ok(report(&fresh, anchor, bad))
+}
+
+/// Starts the replay from the source's snapshot at `anchor` (module docs); `Err` says
+/// what does not check.
+fn open_at_anchor(
+    src: &dyn Source,
+    dir: &Path,
+    genesis: Genesis,
+    hashes: &[BlockHash],
+    anchor: u64,
+) -> Result<Chain, String> {
+    let at = |h: u64| {
+        hashes
+            .get(usize::try_from(h).unwrap_or(usize::MAX))
+            .copied()
+            .ok_or_else(|| format!("no best-chain hash at height {h}"))
+    };
+    let headers = src.raw_headers(1, anchor).map_err(|e| e.to_string())?;
+    for (h, header) in (1u64..).zip(&headers) {
+        if header.hash() != at(h)? {
+            return Err(format!("the header at height {h} is not the best chain's"));
+        }
+    }
+    let anchor_hash = at(anchor)?;
+    let bytes = src.raw_state(anchor_hash).map_err(|e| e.to_string())?;
+    let state = ModelState::decode(&bytes, genesis.state().params().len())
+        .map_err(|e| format!("the stored state does not decode: {e}"))?;
+    let window = u64::from(genesis.limits().staleness_blocks).saturating_add(2);
+    let first = anchor.saturating_sub(window).saturating_add(1).max(1);
+    let limits = genesis.decode_limits();
+    let mut bodies = Vec::new();
+    for h in first..=anchor {
+        let raw = src
+            .raw_block(at(h)?)
+            .map_err(|e| format!("the body at height {h}: {e}"))?;
+        bodies.push(
+            Block::<Unchecked>::decode(&raw, &limits)
+                .map_err(|e| format!("the body at height {h} does not decode: {e}"))?,
+        );
+    }
+    let snap = Snapshot {
+        headers,
+        state,
+        bodies,
+    };
+    Chain::open_from_snapshot(dir, genesis, ChainOptions::default(), snap, now_ms())
+        .map_err(|e| e.to_string())
 }
 
 /// Reads, decodes and replays one stored block; `Err` says what is wrong with it.

@@ -114,6 +114,8 @@ impl From<NodeError> for ApiError {
             NodeError::ServiceStopped(_) | NodeError::NetworkStopped => {
                 StatusCode::SERVICE_UNAVAILABLE
             }
+            // Below the prune anchor: the block is known, its state or body is gone.
+            NodeError::Chain(swarm_chain::ChainError::Pruned { .. }) => StatusCode::NOT_FOUND,
             _ => StatusCode::INTERNAL_SERVER_ERROR,
         };
         Self {

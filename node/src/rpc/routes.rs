@@ -41,6 +41,7 @@ pub fn router(ctx: RpcCtx) -> Router {
         .route("/msg/{id}", get(msg))
         .route("/model/{id}", get(model))
         .route("/model/{id}/summary", get(model_summary))
+        .route("/model/{id}/state", get(model_state_raw))
         .route("/mempool", get(mempool))
         .route("/peers", get(peers))
         .route("/metrics", get(metrics))
@@ -73,7 +74,7 @@ async fn status(State(ctx): State<RpcCtx>) -> ApiResult<Json<StatusView>> {
     };
     let m = &ctx.metrics;
     Ok(Json(StatusView {
-        chain: ChainStatus::of(genesis, &tip),
+        chain: ChainStatus::of(genesis, &tip, ctx.chain.anchor()),
         live: Live {
             peers: peers as u64,
             mempool: MempoolView {
@@ -255,6 +256,14 @@ async fn model(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<R
     let mut bytes = Vec::with_capacity(state.params().len() * 4);
     swarm_chain::encode::put_f32_slice(&mut bytes, state.params());
     Ok(([(CONTENT_TYPE, "application/octet-stream")], bytes).into_response())
+}
+
+/// The whole model state after a block (parameters and optimizer moments) in its
+/// canonical encoding, the one `model_root` hashes: what a client starting from a
+/// snapshot checks against the block's header.
+async fn model_state_raw(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Response> {
+    let (_, state) = model_state(&ctx, &id).await?;
+    Ok(([(CONTENT_TYPE, "application/octet-stream")], state.encode()).into_response())
 }
 
 async fn model_summary(

@@ -6,7 +6,7 @@
 pub mod rpc;
 pub mod store;
 
-use swarm_chain::{BlockHash, MsgId};
+use swarm_chain::{BlockHash, MsgId, SealedHeader};
 
 use super::args::SourceArgs;
 use crate::NodeError;
@@ -71,6 +71,20 @@ pub trait Source {
     /// # Errors
     /// `NotFound`, or the source failed.
     fn raw_block(&self, hash: BlockHash) -> Result<Vec<u8>, NodeError>;
+
+    /// The canonical encoding of the whole model state after block `hash` (what its
+    /// `model_root` hashes).
+    ///
+    /// # Errors
+    /// `NotFound` (also below a pruned node's anchor), or the source failed.
+    fn raw_state(&self, hash: BlockHash) -> Result<Vec<u8>, NodeError>;
+
+    /// The best-chain headers at heights `from..=to` (clipped to the tip), as sealed
+    /// headers whose hashes the source's views name.
+    ///
+    /// # Errors
+    /// A header that does not hash to its view's hash, or the source failed.
+    fn raw_headers(&self, from: u64, to: u64) -> Result<Vec<SealedHeader>, NodeError>;
 }
 
 /// Opens the source `args` names.

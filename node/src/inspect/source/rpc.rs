@@ -6,7 +6,7 @@
 
 use swarm_api::RpcClient;
 use swarm_api::view::{BlockId, BlockSummary, BlockView, FoundMsg, HeaderView, Status};
-use swarm_chain::{BlockHash, MsgId};
+use swarm_chain::{BlockHash, MsgId, SealedHeader};
 use swarm_worker::genesis::NodeGenesis;
 
 use super::Source;
@@ -104,5 +104,31 @@ impl Source for RpcSource {
     fn raw_block(&self, hash: BlockHash) -> Result<Vec<u8>, NodeError> {
         let max = u64::from(self.genesis.genesis.limits().max_block_bytes);
         Ok(self.client.raw_block(hash, max)?)
+    }
+
+    fn raw_state(&self, hash: BlockHash) -> Result<Vec<u8>, NodeError> {
+        // Parameters and, at most, Adam's two moment vectors and its step count.
+        let n = u64::from(self.genesis.genesis.config().model.param_count);
+        let max = n.saturating_mul(12).saturating_add(64);
+        Ok(self.client.model_state(BlockId::Hash(hash), max)?)
+    }
+
+    fn raw_headers(&self, from: u64, to: u64) -> Result<Vec<SealedHeader>, NodeError> {
+        let mut out = Vec::new();
+        let mut next = from;
+        while next <= to {
+            let count = (to - next).saturating_add(1).min(HEADER_PAGE);
+            let page = self.client.headers(next, count)?;
+            if page.is_empty() {
+                break;
+            }
+            for v in &page {
+                out.push(v.to_sealed().map_err(|problem| {
+                    NodeError::NotFound(format!("header {} as served: {problem}", v.hash))
+                })?);
+            }
+            next = next.saturating_add(page.len() as u64);
+        }
+        Ok(out)
     }
 }

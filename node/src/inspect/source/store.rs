@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use swarm_chain::blocktree::Chain;
 use swarm_chain::store::DB_FILE;
-use swarm_chain::{BlockHash, ChainError, MsgId};
+use swarm_chain::{BlockHash, ChainError, MsgId, SealedHeader};
 
 use super::Source;
 use crate::NodeError;
@@ -86,7 +86,11 @@ impl Source for StoreSource {
 
     fn status(&self) -> Result<Status, NodeError> {
         Ok(Status {
-            chain: ChainStatus::of(&self.genesis.genesis, &self.chain.tip()),
+            chain: ChainStatus::of(
+                &self.genesis.genesis,
+                &self.chain.tip(),
+                self.chain.anchor(),
+            ),
             live: None,
         })
     }
@@ -156,5 +160,18 @@ impl Source for StoreSource {
         self.chain
             .block_bytes(&hash)?
             .ok_or_else(|| not_found(BlockId::Hash(hash)))
+    }
+
+    fn raw_state(&self, hash: BlockHash) -> Result<Vec<u8>, NodeError> {
+        self.chain
+            .state_at(&hash)?
+            .map(|s| s.encode())
+            .ok_or_else(|| not_found(BlockId::Hash(hash)))
+    }
+
+    fn raw_headers(&self, from: u64, to: u64) -> Result<Vec<SealedHeader>, NodeError> {
+        Ok((from..=to.min(self.chain.tip().height))
+            .filter_map(|h| self.chain.header_at(h))
+            .collect())
     }
 }
