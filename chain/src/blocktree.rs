@@ -31,7 +31,7 @@
 //! bytes per block.
 
 use std::collections::{HashMap, HashSet};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use swarm_consensus::target::Target;
 use swarm_consensus::work::{TipChoice, Work, choose_tip};
@@ -135,6 +135,9 @@ pub enum Accepted {
 #[derive(Debug)]
 pub struct Chain {
     store: Store,
+    /// Where the store lives and how it was opened (to reopen it from a snapshot).
+    pub(crate) dir: PathBuf,
+    pub(crate) opts: ChainOptions,
     genesis: Genesis,
     snapshot_interval: u64,
     /// Bodies kept below the tip (`None`: all), at least the replay window plus one
@@ -230,6 +233,8 @@ impl Chain {
         let anchor = store.anchor()?;
         Ok(Self {
             store,
+            dir: dir.to_owned(),
+            opts,
             genesis,
             snapshot_interval,
             keep_blocks,
@@ -651,12 +656,20 @@ impl Chain {
         }
     }
 
-    /// Best-chain blocks at heights `from..from + max` (clipped to the tip).
+    /// Best-chain blocks at heights `from..from + max`, clipped to the tip and to the
+    /// bodies kept (a pruned chain's start at `anchor - W + 1`).
     ///
     /// # Errors
     /// Store error.
     pub fn block_range(&self, from: u64, max: usize) -> Result<Vec<Block<Checked>>, ChainError> {
-        let start = usize::try_from(from).unwrap_or(usize::MAX);
+        let first_body = if self.anchor == 0 {
+            0
+        } else {
+            self.anchor
+                .saturating_sub(self.replay_window())
+                .saturating_add(1)
+        };
+        let start = usize::try_from(from.max(first_body)).unwrap_or(usize::MAX);
         self.best
             .iter()
             .skip(start)

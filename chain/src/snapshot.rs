@@ -55,6 +55,33 @@ impl ChainView for Headers {
 }
 
 impl Chain {
+    /// Replaces this chain, which must hold nothing but genesis, by one started from
+    /// `snap` in the same directory with the same options (what a node does when it
+    /// syncs from a snapshot).
+    ///
+    /// # Errors
+    /// As [`Chain::open_from_snapshot`], with the chain as it was (reopened) when the
+    /// snapshot is refused, or `None` if even that failed (a store error).
+    pub fn into_snapshot(
+        self,
+        snap: Snapshot,
+        now_ms: u64,
+    ) -> Result<Self, Box<(Option<Self>, ChainError)>> {
+        if self.tip().height != 0 {
+            let e = ChainError::Snapshot(format!(
+                "the chain is at height {}, not at genesis",
+                self.tip().height
+            ));
+            return Err(Box::new((Some(self), e)));
+        }
+        let (dir, genesis, opts) = (self.dir.clone(), self.genesis().clone(), self.opts);
+        drop(self);
+        match Self::open_from_snapshot(&dir, genesis.clone(), opts, snap, now_ms) {
+            Ok(c) => Ok(c),
+            Err(e) => Err(Box::new((Self::open_with(&dir, genesis, opts).ok(), e))),
+        }
+    }
+
     /// Opens a chain in the empty data directory `dir` from `snap` (module docs), then as
     /// [`Chain::open_with`]. `now_ms` bounds the headers' timestamps as for any block.
     ///

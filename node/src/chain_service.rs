@@ -22,6 +22,7 @@ use swarm_chain::blocktree::{Accepted, Chain, TipInfo};
 use swarm_chain::genesis::Genesis;
 use swarm_chain::hash::{BlockHash, MsgId};
 use swarm_chain::header::SealedHeader;
+use swarm_chain::snapshot::Snapshot;
 use swarm_chain::state::ModelState;
 use swarm_chain::summary::BodySummary;
 use swarm_chain::template::{Template, build_template};
@@ -124,6 +125,10 @@ enum Request {
         reply: oneshot::Sender<Result<Vec<Block<Checked>>, ChainError>>,
     },
     SummaryAt(u64, oneshot::Sender<SummaryReply>),
+    InstallSnapshot {
+        snap: Box<Snapshot>,
+        reply: oneshot::Sender<Result<TipInfo, ChainError>>,
+    },
     Locator(oneshot::Sender<Vec<BlockHash>>),
     HeadersAfter {
         locator: Vec<BlockHash>,
@@ -155,6 +160,9 @@ pub struct ChainHandle {
     tx: mpsc::Sender<Request>,
     tip: watch::Receiver<Tip>,
     genesis: Arc<Genesis>,
+    /// The chain deletes old bodies (it may start from a snapshot; an archival one
+    /// replays from genesis).
+    prunes: bool,
 }
 
 /// The running service: its handle and the thread to join at shutdown.
@@ -225,6 +233,7 @@ impl ChainService {
         essential: Essential,
     ) -> Result<(Self, mpsc::Receiver<ChainEvent>), NodeError> {
         let genesis = Arc::new(chain.genesis().clone());
+        let prunes = chain.prunes();
         let tip = snapshot(&chain, Arc::from([]));
         let mined = recently_mined(&chain, &tip.allowed_bases);
         let (tip_tx, tip_rx) = watch::channel(tip);
@@ -247,6 +256,7 @@ impl ChainService {
                     tx,
                     tip: tip_rx,
                     genesis,
+                    prunes,
                 },
                 thread: Some(thread),
             },
@@ -361,6 +371,28 @@ fn serve(
             }
             Request::BlockRange { from, max, reply } => {
                 let _ = reply.send(chain.block_range(from, max));
+            }
+            Request::InstallSnapshot { snap, reply } => {
+                match chain.into_snapshot(*snap, clock.now_ms()).map_err(|b| *b) {
+                    Ok(c) => {
+                        chain = c;
+                        let tip = snapshot(&chain, Arc::from([]));
+                        let ids = recently_mined(&chain, &tip.allowed_bases);
+                        send_event(ev_tx, ChainEvent::Connected { ids });
+                        tip_tx.send_replace(tip);
+                        info!(height = chain.tip().height, "chain started from a snapshot");
+                        let _ = reply.send(Ok(chain.tip()));
+                    }
+                    Err((Some(c), e)) => {
+                        chain = c;
+                        let _ = reply.send(Err(e));
+                    }
+                    Err((None, e)) => {
+                        warn!(error = %e, "the store did not reopen after a refused snapshot");
+                        let _ = reply.send(Err(e));
+                        break;
+                    }
+                }
             }
             Request::SummaryAt(h, r) => {
                 let found = chain
@@ -545,6 +577,24 @@ impl ChainHandle {
     #[must_use]
     pub fn anchor(&self) -> u64 {
         self.tip.borrow().anchor
+    }
+
+    /// Whether the chain deletes old bodies (and so may start from a snapshot).
+    #[must_use]
+    pub const fn prunes(&self) -> bool {
+        self.prunes
+    }
+
+    /// Replaces a chain that holds only genesis by one started from `snap` (checked as
+    /// `swarm_chain::snapshot` says); returns the new tip.
+    ///
+    /// # Errors
+    /// `ServiceStopped`, or the chain error that refused the snapshot (nothing changed).
+    pub async fn install_snapshot(&self, snap: Snapshot) -> Result<TipInfo, NodeError> {
+        let snap = Box::new(snap);
+        Ok(self
+            .ask(|reply| Request::InstallSnapshot { snap, reply })
+            .await??)
     }
 
     /// The current best tip with its state.

@@ -245,6 +245,7 @@ pub(crate) const fn response_kind(r: &Response) -> &'static str {
         Response::Blocks(_) => "Blocks",
         Response::Updates(_) => "Updates",
         Response::Error(_) => "Error",
+        Response::State(_) => "State",
     }
 }
 

@@ -13,12 +13,16 @@
 //!
 //! Layout: one tag byte, then the variant's fields.
 //! - `Request::Status(s)` = 0, status. `GetHeaders` = 1, `u32` n, n x 32 (locator), `u32` max.
-//!   `GetBlocks` = 2, `u32` n, n x 32. `GetUpdates` = 3, `u32` n, n x 32.
+//!   `GetBlocks` = 2, `u32` n, n x 32. `GetUpdates` = 3, `u32` n, n x 32. `GetState` = 4,
+//!   32 (block hash).
 //! - `Response::Status` = 0, status. `Headers` = 1, `u32` n, n x 168. `Blocks` = 2, `u32` n,
 //!   n x (`u32` len, block). `Updates` = 3, `u32` n, n x update. `Error` = 4, `u16` code.
-//! - Status: genesis 32, tip 32, height `u64`, total work 32 (big-endian U256).
+//!   `State` = 5, `u32` len, the model state's canonical encoding.
+//! - Status: genesis 32, tip 32, height `u64`, total work 32 (big-endian U256), anchor
+//!   `u64` (the lowest height whose state the peer can serve).
 
 use swarm_chain::encode::Reader;
+use swarm_chain::state::ModelState;
 use swarm_chain::{Block, BlockHash, Decode, DecodeLimits, Encode, MsgId, SealedHeader, UpdateMsg};
 use swarm_consensus::work::Work;
 
@@ -46,6 +50,10 @@ pub struct Status {
     pub height: u64,
     /// Cumulative work through the tip.
     pub total_work: Work,
+    /// Its prune anchor: it has bodies only from about here and states only from here
+    /// (0: every height). A fresh node that cannot replay from genesis asks for a
+    /// snapshot instead.
+    pub anchor: u64,
 }
 
 /// Why a request was not answered with data.
@@ -59,6 +67,8 @@ pub enum ErrorCode {
     Busy,
     /// The status names another genesis.
     WrongGenesis,
+    /// The responder does not have it (below its prune anchor, or not on its best chain).
+    Unavailable,
 }
 
 impl ErrorCode {
@@ -68,6 +78,7 @@ impl ErrorCode {
             Self::Internal => 2,
             Self::Busy => 3,
             Self::WrongGenesis => 4,
+            Self::Unavailable => 5,
         }
     }
 
@@ -77,6 +88,7 @@ impl ErrorCode {
             2 => Some(Self::Internal),
             3 => Some(Self::Busy),
             4 => Some(Self::WrongGenesis),
+            5 => Some(Self::Unavailable),
             _ => None,
         }
     }
@@ -105,6 +117,11 @@ pub enum Request {
         /// At most genesis `max_updates`.
         ids: Vec<MsgId>,
     },
+    /// The whole model state after a best-chain block (snapshot sync).
+    GetState {
+        /// The block.
+        block: BlockHash,
+    },
 }
 
 /// The answer to a [`Request`].
@@ -118,6 +135,8 @@ pub enum Response {
     Blocks(Vec<Block>),
     /// The update messages the responder had, in the order asked.
     Updates(Vec<UpdateMsg>),
+    /// The model state asked for (checked by the asker against the block's header).
+    State(ModelState),
     /// No data.
     Error(ErrorCode),
 }
@@ -177,13 +196,14 @@ fn finish(r: Reader<'_>, what: &'static str) -> Result<(), NodeError> {
 }
 
 impl Status {
-    const LEN: usize = 32 + 32 + 8 + 32;
+    const LEN: usize = 32 + 32 + 8 + 32 + 8;
 
     fn encode_to(&self, out: &mut Vec<u8>) {
         out.extend_from_slice(self.genesis.as_bytes());
         out.extend_from_slice(self.tip.as_bytes());
         out.extend_from_slice(&self.height.to_le_bytes());
         out.extend_from_slice(&self.total_work.to_be_bytes());
+        out.extend_from_slice(&self.anchor.to_le_bytes());
     }
 
     fn decode_from(r: &mut Reader<'_>) -> Result<Self, NodeError> {
@@ -192,11 +212,13 @@ impl Status {
         let tip = BlockHash::from_bytes(r.array().map_err(e)?);
         let height = r.u64().map_err(e)?;
         let total_work = Work::from_be_bytes(r.array().map_err(e)?);
+        let anchor = r.u64().map_err(e)?;
         Ok(Self {
             genesis,
             tip,
             height,
             total_work,
+            anchor,
         })
     }
 }
@@ -224,6 +246,10 @@ impl Request {
             Self::GetUpdates { ids } => {
                 out.push(3);
                 put_hashes(&mut out, ids.iter().map(MsgId::as_bytes));
+            }
+            Self::GetState { block } => {
+                out.push(4);
+                out.extend_from_slice(block.as_bytes());
             }
         }
         out
@@ -258,6 +284,9 @@ impl Request {
             3 => Self::GetUpdates {
                 ids: hashes(&mut r, "getupdates", max_updates(limits), MsgId::from_bytes)?,
             },
+            4 => Self::GetState {
+                block: BlockHash::from_bytes(r.array().map_err(chain_err(what))?),
+            },
             other => {
                 return Err(NodeError::Wire {
                     what,
@@ -268,6 +297,15 @@ impl Request {
         finish(r, what)?;
         Ok(req)
     }
+}
+
+/// The largest model state: parameters and, with Adam, two moment vectors, plus the
+/// lengths, tag, step and powers.
+fn max_state_bytes(limits: &DecodeLimits) -> usize {
+    usize::try_from(limits.param_count)
+        .unwrap_or(usize::MAX)
+        .saturating_mul(12)
+        .saturating_add(64)
 }
 
 fn max_updates(limits: &DecodeLimits) -> usize {
@@ -317,6 +355,13 @@ impl Response {
             Self::Error(code) => {
                 out.push(4);
                 out.extend_from_slice(&code.to_u16().to_le_bytes());
+            }
+            Self::State(state) => {
+                let bytes = state.encode();
+                out.reserve(5 + bytes.len());
+                out.push(5);
+                put_u32_len(&mut out, bytes.len());
+                out.extend_from_slice(&bytes);
             }
         }
         out
@@ -383,6 +428,21 @@ impl Response {
                     reason: format!("unknown error code {v}"),
                 })?;
                 Self::Error(code)
+            }
+            5 => {
+                let max = max_state_bytes(limits);
+                let len = r.u32().map_err(chain_err("state length"))?;
+                let len = usize::try_from(len).unwrap_or(usize::MAX);
+                if len > max {
+                    return Err(NodeError::WireLimit {
+                        what: "state bytes",
+                        got: len as u64,
+                        expected: max as u64,
+                    });
+                }
+                let bytes = r.take(len).map_err(chain_err("state"))?;
+                let n = usize::try_from(limits.param_count).unwrap_or(usize::MAX);
+                Self::State(ModelState::decode(bytes, n).map_err(chain_err("state"))?)
             }
             other => {
                 return Err(NodeError::Wire {

@@ -20,7 +20,7 @@ use swarm_consensus::work::Work;
 use swarm_consensus::{CompactTarget, Target, U256};
 use swarm_node::network::{self, Keypair, NetworkClient, NetworkConfig, NetworkEvent, PeerId};
 use swarm_node::sync::{self, Action, Input, SyncConfig, SyncManager, SyncTiming};
-use swarm_node::wire::{MAX_HEADERS, Request, Response, Status};
+use swarm_node::wire::{ErrorCode, MAX_HEADERS, Request, Response, Status};
 
 // ------------------------------------------------------------------ the state machine
 
@@ -60,6 +60,7 @@ fn status_of(chain: &[SealedHeader], height: u64) -> Status {
         tip: chain[height as usize].hash(),
         height,
         total_work: Work::from_u256(U256::from(height + 1)),
+        anchor: 0,
     }
 }
 
@@ -98,6 +99,7 @@ impl Remote {
                     .collect(),
             ),
             Request::GetUpdates { .. } => Response::Updates(vec![]),
+            Request::GetState { .. } => Response::Error(ErrorCode::Unavailable),
         }
     }
 }

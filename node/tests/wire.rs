@@ -5,6 +5,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod support;
+use swarm_chain::state::ModelState;
 use swarm_chain::testkit as kit;
 
 use proptest::prelude::*;
@@ -59,12 +60,16 @@ prop_compose! {
 }
 
 prop_compose! {
-    fn arb_status()(g in arb_hash(), t in arb_hash(), height in any::<u64>(), w in arb_hash()) -> Status {
+    fn arb_status()(
+        g in arb_hash(), t in arb_hash(), height in any::<u64>(), w in arb_hash(),
+        anchor in any::<u64>(),
+    ) -> Status {
         Status {
             genesis: BlockHash::from_bytes(g),
             tip: BlockHash::from_bytes(t),
             height,
             total_work: Work::from_be_bytes(w),
+            anchor,
         }
     }
 }
@@ -86,6 +91,9 @@ fn arb_request() -> impl Strategy<Value = Request> {
         prop::collection::vec(arb_hash(), 0..=8).prop_map(|ids| Request::GetUpdates {
             ids: ids.into_iter().map(MsgId::from_bytes).collect(),
         }),
+        arb_hash().prop_map(|b| Request::GetState {
+            block: BlockHash::from_bytes(b),
+        }),
     ]
 }
 
@@ -105,9 +113,19 @@ fn arb_response() -> impl Strategy<Value = Response> {
             Just(ErrorCode::Malformed),
             Just(ErrorCode::Internal),
             Just(ErrorCode::Busy),
-            Just(ErrorCode::WrongGenesis)
+            Just(ErrorCode::WrongGenesis),
+            Just(ErrorCode::Unavailable)
         ]
         .prop_map(Response::Error),
+        any::<u32>().prop_map(|seed| {
+            // A state of the genesis model's size (the decoder takes no other).
+            let n = limits().param_count as usize;
+            let params = (0..n)
+                .map(|i| ((i as u32 ^ seed) % 1000) as f32 / 7.0)
+                .collect();
+            let state = ModelState::genesis(params, &genesis().config().server_optimizer).unwrap();
+            Response::State(state)
+        }),
     ]
 }
 

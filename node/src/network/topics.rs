@@ -51,7 +51,7 @@ impl ChainNames {
         }
         let topic =
             |kind: TopicKind| IdentTopic::new(format!("/swarm-rl/{chain_id}/{}", kind.suffix()));
-        let sync = StreamProtocol::try_from_owned(format!("/swarm-rl/{chain_id}/sync/1")).map_err(
+        let sync = StreamProtocol::try_from_owned(format!("/swarm-rl/{chain_id}/sync/2")).map_err(
             |_| NodeError::ChainId {
                 got: chain_id.to_owned(),
                 expected: "a chain id that forms a valid protocol name",
@@ -85,7 +85,8 @@ impl ChainNames {
             .find(|k| self.topic(*k).hash() == *hash)
     }
 
-    /// The request-response protocol for sync: `/swarm-rl/<chain-id>/sync/1`.
+    /// The request-response protocol for sync: `/swarm-rl/<chain-id>/sync/2` (2: the
+    /// status carries the prune anchor, and states can be asked for).
     pub fn sync_protocol(&self) -> &StreamProtocol {
         &self.sync
     }
@@ -106,7 +107,7 @@ mod tests {
             names.topic(TopicKind::Blocks).to_string(),
             "/swarm-rl/00ab/blocks"
         );
-        assert_eq!(names.sync_protocol().as_ref(), "/swarm-rl/00ab/sync/1");
+        assert_eq!(names.sync_protocol().as_ref(), "/swarm-rl/00ab/sync/2");
         let hash = names.topic(TopicKind::Blocks).hash();
         assert_eq!(names.kind_of(&hash), Some(TopicKind::Blocks));
     }

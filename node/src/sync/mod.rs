@@ -5,6 +5,8 @@
 //!
 //! ```text
 //! router --SyncHandle (peer up/down, inbound request, orphan)--> sync task
+//!   a fresh pruning node far behind a peer: snapshot::run first (headers, one state,
+//!   the window's bodies --> ChainHandle::install_snapshot), then as below
 //!   sync task: manager::SyncManager (pure state machine) --Action--> network requests
 //!              (one tokio task each, with a per-request timeout) --Input--> manager
 //!   Action::Submit --> ChainHandle::submit_block (in chain order) --> Input::Submitted
@@ -16,7 +18,9 @@
 
 pub mod manager;
 pub mod serve;
+pub mod snapshot;
 
+use std::collections::HashSet;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -123,6 +127,7 @@ pub fn local_status(chain: &ChainHandle) -> Status {
         tip: tip.hash,
         height: tip.height,
         total_work: tip.work,
+        anchor: chain.anchor(),
     }
 }
 
@@ -213,6 +218,7 @@ async fn run(
     refresh.tick().await;
     let mut last_stats = SyncStats::default();
     let answers = Arc::new(Semaphore::new(MAX_CONCURRENT_ANSWERS));
+    let mut snapshot_tried: HashSet<PeerId> = HashSet::new();
     loop {
         let input = tokio::select! {
             c = control.recv() => match c {
@@ -240,6 +246,21 @@ async fn run(
             _ = refresh.tick() => Input::Refresh,
         };
         let mut queue = vec![input];
+        if let Some((peer, status)) = status_of(queue.first())
+            && snapshot::wanted(&chain, mgr.local(), &status)
+            && snapshot_tried.insert(peer)
+        {
+            info!(%peer, height = status.height, anchor = status.anchor, "sync: from a snapshot");
+            let timeout = timing.request_timeout;
+            match snapshot::run(&chain, &net, &limits, peer, status, timeout).await {
+                Ok(tip) => info!(height = tip.height, tip = %tip.hash, "sync: snapshot installed"),
+                Err(e) => warn!(%peer, error = %e, "sync: snapshot refused, replaying blocks"),
+            }
+            // The manager learns the (new) local tip before the peer's status.
+            if let Some(tip) = local_tip(&chain).await {
+                queue.push(tip);
+            }
+        }
         while let Some(input) = queue.pop() {
             for action in mgr.handle(input) {
                 if let Some(next) = execute(
@@ -269,6 +290,19 @@ async fn run(
         last_stats = s;
     }
     debug!("sync task stopped");
+}
+
+/// The peer and status an input carries, if it is a status.
+fn status_of(input: Option<&Input>) -> Option<(PeerId, Status)> {
+    match input? {
+        Input::PeerStatus { peer, status }
+        | Input::Response {
+            peer,
+            response: Response::Status(status),
+            ..
+        } => Some((*peer, *status)),
+        _ => None,
+    }
 }
 
 async fn local_tip(chain: &ChainHandle) -> Option<Input> {

@@ -40,6 +40,20 @@ pub async fn answer(chain: &ChainHandle, mempool: &MempoolHandle, request: Reque
             Response::Blocks(page)
         }
         Request::GetUpdates { ids } => Response::Updates(updates(chain, mempool, ids).await),
+        Request::GetState { block } => {
+            let height = chain.header(block).await.ok().flatten().map(|h| h.height);
+            let best = match height {
+                Some(h) => chain.header_at(h).await.ok().flatten().map(|h| h.hash()),
+                None => None,
+            };
+            if best != Some(block) {
+                return Response::Error(ErrorCode::Unavailable);
+            }
+            match chain.state_at(block).await {
+                Ok(Some(s)) => Response::State(s),
+                Ok(None) | Err(_) => Response::Error(ErrorCode::Unavailable),
+            }
+        }
     }
 }
 

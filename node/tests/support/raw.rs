@@ -74,6 +74,7 @@ impl RawPeer {
             tip: genesis.header().hash(),
             height: 0,
             total_work: Work::ZERO,
+            anchor: 0,
         };
         let limits = genesis.decode_limits();
         let (s, u, net) = (Arc::clone(&seen), Arc::clone(&serves), client.clone());
@@ -225,6 +226,7 @@ fn answer(
         }
         Ok(Request::GetHeaders { .. }) => Response::Headers(Vec::new()),
         Ok(Request::GetBlocks { .. }) => Response::Blocks(Vec::new()),
+        Ok(Request::GetState { .. }) => Response::Error(ErrorCode::Unavailable),
         Err(_) => Response::Error(ErrorCode::Malformed),
     }
 }
