@@ -34,7 +34,8 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
     // competing blocks at one height stay rare.
     // Updates weighed by shares, as on the devnet.
     let mut spec = support::test_spec(0x1e10_0000);
-    spec.shares = swarm_worker::genesis::devnet_spec(0).shares;
+    let devnet = swarm_worker::genesis::devnet_spec(0);
+    (spec.shares, spec.aggregation) = (devnet.shares, devnet.aggregation);
     let genesis = support::write_genesis(dir.path(), &spec);
     let (nodes, _) = support::setup(&genesis, dir.path(), 3).await;
 

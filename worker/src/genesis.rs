@@ -436,9 +436,11 @@ pub const DEVNET_SHARES: ShareRule = ShareRule {
 };
 
 /// The devnet's genesis (what the repo's genesis.json holds): rl's tuned arm and PPO
-/// defaults and model, `sqrt_scaled_mean` + sgd lr 1 (FedAvg's step times sqrt(updates): a
-/// lone node is exactly PPO, and N workers move the model further per block than one; plain
-/// mean does not, see sim/ and results/experiment.md), a 1 s block interval (rl's default
+/// defaults and model, `sqrt_scaled_median` + sgd lr 1 (the share-weighted median, which a
+/// Sybil with a minority of the hashing cannot move out of the honest values, times the
+/// root of the effective update count: a lone node is exactly PPO, and N workers move the
+/// model further per block than one, as fast as `sqrt_scaled_mean` honest-only, see
+/// results/scaled_median.md), a 1 s block interval (rl's default
 /// round trains in ~0.1 s; a shorter interval would grow the store by ~1 MB per block
 /// several times a second), a 10 s ASERT half-life, 6 s future drift, a difficulty floor of
 /// 2^20 expected hashes (`0x1e100000` = 2^236; ~0.1 s of one core), min 1 update (a lone node progresses), max 8,
@@ -471,7 +473,7 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
             Activation::Relu => ChainActivation::Relu,
         },
         init_seed: 1,
-        aggregation: swarm_chain::aggregate::AggregationRule::SqrtScaledMean,
+        aggregation: swarm_chain::aggregate::AggregationRule::SqrtScaledMedian,
         server_optimizer: swarm_chain::state::ServerOptimizer::Sgd { lr: 1.0 },
         arm: ArmConfig::default(),
         ppo: PpoConfig::default(),

@@ -41,6 +41,11 @@ pub fn test_spec(pow_limit: u32) -> GenesisSpec {
     // The raw peers of these tests sign updates without hashing for them; the tests of
     // share weighting (devnet3, shares) put the devnet's rule back.
     spec.shares = None;
+    // Without share weights the median's hold on a Sybil is gone, and on this small model
+    // the unweighted scaled median learns slower than the mean (byzantine_miner's honest
+    // last third: 10.7-17.6 over 6 runs against 15.8-20.9 over 16 with the mean), so the
+    // node tests' learning bounds keep the mean; devnet3 runs the devnet's pair.
+    spec.aggregation = swarm_chain::aggregate::AggregationRule::SqrtScaledMean;
     spec
 }
 
@@ -71,7 +76,9 @@ pub fn options(
         mdns: false,
         env: Vec::new(),
         seed: Some(seed),
-        keep_blocks: Some(swarm_chain::blocktree::DEFAULT_KEEP_BLOCKS),
+        // Archival: these tests read whole chains back (`best_blocks`); pruning has its
+        // own (snapshot_sync, and the devnet script's nodes run the default).
+        keep_blocks: None,
     }
 }
 
@@ -156,10 +163,10 @@ pub async fn best_blocks(chain: &ChainHandle) -> Vec<Block<Checked>> {
     let mut from = 1;
     while from <= tip {
         let page = chain.block_range(from, 64).await.unwrap();
-        if page.is_empty() {
+        let Some(last) = page.last() else {
             break;
-        }
-        from += page.len() as u64;
+        };
+        from = last.header().height + 1;
         out.extend(page);
     }
     out
