@@ -5,6 +5,9 @@
 #   scripts/devnet.sh status     height, tip, peers, mean return, success rate per node
 #   scripts/devnet.sh intervals [S]  node 0's block intervals after the first S seconds
 #                                (default 120) against the genesis target_block_ms
+#   scripts/devnet.sh resources [M [S]]  every S seconds (default 60) for M minutes
+#                                (default 30): node 0's height, then each node's disk (MB)
+#                                and RSS (MB): the figures a long run must keep bounded
 #   scripts/devnet.sh logs I     follow node I's log
 #   scripts/devnet.sh rpc I      print node I's RPC URL
 #   scripts/devnet.sh down       stop the nodes this script started (by recorded pid)
@@ -127,6 +130,33 @@ pc=lambda x: 100.0*(x-target)/target
 print("blocks %d, %d after the first %d s; target %d ms; mean interval %.0f ms (%+.0f %%); median of 10-block means %.0f ms (%+.0f %%); median interval %.0f ms (for memoryless proof of work ln 2 = 0.69 of the mean); targets %s .. %s" % (len(ts), len(late)+1, skip//1000, target, mean, pc(mean), w, pc(w), med, hs[1]["target"] if len(hs)>1 else "-", hs[-1]["target"]))' "$genesis" "$skip" <<<"$headers"
 }
 
+# One line every `every` seconds for `minutes` minutes: seconds since the first line,
+# node 0's height, then per node its data dir's MB on disk and its RSS in MB.
+resources() {
+  local minutes="${1:-30}" every="${2:-60}"
+  [[ "$minutes" =~ ^[0-9]+$ && "$every" =~ ^[0-9]+$ && "$every" -gt 0 ]] ||
+    die "resources: minutes and seconds must be numbers, got '$minutes' '$every'"
+  running || die "no devnet is running (scripts/devnet.sh up)"
+  local url start now line f pid n rss
+  url="$(rpc_url 0)"
+  start=$(date +%s)
+  printf 't_s height node:disk_mb/rss_mb...\n'
+  while :; do
+    now=$(date +%s)
+    line="$((now - start)) $(curl -fsS --max-time 5 "$url/status" 2>/dev/null |
+      python3 -c 'import json,sys; print(json.load(sys.stdin)["height"])' 2>/dev/null || echo -)"
+    for f in "$dir"/node-*.pid; do
+      [ -e "$f" ] || continue
+      pid=$(cat "$f"); n=$(basename "$f" .pid)
+      rss=$(ps -o rss= -p "$pid" 2>/dev/null | tr -d ' ')
+      line="$line ${n#node-}:$(du -sm "$dir/$n" | cut -f1)/$(( ${rss:-0} / 1024 ))"
+    done
+    echo "$line"
+    [ $((now - start)) -ge $((minutes * 60)) ] && break
+    sleep "$every"
+  done
+}
+
 # Alive and not a zombie (an exited node whose parent has not reaped it yet holds no lock).
 alive() {
   kill -0 "$1" 2>/dev/null || return 1
@@ -158,8 +188,9 @@ case "${1:-}" in
   up) up "${2:-3}" ;;
   status) status ;;
   intervals) intervals "${2:-120}" ;;
+  resources) resources "${2:-30}" "${3:-60}" ;;
   logs) [ -n "${2:-}" ] || die "usage: devnet.sh logs I"; exec tail -F "$dir/node-$2.log" ;;
   rpc) [ -n "${2:-}" ] || die "usage: devnet.sh rpc I"; rpc_url "$2" ;;
   down) down ;;
-  *) die "usage: devnet.sh up [N] | status | intervals [S] | logs I | rpc I | down" ;;
+  *) die "usage: devnet.sh up [N] | status | intervals [S] | resources [M [S]] | logs I | rpc I | down" ;;
 esac

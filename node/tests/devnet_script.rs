@@ -223,6 +223,19 @@ fn devnet_script_runs_three_nodes_that_agree_and_verify() {
         iv.stdout
     );
 
+    // One line of the resource figures: height, then disk and RSS of each of the 3 nodes.
+    let res = net.script(&["resources", "0", "1"]);
+    assert!(res.success(), "resources: {}{}", res.stdout, res.stderr);
+    let line = res.stdout.lines().nth(1).unwrap_or_default();
+    let fields: Vec<&str> = line.split_whitespace().collect();
+    assert_eq!(fields.len(), 2 + 3, "{}", res.stdout);
+    for (i, f) in fields[2..].iter().enumerate() {
+        let (node, figures) = f.split_once(':').unwrap();
+        let (disk, rss) = figures.split_once('/').unwrap();
+        assert_eq!(node, i.to_string());
+        assert!(disk.parse::<u64>().unwrap() > 0 && rss.parse::<u64>().unwrap() > 0, "{f}");
+    }
+
     let down = net.script(&["down"]);
     assert!(down.success());
     assert_eq!(down.stdout.matches("stopped pid").count(), 3);
