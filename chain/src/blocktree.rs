@@ -179,17 +179,7 @@ impl Chain {
     /// # Errors
     /// A store of another genesis (`WrongGenesis`), a store error, or an inconsistent store.
     pub fn open_with(dir: &Path, genesis: Genesis, opts: ChainOptions) -> Result<Self, ChainError> {
-        let g_block = genesis.block();
-        let g_work = block_work(g_block.header())?;
-        let store = Store::open(
-            dir,
-            GenesisInit {
-                block: &g_block,
-                work: g_work,
-                state: genesis.state(),
-                limits: genesis.decode_limits(),
-            },
-        )?;
+        let (store, _) = open_store(dir, &genesis)?;
         let mut index = HashMap::new();
         let mut next_seen = 0u64;
         for record in store.load_index()? {
@@ -878,6 +868,22 @@ impl ChainView for Chain {
 }
 
 /// The work a header's target proves.
+/// Opens (or initialises) the store of `genesis` in `dir`; also returns genesis' work.
+pub(crate) fn open_store(dir: &Path, genesis: &Genesis) -> Result<(Store, Work), ChainError> {
+    let g_block = genesis.block();
+    let g_work = block_work(g_block.header())?;
+    let store = Store::open(
+        dir,
+        GenesisInit {
+            block: &g_block,
+            work: g_work,
+            state: genesis.state(),
+            limits: genesis.decode_limits(),
+        },
+    )?;
+    Ok((store, g_work))
+}
+
 pub(crate) fn block_work(header: &SealedHeader) -> Result<Work, ChainError> {
     let target = Target::from_compact(header.target)?;
     Ok(Work::from_target(&target))

@@ -16,12 +16,12 @@ use std::path::Path;
 
 use crate::ChainError;
 use crate::block::{Block, Unchecked};
-use crate::blocktree::{Chain, ChainOptions, block_work};
+use crate::blocktree::{Chain, ChainOptions, block_work, open_store};
 use crate::genesis::Genesis;
 use crate::hash::{BlockHash, MsgId};
 use crate::header::SealedHeader;
 use crate::state::ModelState;
-use crate::store::{GenesisInit, IndexRecord, Store};
+use crate::store::IndexRecord;
 use crate::update::Pseudonym;
 use crate::validate::{self, ChainView};
 
@@ -98,18 +98,8 @@ impl Chain {
         snap: Snapshot,
         now_ms: u64,
     ) -> Result<Self, ChainError> {
-        let g_block = genesis.block();
-        let g_header = *g_block.header();
-        let g_work = block_work(&g_header)?;
-        let store = Store::open(
-            dir,
-            GenesisInit {
-                block: &g_block,
-                work: g_work,
-                state: genesis.state(),
-                limits: genesis.decode_limits(),
-            },
-        )?;
+        let g_header = *genesis.header();
+        let (store, g_work) = open_store(dir, &genesis)?;
         if store.tip()? != g_header.hash() {
             return Err(ChainError::Snapshot(format!(
                 "the store in {} already holds a chain",

@@ -441,16 +441,15 @@ fn curve_has_a_row_per_block_and_writes_csv_and_svg() {
     assert!(svg.matches("<polyline").count() >= 2, "two curves drawn");
 }
 
-/// Rewrites the first stored chunk of `hash`'s block in a copy of the store, flipping a
-/// byte inside its first update vector.
-fn corrupt_block(dir: &Path, hash: &BlockHash) {
+/// Rewrites the first stored chunk of `hash`'s value in `table` ("blocks": a byte inside
+/// its first update vector; "states": one of its parameters) in a copy of the store.
+fn flip_stored_byte(dir: &Path, table: &str, hash: &BlockHash) {
     use redb::ReadableTable;
-    const BLOCKS: redb::TableDefinition<'_, (&[u8; 32], u32), &[u8]> =
-        redb::TableDefinition::new("blocks");
+    let def: redb::TableDefinition<'_, (&[u8; 32], u32), &[u8]> = redb::TableDefinition::new(table);
     let db = redb::Database::create(dir.join(swarm_chain::store::DB_FILE)).unwrap();
     let tx = db.begin_write().unwrap();
     {
-        let mut t = tx.open_table(BLOCKS).unwrap();
+        let mut t = tx.open_table(def).unwrap();
         let mut chunk = t
             .get((hash.as_bytes(), 0))
             .unwrap()
@@ -473,7 +472,7 @@ fn verify_says_ok_and_names_the_first_bad_block() {
     assert!(r.stdout.contains(&f.hashes[6].to_hex()));
 
     let bad = f.copy_data("corrupt");
-    corrupt_block(&bad, &f.hashes[4]);
+    flip_stored_byte(&bad, "blocks", &f.hashes[4]);
     let args = strs(&[
         "--data-dir",
         bad.to_str().unwrap(),
@@ -500,28 +499,6 @@ fn verify_says_ok_and_names_the_first_bad_block() {
     assert_eq!(v["ok"], false);
     assert_eq!(v["bad"]["height"], 4);
     assert_eq!(v["tip"], f.hashes[3].to_hex());
-}
-
-/// Flips a byte in the middle of the first chunk of a stored state.
-fn corrupt_state(dir: &Path, hash: &BlockHash) {
-    use redb::ReadableTable;
-    const STATES: redb::TableDefinition<'_, (&[u8; 32], u32), &[u8]> =
-        redb::TableDefinition::new("states");
-    let db = redb::Database::create(dir.join(swarm_chain::store::DB_FILE)).unwrap();
-    let tx = db.begin_write().unwrap();
-    {
-        let mut t = tx.open_table(STATES).unwrap();
-        let mut chunk = t
-            .get((hash.as_bytes(), 0))
-            .unwrap()
-            .unwrap()
-            .value()
-            .to_vec();
-        let at = chunk.len() / 2;
-        chunk[at] ^= 0x40;
-        t.insert((hash.as_bytes(), 0), chunk.as_slice()).unwrap();
-    }
-    tx.commit().unwrap();
 }
 
 #[test]
@@ -561,7 +538,7 @@ fn verify_of_a_pruned_store_starts_from_its_anchor_and_says_so() {
 
     // A stored anchor state that is not the one its header commits to is named.
     let bad = f.copy_data("bad-anchor");
-    corrupt_state(&bad, &f.hashes[32]);
+    flip_stored_byte(&bad, "states", &f.hashes[32]);
     let args = strs(&[
         "--data-dir",
         bad.to_str().unwrap(),

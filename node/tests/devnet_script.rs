@@ -233,7 +233,10 @@ fn devnet_script_runs_three_nodes_that_agree_and_verify() {
         let (node, figures) = f.split_once(':').unwrap();
         let (disk, rss) = figures.split_once('/').unwrap();
         assert_eq!(node, i.to_string());
-        assert!(disk.parse::<u64>().unwrap() > 0 && rss.parse::<u64>().unwrap() > 0, "{f}");
+        assert!(
+            disk.parse::<u64>().unwrap() > 0 && rss.parse::<u64>().unwrap() > 0,
+            "{f}"
+        );
     }
 
     let down = net.script(&["down"]);
