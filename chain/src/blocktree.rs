@@ -44,6 +44,7 @@ use crate::genesis::Genesis;
 use crate::hash::{BlockHash, ModelRoot, MsgId};
 use crate::header::SealedHeader;
 use crate::orphans::{DEFAULT_MAX_ORPHAN_BYTES, DEFAULT_MAX_ORPHANS, OrphanPool};
+use crate::snapshot::{first_body_height, replay_window};
 use crate::state::ModelState;
 use crate::state::apply_updates;
 use crate::store::{BestChange, Commit, GenesisInit, IndexRecord, Prune, Store};
@@ -66,6 +67,10 @@ pub struct ChainOptions {
     pub keep_blocks: Option<u64>,
 }
 
+/// States kept every this many heights by default (`ChainOptions::snapshot_interval`):
+/// also the heights at which a peer can serve a snapshot cheaply.
+pub const DEFAULT_SNAPSHOT_INTERVAL: u64 = 32;
+
 /// Bodies kept below the tip by default: Bitcoin Core's floor (`MIN_BLOCKS_TO_KEEP`). Far
 /// beyond any reorg a proof-of-work chain sees in practice, and beyond the replay rule's
 /// window (`staleness_blocks + 2`); the floor moves in steps of the snapshot interval,
@@ -75,7 +80,7 @@ pub const DEFAULT_KEEP_BLOCKS: u64 = 288;
 impl Default for ChainOptions {
     fn default() -> Self {
         Self {
-            snapshot_interval: 32,
+            snapshot_interval: DEFAULT_SNAPSHOT_INTERVAL,
             max_orphans: DEFAULT_MAX_ORPHANS,
             max_orphan_bytes: DEFAULT_MAX_ORPHAN_BYTES,
             keep_blocks: Some(DEFAULT_KEEP_BLOCKS),
@@ -135,14 +140,12 @@ pub enum Accepted {
 #[derive(Debug)]
 pub struct Chain {
     store: Store,
-    /// Where the store lives and how it was opened (to reopen it from a snapshot).
+    /// Where the store lives (to reopen it from a snapshot).
     pub(crate) dir: PathBuf,
+    /// As opened, made valid: `snapshot_interval >= 1`, and `keep_blocks` at least the
+    /// replay window plus one interval.
     pub(crate) opts: ChainOptions,
     genesis: Genesis,
-    snapshot_interval: u64,
-    /// Bodies kept below the tip (`None`: all), at least the replay window plus one
-    /// snapshot interval.
-    keep_blocks: Option<u64>,
     /// The prune anchor: states below it are gone, and bodies at and below `anchor - W`
     /// (`W = staleness_blocks + 2`, the replay rule's window: the bodies a child of the
     /// anchor is checked against stay). 0 until the first prune.
@@ -214,20 +217,22 @@ impl Chain {
             )));
         }
         let snapshot_interval = opts.snapshot_interval.max(1);
-        let window = u64::from(genesis.limits().staleness_blocks).saturating_add(2);
         // The anchor trails the tip by `keep .. keep + interval - 1`, and bodies reach
-        // `window` below it.
-        let keep_blocks = opts
-            .keep_blocks
-            .map(|k| k.max(window.saturating_add(snapshot_interval)));
+        // the replay window below it.
+        let window = replay_window(&genesis);
+        let opts = ChainOptions {
+            snapshot_interval,
+            keep_blocks: opts
+                .keep_blocks
+                .map(|k| k.max(window.saturating_add(snapshot_interval))),
+            ..opts
+        };
         let anchor = store.anchor()?;
         Ok(Self {
             store,
             dir: dir.to_owned(),
             opts,
             genesis,
-            snapshot_interval,
-            keep_blocks,
             anchor,
             index,
             best,
@@ -396,7 +401,7 @@ impl Chain {
             work,
             seen: self.next_seen,
         };
-        let snapshot = header.height.is_multiple_of(self.snapshot_interval);
+        let snapshot = header.height.is_multiple_of(self.opts.snapshot_interval);
         let tip = self.tip_record();
         let mut commit = Commit {
             block: Some((&checked, record)),
@@ -429,7 +434,7 @@ impl Chain {
             });
             commit.put_states.push((hash, &state));
             let old_tip = tip.header;
-            if !old_tip.height.is_multiple_of(self.snapshot_interval) {
+            if !old_tip.height.is_multiple_of(self.opts.snapshot_interval) {
                 commit.drop_states.push(old_tip.hash());
             }
             commit.prune = self.prune_plan(header.height, fork_height);
@@ -467,15 +472,15 @@ impl Chain {
     /// heights `(old - W, new - W]` goes, on any branch, and every state at heights
     /// `[old, new]` except the best block's at the new anchor.
     fn prune_plan(&self, tip_height: u64, fork_height: u64) -> Option<Prune> {
-        let keep = self.keep_blocks?;
-        let k = self.snapshot_interval;
+        let keep = self.opts.keep_blocks?;
+        let k = self.opts.snapshot_interval;
         let below = tip_height.checked_sub(keep)?.min(fork_height);
         // k >= 1 (open_with clamps it), so neither step can fail.
         let anchor = below.checked_div(k)?.checked_mul(k)?;
         if anchor <= self.anchor {
             return None;
         }
-        let w = self.replay_window();
+        let w = replay_window(&self.genesis);
         let (old_bodies, new_bodies) = (self.anchor.saturating_sub(w), anchor.saturating_sub(w));
         let kept_state = self.best_hash(anchor);
         let mut plan = Prune {
@@ -499,11 +504,6 @@ impl Chain {
         Some(plan)
     }
 
-    /// Blocks below a block whose bodies the replay rule reads (`staleness_blocks + 2`).
-    fn replay_window(&self) -> u64 {
-        u64::from(self.genesis.limits().staleness_blocks).saturating_add(2)
-    }
-
     /// Caches a connected block's keys and forgets those below the replay window.
     fn remember_keys(&mut self, hash: BlockHash, block: &Block<Checked>) {
         let keys = block
@@ -513,8 +513,11 @@ impl Chain {
             .collect();
         let height = block.header().height;
         self.recent_keys.insert(hash, (height, keys));
-        let window = u64::from(self.genesis.limits().staleness_blocks).saturating_add(2);
-        let floor = self.tip_record().header.height.saturating_sub(window);
+        let floor = self
+            .tip_record()
+            .header
+            .height
+            .saturating_sub(replay_window(&self.genesis));
         self.recent_keys.retain(|_, (h, _)| *h >= floor);
     }
 
@@ -655,9 +658,7 @@ impl Chain {
         let first_body = if self.anchor == 0 {
             0
         } else {
-            self.anchor
-                .saturating_sub(self.replay_window())
-                .saturating_add(1)
+            first_body_height(&self.genesis, self.anchor)
         };
         let start = usize::try_from(from.max(first_body)).unwrap_or(usize::MAX);
         self.best
@@ -792,7 +793,7 @@ impl Chain {
     /// Whether this chain deletes old bodies.
     #[must_use]
     pub fn prunes(&self) -> bool {
-        self.keep_blocks.is_some()
+        self.opts.keep_blocks.is_some()
     }
 
     /// Number of orphans held.
@@ -867,7 +868,6 @@ impl ChainView for Chain {
     }
 }
 
-/// The work a header's target proves.
 /// Opens (or initialises) the store of `genesis` in `dir`; also returns genesis' work.
 pub(crate) fn open_store(dir: &Path, genesis: &Genesis) -> Result<(Store, Work), ChainError> {
     let g_block = genesis.block();
@@ -884,6 +884,7 @@ pub(crate) fn open_store(dir: &Path, genesis: &Genesis) -> Result<(Store, Work),
     Ok((store, g_work))
 }
 
+/// The work a header's target proves.
 pub(crate) fn block_work(header: &SealedHeader) -> Result<Work, ChainError> {
     let target = Target::from_compact(header.target)?;
     Ok(Work::from_target(&target))

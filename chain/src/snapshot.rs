@@ -25,6 +25,24 @@ use crate::store::IndexRecord;
 use crate::update::Pseudonym;
 use crate::validate::{self, ChainView};
 
+/// Blocks below a block whose bodies the replay rule (6b) reads to check it:
+/// `staleness_blocks + 2`. A pruned chain keeps them below its anchor, and a snapshot
+/// carries them.
+#[must_use]
+pub fn replay_window(genesis: &Genesis) -> u64 {
+    u64::from(genesis.limits().staleness_blocks).saturating_add(2)
+}
+
+/// The lowest height whose body a chain anchored at `anchor` keeps, and a snapshot at
+/// `anchor` carries: `max(1, anchor - replay_window + 1)`.
+#[must_use]
+pub fn first_body_height(genesis: &Genesis, anchor: u64) -> u64 {
+    anchor
+        .saturating_sub(replay_window(genesis))
+        .saturating_add(1)
+        .max(1)
+}
+
 /// What a snapshot carries.
 #[derive(Debug, Clone)]
 pub struct Snapshot {
@@ -146,12 +164,7 @@ impl Chain {
             )));
         }
 
-        let window = u64::from(genesis.limits().staleness_blocks).saturating_add(2);
-        let first = anchor
-            .height
-            .saturating_sub(window)
-            .saturating_add(1)
-            .max(1);
+        let first = first_body_height(&genesis, anchor.height);
         let want: Vec<SealedHeader> = snap
             .headers
             .iter()

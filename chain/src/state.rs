@@ -225,6 +225,14 @@ impl ModelState {
         out
     }
 
+    /// The longest encoding a state of `n_params` parameters can have (with Adam's two
+    /// moment vectors): the bound a reader of untrusted bytes checks before reading.
+    #[must_use]
+    pub fn max_encoded_len(n_params: usize) -> usize {
+        let vec_len = n_params.saturating_mul(4).saturating_add(4);
+        vec_len.saturating_mul(3).saturating_add(1 + 8 + 4 + 4)
+    }
+
     /// Length of [`Self::encode`]'s output.
     #[must_use]
     pub fn encoded_len(&self) -> usize {
@@ -543,6 +551,14 @@ mod tests {
         beta2: 0.999,
         eps: 1e-8,
     };
+
+    #[test]
+    fn the_longest_encoding_is_an_adam_state() {
+        let adam = ModelState::genesis(vec![0.5; 7], &ADAM).unwrap();
+        assert_eq!(adam.encode().len(), ModelState::max_encoded_len(7));
+        let sgd = ModelState::genesis(vec![0.5; 7], &ServerOptimizer::Sgd { lr: 1.0 }).unwrap();
+        assert!(sgd.encode().len() < ModelState::max_encoded_len(7));
+    }
 
     #[test]
     fn sgd_is_descent_on_the_pseudo_gradient() {

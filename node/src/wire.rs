@@ -299,15 +299,6 @@ impl Request {
     }
 }
 
-/// The largest model state: parameters and, with Adam, two moment vectors, plus the
-/// lengths, tag, step and powers.
-fn max_state_bytes(limits: &DecodeLimits) -> usize {
-    usize::try_from(limits.param_count)
-        .unwrap_or(usize::MAX)
-        .saturating_mul(12)
-        .saturating_add(64)
-}
-
 fn max_updates(limits: &DecodeLimits) -> usize {
     usize::try_from(limits.max_updates).unwrap_or(usize::MAX)
 }
@@ -430,7 +421,8 @@ impl Response {
                 Self::Error(code)
             }
             5 => {
-                let max = max_state_bytes(limits);
+                let n = usize::try_from(limits.param_count).unwrap_or(usize::MAX);
+                let max = ModelState::max_encoded_len(n);
                 let len = r.u32().map_err(chain_err("state length"))?;
                 let len = usize::try_from(len).unwrap_or(usize::MAX);
                 if len > max {
@@ -441,7 +433,6 @@ impl Response {
                     });
                 }
                 let bytes = r.take(len).map_err(chain_err("state"))?;
-                let n = usize::try_from(limits.param_count).unwrap_or(usize::MAX);
                 Self::State(ModelState::decode(bytes, n).map_err(chain_err("state"))?)
             }
             other => {

@@ -120,10 +120,15 @@ fn fixture_of(height: u64, opts: ChainOptions) -> Fixture {
 
 impl Fixture {
     /// `--data-dir DATA --genesis FILE` then `args`.
-    fn dir_args<'a>(&'a self, args: &[&'a str]) -> Vec<String> {
+    fn dir_args(&self, args: &[&str]) -> Vec<String> {
+        self.args_in(&self.data, args)
+    }
+
+    /// `--data-dir DIR --genesis FILE` then `args`: another store of this chain (a copy).
+    fn args_in(&self, dir: &Path, args: &[&str]) -> Vec<String> {
         let mut v = vec![
             "--data-dir".to_owned(),
-            self.data.display().to_string(),
+            dir.display().to_string(),
             "--genesis".to_owned(),
             self.genesis_file.display().to_string(),
         ];
@@ -331,13 +336,7 @@ fn rpc_and_data_dir_give_the_same_output() {
     assert_eq!(v["blocks"], HEIGHT);
 
     // The served store is locked by its (running) chain service.
-    let r = cli(&strs(&[
-        "--data-dir",
-        server.dir.to_str().unwrap(),
-        "--genesis",
-        f.genesis_file.to_str().unwrap(),
-        "status",
-    ]));
+    let r = cli(&f.args_in(&server.dir, &["status"]));
     assert_eq!(r.code, 1);
     assert!(
         r.stderr.contains("in use by a running node") && r.stderr.contains("--rpc"),
@@ -473,13 +472,7 @@ fn verify_says_ok_and_names_the_first_bad_block() {
 
     let bad = f.copy_data("corrupt");
     flip_stored_byte(&bad, "blocks", &f.hashes[4]);
-    let args = strs(&[
-        "--data-dir",
-        bad.to_str().unwrap(),
-        "--genesis",
-        f.genesis_file.to_str().unwrap(),
-        "verify",
-    ]);
+    let args = f.args_in(&bad, &["verify"]);
     let r = cli(&args);
     assert_eq!(r.code, 2, "a bad chain exits 2: {}{}", r.stdout, r.stderr);
     assert!(
@@ -539,13 +532,7 @@ fn verify_of_a_pruned_store_starts_from_its_anchor_and_says_so() {
     // A stored anchor state that is not the one its header commits to is named.
     let bad = f.copy_data("bad-anchor");
     flip_stored_byte(&bad, "states", &f.hashes[32]);
-    let args = strs(&[
-        "--data-dir",
-        bad.to_str().unwrap(),
-        "--genesis",
-        f.genesis_file.to_str().unwrap(),
-        "verify",
-    ]);
+    let args = f.args_in(&bad, &["verify"]);
     let r = cli(&args);
     assert_eq!(r.code, 2, "{}{}", r.stdout, r.stderr);
     assert!(

@@ -165,8 +165,7 @@ fn open_at_anchor(
     let bytes = src.raw_state(anchor_hash).map_err(|e| e.to_string())?;
     let state = ModelState::decode(&bytes, genesis.state().params().len())
         .map_err(|e| format!("the stored state does not decode: {e}"))?;
-    let window = u64::from(genesis.limits().staleness_blocks).saturating_add(2);
-    let first = anchor.saturating_sub(window).saturating_add(1).max(1);
+    let first = swarm_chain::snapshot::first_body_height(&genesis, anchor);
     let limits = genesis.decode_limits();
     let mut bodies = Vec::new();
     for h in first..=anchor {

@@ -15,8 +15,8 @@
 use std::time::Duration;
 
 use libp2p::PeerId;
-use swarm_chain::blocktree::{ChainOptions, DEFAULT_KEEP_BLOCKS, TipInfo};
-use swarm_chain::snapshot::Snapshot;
+use swarm_chain::blocktree::{DEFAULT_KEEP_BLOCKS, DEFAULT_SNAPSHOT_INTERVAL, TipInfo};
+use swarm_chain::snapshot::{Snapshot, first_body_height};
 use swarm_chain::{DecodeLimits, SealedHeader};
 
 use crate::NodeError;
@@ -76,7 +76,7 @@ pub async fn run(
         }
     }
 
-    let interval = ChainOptions::default().snapshot_interval;
+    let interval = DEFAULT_SNAPSHOT_INTERVAL;
     let top = headers.len() as u64;
     let anchor = top
         .checked_div(interval)
@@ -95,8 +95,7 @@ pub async fn run(
         return Err(refused("no state for the snapshot block"));
     };
 
-    let window = u64::from(chain.genesis().limits().staleness_blocks).saturating_add(2);
-    let first = anchor.saturating_sub(window).saturating_add(1).max(1);
+    let first = first_body_height(chain.genesis(), anchor);
     let want: Vec<_> = headers
         .iter()
         .filter(|h| h.height >= first)

@@ -6,6 +6,7 @@
 
 use swarm_api::RpcClient;
 use swarm_api::view::{BlockId, BlockSummary, BlockView, FoundMsg, HeaderView, Status};
+use swarm_chain::state::ModelState;
 use swarm_chain::{BlockHash, MsgId, SealedHeader};
 use swarm_worker::genesis::NodeGenesis;
 
@@ -82,6 +83,40 @@ impl Source for RpcSource {
     }
 
     fn best_hashes(&self, from: u64, to: u64) -> Result<Vec<BlockHash>, NodeError> {
+        Ok(self
+            .header_views(from, to)?
+            .into_iter()
+            .map(|h| h.hash)
+            .collect())
+    }
+
+    fn raw_block(&self, hash: BlockHash) -> Result<Vec<u8>, NodeError> {
+        let max = u64::from(self.genesis.genesis.limits().max_block_bytes);
+        Ok(self.client.raw_block(hash, max)?)
+    }
+
+    fn raw_state(&self, hash: BlockHash) -> Result<Vec<u8>, NodeError> {
+        let n = self.genesis.genesis.state().params().len();
+        let max = ModelState::max_encoded_len(n) as u64;
+        Ok(self.client.model_state(BlockId::Hash(hash), max)?)
+    }
+
+    fn raw_headers(&self, from: u64, to: u64) -> Result<Vec<SealedHeader>, NodeError> {
+        self.header_views(from, to)?
+            .iter()
+            .map(|v| {
+                v.to_sealed().map_err(|problem| {
+                    NodeError::NotFound(format!("header {} as served: {problem}", v.hash))
+                })
+            })
+            .collect()
+    }
+}
+
+impl RpcSource {
+    /// Best-chain header views at heights `from..=to`, clipped to the tip as the store's
+    /// range is, in pages of `HEADER_PAGE`.
+    fn header_views(&self, from: u64, to: u64) -> Result<Vec<HeaderView>, NodeError> {
         let mut out = Vec::new();
         let mut next = from;
         while next <= to {
@@ -95,39 +130,8 @@ impl Source for RpcSource {
             let Some(last) = page.last().map(|h| h.height) else {
                 break;
             };
-            out.extend(page.into_iter().map(|h| h.hash));
+            out.extend(page);
             next = last.saturating_add(1);
-        }
-        Ok(out)
-    }
-
-    fn raw_block(&self, hash: BlockHash) -> Result<Vec<u8>, NodeError> {
-        let max = u64::from(self.genesis.genesis.limits().max_block_bytes);
-        Ok(self.client.raw_block(hash, max)?)
-    }
-
-    fn raw_state(&self, hash: BlockHash) -> Result<Vec<u8>, NodeError> {
-        // Parameters and, at most, Adam's two moment vectors and its step count.
-        let n = u64::from(self.genesis.genesis.config().model.param_count);
-        let max = n.saturating_mul(12).saturating_add(64);
-        Ok(self.client.model_state(BlockId::Hash(hash), max)?)
-    }
-
-    fn raw_headers(&self, from: u64, to: u64) -> Result<Vec<SealedHeader>, NodeError> {
-        let mut out = Vec::new();
-        let mut next = from;
-        while next <= to {
-            let count = (to - next).saturating_add(1).min(HEADER_PAGE);
-            let page = self.client.headers(next, count)?;
-            if page.is_empty() {
-                break;
-            }
-            for v in &page {
-                out.push(v.to_sealed().map_err(|problem| {
-                    NodeError::NotFound(format!("header {} as served: {problem}", v.hash))
-                })?);
-            }
-            next = next.saturating_add(page.len() as u64);
         }
         Ok(out)
     }
