@@ -222,12 +222,20 @@ pub fn replay(g: &Genesis, blocks: &[Block<Unchecked>]) -> ModelState {
     s
 }
 
-/// The state `chain`'s best branch implies, replayed from genesis out of its stored blocks.
+/// The state `chain`'s best branch implies, replayed out of its stored blocks: from
+/// genesis, or on a pruned chain from the state kept at its anchor.
 pub fn replay_best(chain: &Chain) -> ModelState {
-    let blocks: Vec<Block<Unchecked>> = (1..=chain.tip().height)
-        .map(|h| chain.block_at(h).unwrap().unwrap().into_unchecked())
-        .collect();
-    replay(chain.genesis(), &blocks)
+    let g = chain.genesis();
+    let anchor = chain.anchor();
+    let mut s = chain
+        .state_at(&chain.best_hash(anchor).unwrap())
+        .unwrap()
+        .unwrap();
+    for h in anchor + 1..=chain.tip().height {
+        let b = chain.block_at(h).unwrap().unwrap();
+        s = crate::apply_updates(g, h, &s, b.msgs()).unwrap();
+    }
+    s
 }
 
 // -- a view and blocks built against it, for the validation tests

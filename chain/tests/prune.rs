@@ -109,6 +109,8 @@ fn pruned_and_archival_nodes_agree_through_a_reorg_and_old_bodies_go() {
     assert_eq!(p.tip().height, 42);
     assert_eq!(p.tip_state(), a.tip_state());
     assert_eq!(p.tip_state(), &kit::replay_best(&a));
+    // Replayed from what the pruned node kept: its anchor's state and the bodies above.
+    assert_eq!(p.tip_state(), &kit::replay_best(&p));
 
     // A heavier branch forking below the floor: the archive reorgs to it, the pruned node
     // refuses it (it cannot rebuild the fork's state) and marks nothing invalid.
