@@ -1,11 +1,14 @@
 //! Flooding: one raw peer sends 2 000 distinct valid updates a second
-//! (fresh keys, the right length, on H1's current tip) and hundreds of orphan blocks (valid
-//! proof of work at the floor target, unknown parents) to honest node H1, which mines with
-//! honest node H2. Asserted: H1's mempool stays within its configured count and byte
+//! (fresh keys, the right length, on H1's current tip) and a second raw peer sends hundreds
+//! of orphan blocks (valid proof of work at the floor target, unknown parents) to honest
+//! node H1, which mines with honest node H2. The orphans come from their own peer because
+//! a node fetches a block's missing updates from its relayer a few at a time: from the
+//! update flooder, whose own event loop is saturated, too few would arrive to test the
+//! orphan pool's bound. Asserted: H1's mempool stays within its configured count and byte
 //! limits and its orphan pool within its bound the whole time, honest updates still reach
 //! blocks while the flood runs, RPC `/status` keeps answering, and both nodes agree after
 //! it. Printed: the flood rate, the pools' high-water marks, `/status` latency and the
-//! test process's peak RSS (VmHWM: both nodes and the attacker).
+//! test process's peak RSS (VmHWM: both nodes and both attackers).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -149,7 +152,11 @@ async fn run() {
             .await
             .unwrap()
     };
-    attacker.serve(orphans.iter().map(|(_, m)| m.clone()));
+    let orphaner = RawPeer::spawn(&g, vec![h1_addr.clone()]).await;
+    orphaner
+        .wait_connected(h1.net().unwrap().local_peer_id())
+        .await;
+    orphaner.serve(orphans.iter().map(|(_, m)| m.clone()));
 
     // The update flood: a blocking thread signs updates on H1's current tip, the
     // publisher sends them as fast as the attacker's event loop takes them.
@@ -179,11 +186,25 @@ async fn run() {
             }
         })
     };
+    let orphan_publisher = {
+        let client = orphaner.client.clone();
+        let orphans: Vec<Vec<u8>> = orphans.iter().map(|(c, _)| c.encode()).collect();
+        let stop = Arc::clone(&stop);
+        tokio::spawn(async move {
+            // Spread over the first half of the flood, so the pool fills while it runs.
+            let gap = FLOOD / 2 / u32::try_from(ORPHANS).unwrap();
+            for o in orphans {
+                if stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                let _ = client.publish(TopicKind::Blocks, o).await;
+                tokio::time::sleep(gap).await;
+            }
+        })
+    };
     let publisher = {
         let (client, published) = (attacker.client.clone(), Arc::clone(&published));
-        let orphans: Vec<Vec<u8>> = orphans.iter().map(|(c, _)| c.encode()).collect();
         tokio::spawn(async move {
-            let mut orphans = orphans.into_iter();
             let mut n = 0u64;
             // Paced at RATE: faster than the node takes them, the attacker's own publish
             // queue (in this process) would dominate the memory figure.
@@ -196,12 +217,6 @@ async fn run() {
                     published.fetch_add(1, Ordering::Relaxed);
                 }
                 n += 1;
-                // One orphan every 20 updates, until all are out.
-                if n.is_multiple_of(20)
-                    && let Some(o) = orphans.next()
-                {
-                    let _ = client.publish(TopicKind::Blocks, o).await;
-                }
             }
         })
     };
@@ -242,9 +257,11 @@ async fn run() {
     let h_end = h1.chain().tip().height;
     signer.join().unwrap();
     publisher.await.unwrap();
+    orphan_publisher.await.unwrap();
     let sent = published.load(Ordering::Relaxed);
     let hwm_after = support::vm_hwm_kib();
     attacker.stop();
+    orphaner.stop();
 
     let tip = support::converge(&[&h1, &h2], h_end, Duration::from_secs(60)).await;
     let blocks = support::best_blocks(h1.chain()).await;
@@ -293,7 +310,7 @@ async fn run() {
         tip.height
     );
     eprintln!(
-        "VmHWM (whole test process: 2 nodes + attacker): {:?} KiB before the flood, {:?} KiB after",
+        "VmHWM (whole test process: 2 nodes + 2 attackers): {:?} KiB before the flood, {:?} KiB after",
         hwm_before, hwm_after
     );
     assert!(
