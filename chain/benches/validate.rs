@@ -42,7 +42,7 @@ fn genesis(opt: ServerOptimizer, rule: AggregationRule, shares: Option<ShareRule
         .unwrap()
         .model_root();
     let per_msg = shares.map_or(0, |r| r.max_per_update as usize);
-    let msg = msg_encoded_len(DIM, per_msg);
+    let msg = msg_encoded_len(&swarm_chain::codec::UpdateCodec::F32, DIM, per_msg);
     let target = if shares.is_some() {
         "0x1f0fffff"
     } else {

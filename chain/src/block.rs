@@ -155,6 +155,7 @@ impl Decode for Block<Unchecked> {
         let fit = r
             .remaining()
             .checked_div(msg_encoded_len(
+                &limits.codec,
                 usize::try_from(limits.param_count).unwrap_or(0),
                 0,
             ))

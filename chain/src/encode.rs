@@ -24,6 +24,8 @@ pub struct DecodeLimits {
     pub max_block_bytes: u32,
     /// Most proof-of-work shares one update may carry (0 when genesis weighs no shares).
     pub max_shares: u32,
+    /// How update vectors are encoded.
+    pub codec: crate::codec::UpdateCodec,
 }
 
 /// Values with a canonical binary form.

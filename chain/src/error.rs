@@ -78,6 +78,31 @@ pub enum ChainError {
         /// The genesis cap.
         max: u32,
     },
+    /// An `int8` payload's scale is negative (sign bit set), infinite or NaN.
+    #[error("encoded update's scale {chunk} has bits {bits:#010x}, expected a finite f32 >= +0.0")]
+    EncodedScale {
+        /// Chunk index.
+        chunk: u64,
+        /// The scale's bit pattern.
+        bits: u32,
+    },
+    /// An `int8` payload holds the byte -128 (the range is -127..=127).
+    #[error("encoded update's value {index} is -128, expected -127..=127")]
+    EncodedQuant {
+        /// Value index.
+        index: u64,
+    },
+    /// A message's payload is in another codec than genesis `codec` (only a locally built
+    /// message can be: decoding reads the genesis codec).
+    #[error("update {index} is encoded as {got}, expected the genesis codec {expected}")]
+    WrongCodec {
+        /// Position of the update in block order.
+        index: usize,
+        /// The message's codec.
+        got: String,
+        /// Genesis `codec`.
+        expected: String,
+    },
     /// An encoded body's count prefix exceeds genesis `max_updates` (before allocating).
     #[error("encoded body claims {got} updates, expected at most {max}")]
     EncodedTooManyUpdates {
@@ -614,6 +639,8 @@ impl ChainError {
             | Self::EncodedBlockTooLarge { .. }
             | Self::EncodedTooManyUpdates { .. }
             | Self::EncodedTooManyShares { .. }
+            | Self::EncodedScale { .. }
+            | Self::EncodedQuant { .. }
             | Self::MsgsRootMismatch { .. }
             | Self::UpdateCountMismatch { .. }
             | Self::BodyBytesMismatch { .. } => Mutated,
@@ -635,6 +662,7 @@ impl ChainError {
             | Self::StaleBase { .. }
             | Self::BadSignature { .. }
             | Self::NonFiniteUpdate { .. }
+            | Self::WrongCodec { .. }
             | Self::NormTooLarge { .. }
             | Self::NormOutlier { .. }
             | Self::TooManySamples { .. }
@@ -962,6 +990,16 @@ mod tests {
             (ChainError::BadWeightTotal, Invalid),
             (ChainError::UnweightedRule { rule: s() }, Invalid),
             (ChainError::EncodedTooManyShares { got: 2, max: 1 }, Mutated),
+            (ChainError::EncodedScale { chunk: 0, bits: 0 }, Mutated),
+            (ChainError::EncodedQuant { index: 0 }, Mutated),
+            (
+                ChainError::WrongCodec {
+                    index: 0,
+                    got: s(),
+                    expected: s(),
+                },
+                Invalid,
+            ),
             (
                 ChainError::TooManyShares {
                     index: 0,

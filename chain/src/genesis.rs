@@ -22,6 +22,7 @@ use swarm_consensus::{Anchor, CompactTarget, DifficultyParams, Target};
 
 use crate::aggregate::AggregationRule;
 use crate::block::{Block, Checked, Unchecked, body_encoded_len};
+use crate::codec::UpdateCodec;
 use crate::encode::DecodeLimits;
 use crate::error::ChainError;
 use crate::hash::{BlockHash, ChainId, ModelRoot, MsgsRoot, sha256};
@@ -158,6 +159,10 @@ pub struct GenesisConfig {
     pub model: ModelConfig,
     /// Aggregation rule (consensus).
     pub aggregation: AggregationRule,
+    /// How update vectors are encoded (consensus: decoding is part of the state rule);
+    /// absent means f32 and is left out of the canonical JSON.
+    #[serde(default, skip_serializing_if = "UpdateCodec::is_f32")]
+    pub codec: UpdateCodec,
     /// Server optimizer (consensus).
     pub server_optimizer: ServerOptimizer,
     /// Arm task parameters (parsed by the node with rl's types; opaque here).
@@ -371,7 +376,8 @@ impl GenesisConfig {
         }
         let params = usize::try_from(self.model.param_count).unwrap_or(usize::MAX);
         let shares = usize::try_from(l.max_shares()).unwrap_or(usize::MAX);
-        let msg = msg_encoded_len(params, shares);
+        self.codec.check()?;
+        let msg = msg_encoded_len(&self.codec, params, shares);
         if usize::try_from(l.max_msg_bytes).unwrap_or(usize::MAX) < msg {
             return Err(field(
                 "limits.max_msg_bytes",
@@ -433,6 +439,7 @@ impl GenesisConfig {
             max_msg_bytes: self.limits.max_msg_bytes,
             max_block_bytes: self.limits.max_block_bytes,
             max_shares: self.limits.max_shares(),
+            codec: self.codec,
         }
     }
 

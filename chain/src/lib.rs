@@ -23,6 +23,7 @@
 //! |---|---|
 //! | [`hash`], [`encode`], [`header`], [`update`], [`block`], [`merkle`] | the values and their canonical encodings |
 //! | [`genesis`] | genesis.json: limits, rules, block 0, the initial state |
+//! | [`codec`] | update codecs (f32, int8 with per-chunk scales): the payload's wire form |
 //! | [`share`] | proof-of-work shares: an update's aggregation weight |
 //! | [`aggregate`] | the aggregation rules (mean, trimmed mean, ...) over a block's updates |
 //! | [`state`] | the model state, its `model_root`, and the state transition (`apply_updates`) |
@@ -45,6 +46,7 @@
 pub mod aggregate;
 pub mod block;
 pub mod blocktree;
+pub mod codec;
 pub mod encode;
 pub mod error;
 pub mod genesis;

@@ -91,7 +91,7 @@ pub fn genesis_dim(name: &str, rule: AggregationRule, opt: ServerOptimizer, dim:
         let l = &mut c.limits;
         l.min_updates = rule.min_updates().max(1) as u32;
         l.max_updates = 8;
-        l.max_msg_bytes = msg_encoded_len(dim, 0) as u32;
+        l.max_msg_bytes = msg_encoded_len(&c.codec, dim, 0) as u32;
         l.max_block_bytes = (HEADER_LEN + 4) as u32 + 8 * l.max_msg_bytes;
     })
 }

@@ -15,7 +15,8 @@
 //!   digest, and the signature is hashed in) but avoids hashing the payload a second time.
 //!
 //! Encoding (canonical, little-endian): chain_id [32], base [32], pseudonym [32],
-//! update (u32 length, then f32 bit patterns), samples u64, episodes u32, mean_return f32,
+//! update (u32 length, then the genesis codec's payload, `crate::codec`: f32 bit patterns
+//! or int8 with per-chunk scales; `payload_hash` covers those bytes), samples u64, episodes u32, mean_return f32,
 //! success_rate f32, shares (u32 count, then that many 168-byte headers: the update's
 //! proof-of-work weight, `crate::share`), signature [64]. Decoding checks the vector
 //! length against the genesis `param_count`, the share count against the genesis cap and
@@ -26,7 +27,8 @@
 use ed25519_dalek::{Signature, Signer, SigningKey, VerifyingKey};
 use sha2::{Digest, Sha256};
 
-use crate::encode::{Decode, DecodeLimits, Encode, Reader, put_f32_vec};
+use crate::codec::{Packed, UpdateCodec, pack, unpack};
+use crate::encode::{Decode, DecodeLimits, Encode, Reader};
 use crate::error::ChainError;
 use crate::hash::{BlockHash, ChainId, MsgId, PayloadHash};
 use crate::header::{HEADER_LEN, SealedHeader};
@@ -38,12 +40,12 @@ const MSGID_TAG: &[u8] = b"swarm-rl/msgid/v1";
 /// + 8 + 3 x 4 + 4 (share count) + 64.
 pub const MSG_FIXED_BYTES: usize = 32 * 3 + 4 + 8 + 4 * 3 + 4 + 64;
 
-/// Encoded size of a message whose update has `param_count` values and which carries
-/// `shares` shares.
+/// Encoded size of a message whose update has `param_count` values in `codec` and which
+/// carries `shares` shares.
 #[must_use]
-pub const fn msg_encoded_len(param_count: usize, shares: usize) -> usize {
+pub const fn msg_encoded_len(codec: &UpdateCodec, param_count: usize, shares: usize) -> usize {
     MSG_FIXED_BYTES
-        .saturating_add(param_count.saturating_mul(4))
+        .saturating_add(codec.payload_len(param_count))
         .saturating_add(shares.saturating_mul(HEADER_LEN))
 }
 
@@ -72,7 +74,8 @@ pub struct UpdateParts {
     pub base: BlockHash,
     /// Signer's public key (fresh per round).
     pub pseudonym: Pseudonym,
-    /// The model change, flat layout (actor then critic).
+    /// The model change, flat layout (actor then critic). In a message: the values its
+    /// payload decodes to.
     pub update: Vec<f32>,
     /// Environment steps used to compute it.
     pub samples: u64,
@@ -88,6 +91,7 @@ pub struct UpdateParts {
 #[derive(Debug, Clone, PartialEq)]
 pub struct UpdateMsg {
     parts: UpdateParts,
+    packed: Packed,
     signature: [u8; 64],
     payload_hash: PayloadHash,
     digest: [u8; 32],
@@ -150,28 +154,44 @@ fn canonical_point(bytes: &Pseudonym) -> bool {
 impl UpdateMsg {
     /// Signs `parts` with `key`; the pseudonym field is overwritten with `key`'s public key.
     /// The caller makes a fresh key per round (DESIGN.md §3: a new pseudonym every round).
+    /// The update goes out as f32 (a chain with another codec: [`UpdateMsg::sign_with`]).
     #[must_use]
-    pub fn sign(mut parts: UpdateParts, key: &SigningKey) -> Self {
-        parts.pseudonym = key.verifying_key().to_bytes();
-        let payload_hash = payload_hash(&parts.update);
-        let digest = signing_digest(&parts, &payload_hash);
-        let signature = key.sign(&digest).to_bytes();
-        Self::assemble(parts, signature, payload_hash)
+    pub fn sign(parts: UpdateParts, key: &SigningKey) -> Self {
+        Self::sign_with(parts, UpdateCodec::F32, key)
     }
 
-    /// Builds a message from parts and a signature without checking the signature (tests and
-    /// tools use it to build invalid messages; validation checks it).
+    /// Signs `parts` with its update encoded by `codec`: the message's [`UpdateMsg::update`]
+    /// is then what the payload decodes to (for a lossy codec, not quite `parts.update`).
+    #[must_use]
+    pub fn sign_with(mut parts: UpdateParts, codec: UpdateCodec, key: &SigningKey) -> Self {
+        parts.pseudonym = key.verifying_key().to_bytes();
+        let (packed, decoded) = pack(codec, std::mem::take(&mut parts.update));
+        parts.update = decoded;
+        let payload_hash = packed.hash(&parts.update);
+        let digest = signing_digest(&parts, &payload_hash);
+        let signature = key.sign(&digest).to_bytes();
+        Self::assemble(parts, packed, signature, payload_hash)
+    }
+
+    /// Builds an f32 message from parts and a signature without checking the signature
+    /// (tests and tools use it to build invalid messages; validation checks it).
     #[must_use]
     pub fn from_parts(parts: UpdateParts, signature: [u8; 64]) -> Self {
         let payload_hash = payload_hash(&parts.update);
-        Self::assemble(parts, signature, payload_hash)
+        Self::assemble(parts, Packed::F32, signature, payload_hash)
     }
 
-    fn assemble(parts: UpdateParts, signature: [u8; 64], payload_hash: PayloadHash) -> Self {
+    fn assemble(
+        parts: UpdateParts,
+        packed: Packed,
+        signature: [u8; 64],
+        payload_hash: PayloadHash,
+    ) -> Self {
         let digest = signing_digest(&parts, &payload_hash);
         let id = msg_id(&digest, &signature);
         Self {
             parts,
+            packed,
             signature,
             payload_hash,
             digest,
@@ -211,10 +231,16 @@ impl UpdateMsg {
         &self.parts.pseudonym
     }
 
-    /// The model change (flat layout).
+    /// The model change (flat layout), as decoded from the payload.
     #[must_use]
     pub fn update(&self) -> &[f32] {
         &self.parts.update
+    }
+
+    /// The codec the payload is in.
+    #[must_use]
+    pub const fn codec(&self) -> UpdateCodec {
+        self.packed.codec()
     }
 
     /// Environment steps used.
@@ -273,7 +299,9 @@ impl Encode for UpdateMsg {
         out.extend_from_slice(p.chain_id.as_bytes());
         out.extend_from_slice(p.base.as_bytes());
         out.extend_from_slice(&p.pseudonym);
-        put_f32_vec(out, &p.update);
+        let n = u32::try_from(p.update.len()).unwrap_or(u32::MAX);
+        out.extend_from_slice(&n.to_le_bytes());
+        self.packed.write(&p.update, out);
         out.extend_from_slice(&p.samples.to_le_bytes());
         out.extend_from_slice(&p.stats.episodes.to_le_bytes());
         out.extend_from_slice(&p.stats.mean_return.to_bits().to_le_bytes());
@@ -287,13 +315,21 @@ impl Encode for UpdateMsg {
     }
 
     fn encoded_len(&self) -> usize {
-        msg_encoded_len(self.parts.update.len(), self.parts.shares.len())
+        msg_encoded_len(
+            &self.packed.codec(),
+            self.parts.update.len(),
+            self.parts.shares.len(),
+        )
     }
 }
 
 impl Decode for UpdateMsg {
     fn decode_from(r: &mut Reader<'_>, limits: &DecodeLimits) -> Result<Self, ChainError> {
-        let size = msg_encoded_len(usize::try_from(limits.param_count).unwrap_or(usize::MAX), 0);
+        let size = msg_encoded_len(
+            &limits.codec,
+            usize::try_from(limits.param_count).unwrap_or(usize::MAX),
+            0,
+        );
         let max = usize::try_from(limits.max_msg_bytes).unwrap_or(usize::MAX);
         if size > max {
             return Err(ChainError::MsgTooLarge {
@@ -317,12 +353,12 @@ impl Decode for UpdateMsg {
                 expected: limits.param_count,
             });
         }
-        let mut peek = r.clone();
-        let payload_len = usize::try_from(n).unwrap_or(usize::MAX).saturating_mul(4);
-        let payload_bytes = peek.take(payload_len)?;
+        let payload_len = limits
+            .codec
+            .payload_len(usize::try_from(n).unwrap_or(usize::MAX));
+        let payload_bytes = r.take(payload_len)?;
         let payload_hash = PayloadHash::from_bytes(Sha256::digest(payload_bytes).into());
-        let update = decode_f32s(payload_bytes);
-        *r = peek;
+        let (packed, update) = unpack(limits.codec, payload_bytes)?;
         let samples = r.u64()?;
         let stats = UpdateStats {
             episodes: r.u32()?,
@@ -349,7 +385,7 @@ impl Decode for UpdateMsg {
             stats,
             shares,
         };
-        Ok(Self::assemble(parts, signature, payload_hash))
+        Ok(Self::assemble(parts, packed, signature, payload_hash))
     }
 
     fn decode(bytes: &[u8], limits: &DecodeLimits) -> Result<Self, ChainError> {
@@ -364,10 +400,4 @@ impl Decode for UpdateMsg {
         r.finish()?;
         Ok(v)
     }
-}
-
-/// f32 values from little-endian bit patterns (`bytes.len()` is a multiple of 4 here).
-fn decode_f32s(bytes: &[u8]) -> Vec<f32> {
-    let (chunks, _) = bytes.as_chunks::<4>();
-    chunks.iter().map(|c| f32::from_le_bytes(*c)).collect()
 }

@@ -11,8 +11,8 @@
 //! 4. `height == parent.height + 1`; the body matches the header: `update_count`,
 //!    `body_bytes` and `msgs_root` (a mismatch only condemns this copy: `Mutated`);
 //! 5. `min_updates <= count <= max_updates`; no MsgId or pseudonym twice;
-//! 6. per message ([`check_msg`] plus the base rule): chain id, base is the parent or one
-//!    of its `staleness_blocks` nearest ancestors, length, every value finite, L2 norm
+//! 6. per message ([`check_msg`] plus the base rule): chain id, the genesis codec, base is
+//!    the parent or one of its `staleness_blocks` nearest ancestors, length, every value finite, L2 norm
 //!    `<= max_update_norm`, `samples <= max_samples` (when set), stats in range, then the
 //!    signature (`verify_strict`);
 //!
@@ -490,6 +490,13 @@ pub fn check_msg(genesis: &Genesis, m: &UpdateMsg, index: usize) -> Result<(), C
             index,
             got: m.chain_id(),
             expected: genesis.chain_id(),
+        });
+    }
+    if m.codec() != genesis.config().codec {
+        return Err(ChainError::WrongCodec {
+            index,
+            got: m.codec().to_string(),
+            expected: genesis.config().codec.to_string(),
         });
     }
     let expected = usize::try_from(genesis.config().model.param_count).unwrap_or(usize::MAX);

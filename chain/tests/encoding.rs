@@ -20,6 +20,7 @@ const LIMITS: DecodeLimits = DecodeLimits {
     max_msg_bytes: 444,
     max_block_bytes: 1948,
     max_shares: 0,
+    codec: swarm_chain::codec::UpdateCodec::F32,
 };
 
 /// [`LIMITS`] with room for three shares per message.

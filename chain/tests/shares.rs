@@ -35,7 +35,11 @@ fn shares_genesis(rule: AggregationRule) -> Genesis {
             ratio_log2: 4,
             max_per_update: CAP,
         });
-        let msg = swarm_chain::update::msg_encoded_len(DIM, CAP as usize) as u32;
+        let msg = swarm_chain::update::msg_encoded_len(
+            &swarm_chain::codec::UpdateCodec::F32,
+            DIM,
+            CAP as usize,
+        ) as u32;
         c.limits.max_msg_bytes = msg;
         c.limits.max_block_bytes = swarm_chain::HEADER_LEN as u32 + 4 + 4 * msg;
     })
@@ -298,7 +302,9 @@ fn a_chain_without_a_share_rule_takes_no_shares() {
     let with = shares_genesis(AggregationRule::Mean);
     // Room for a message with one share, so the size rule is not what refuses it.
     let g = tiny_with(|c| {
-        c.limits.max_msg_bytes = swarm_chain::update::msg_encoded_len(DIM, 1) as u32;
+        c.limits.max_msg_bytes =
+            swarm_chain::update::msg_encoded_len(&swarm_chain::codec::UpdateCodec::F32, DIM, 1)
+                as u32;
         c.limits.max_block_bytes = swarm_chain::HEADER_LEN as u32 + 4 + 4 * c.limits.max_msg_bytes;
     });
     let view = MemView::new(&g);
@@ -346,7 +352,11 @@ fn shares_round_trip_and_a_count_above_the_cap_is_refused_before_allocating() {
     let bytes = m.encode();
     assert_eq!(
         bytes.len(),
-        swarm_chain::update::msg_encoded_len(DIM, CAP as usize)
+        swarm_chain::update::msg_encoded_len(
+            &swarm_chain::codec::UpdateCodec::F32,
+            DIM,
+            CAP as usize
+        )
     );
     let back = UpdateMsg::decode(&bytes, &g.decode_limits()).unwrap();
     assert_eq!(back, m);
@@ -494,7 +504,9 @@ fn genesis_refuses_share_rules_it_cannot_apply() {
             ratio_log2: 4,
             max_per_update: 2,
         });
-        c.limits.max_msg_bytes = swarm_chain::update::msg_encoded_len(DIM, 2) as u32;
+        c.limits.max_msg_bytes =
+            swarm_chain::update::msg_encoded_len(&swarm_chain::codec::UpdateCodec::F32, DIM, 2)
+                as u32;
         edit(&mut c);
         match c.check() {
             Err(ChainError::GenesisField { field, .. }) => field,
@@ -536,7 +548,11 @@ fn genesis_refuses_share_rules_it_cannot_apply() {
             c.difficulty.initial_target = CompactTarget(0x1f0f_ffff);
             c.difficulty.asert =
                 DifficultyParams::new(BLOCK_MS, 60_000, CompactTarget(0x1f0f_ffff)).unwrap();
-            c.limits.max_msg_bytes = swarm_chain::update::msg_encoded_len(DIM, CAP as usize) as u32;
+            c.limits.max_msg_bytes = swarm_chain::update::msg_encoded_len(
+                &swarm_chain::codec::UpdateCodec::F32,
+                DIM,
+                CAP as usize,
+            ) as u32;
             c.limits.max_block_bytes =
                 swarm_chain::HEADER_LEN as u32 + 4 + 4 * c.limits.max_msg_bytes;
         })

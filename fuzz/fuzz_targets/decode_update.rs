@@ -13,6 +13,7 @@ const LIMITS: DecodeLimits = DecodeLimits {
     max_msg_bytes: 444,
     max_block_bytes: 1948,
     max_shares: 0,
+    codec: swarm_chain::codec::UpdateCodec::F32,
 };
 
 fuzz_target!(|data: &[u8]| {

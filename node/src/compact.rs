@@ -64,8 +64,8 @@ pub fn check(c: &CompactBlock, limits: &DecodeLimits) -> Result<(), NodeError> {
     let shares = usize::try_from(limits.max_shares).unwrap_or(usize::MAX);
     let body_of = |one: usize| (one as u64).saturating_mul(u64::from(n)).saturating_add(4);
     let (least, most) = (
-        body_of(msg_encoded_len(params, 0)),
-        body_of(msg_encoded_len(params, shares)),
+        body_of(msg_encoded_len(&limits.codec, params, 0)),
+        body_of(msg_encoded_len(&limits.codec, params, shares)),
     );
     let claimed = u64::from(h.body_bytes);
     if !(least..=most).contains(&claimed) {

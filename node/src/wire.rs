@@ -402,6 +402,7 @@ impl Response {
             3 => {
                 let n = count(&mut r, "updates", max_updates(limits))?;
                 let one = swarm_chain::update::msg_encoded_len(
+                    &limits.codec,
                     usize::try_from(limits.param_count).unwrap_or(usize::MAX),
                     0,
                 )

@@ -311,7 +311,7 @@ fn send_update(
     parts: UpdateParts,
     key: &SigningKey,
 ) -> Result<(), NodeError> {
-    let msg = UpdateMsg::sign(parts, key);
+    let msg = UpdateMsg::sign_with(parts, links.mempool.genesis().config().codec, key);
     let own_id = msg.id();
     let bytes = msg.encode();
     let sent = msg.update().to_vec();

@@ -32,10 +32,10 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
     let dir = tempfile::tempdir().unwrap();
     // About 2^20 hashes per block: finding a block takes far longer than relaying it, so
     // competing blocks at one height stay rare.
-    // Updates weighed by shares, as on the devnet.
+    // Updates weighed by shares, aggregated and encoded as on the devnet.
     let mut spec = support::test_spec(0x1e10_0000);
     let devnet = swarm_worker::genesis::devnet_spec(0);
-    (spec.shares, spec.aggregation) = (devnet.shares, devnet.aggregation);
+    (spec.shares, spec.aggregation, spec.codec) = (devnet.shares, devnet.aggregation, devnet.codec);
     let genesis = support::write_genesis(dir.path(), &spec);
     let (nodes, _) = support::setup(&genesis, dir.path(), 3).await;
 

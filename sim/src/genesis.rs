@@ -8,6 +8,7 @@ use std::path::Path;
 
 use serde_json::Value;
 use swarm_chain::aggregate::AggregationRule;
+use swarm_chain::codec::UpdateCodec;
 use swarm_chain::share::ShareRule;
 use swarm_chain::state::ServerOptimizer;
 use swarm_rl::config::PpoConfig;
@@ -23,6 +24,8 @@ pub const SIM_GENESIS_MS: u64 = 1_800_000_000_000;
 pub struct Overrides {
     /// `aggregation`.
     pub aggregation: Option<AggregationRule>,
+    /// `codec` (how updates travel).
+    pub codec: Option<UpdateCodec>,
     /// `server_optimizer`.
     pub server_optimizer: Option<ServerOptimizer>,
     /// Fields merged into the `ppo` object (unknown names are errors).
@@ -56,6 +59,9 @@ impl Overrides {
     pub fn apply(&self, spec: &mut GenesisSpec) -> Result<(), SimError> {
         if let Some(a) = self.aggregation {
             spec.aggregation = a;
+        }
+        if let Some(c) = self.codec {
+            spec.codec = c;
         }
         if let Some(o) = self.server_optimizer {
             spec.server_optimizer = o;

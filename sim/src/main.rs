@@ -227,6 +227,9 @@ struct GenesisArgs {
     /// `server_optimizer` JSON, e.g. '{"kind":"sgd","lr":2.0}'.
     #[arg(long)]
     optimizer: Option<String>,
+    /// `codec` JSON, e.g. '{"kind":"int8","chunk":1024}'.
+    #[arg(long)]
+    codec: Option<String>,
     /// Fields merged into `ppo`, e.g. '{"epochs":4}'.
     #[arg(long)]
     ppo: Option<String>,
@@ -263,6 +266,7 @@ impl GenesisArgs {
         Ok(Overrides {
             aggregation: json("--aggregation", self.aggregation.as_ref())?,
             server_optimizer: json("--optimizer", self.optimizer.as_ref())?,
+            codec: json("--codec", self.codec.as_ref())?,
             ppo: json("--ppo", self.ppo.as_ref())?,
             hidden: self.hidden.clone(),
             max_updates: self.max_updates,
@@ -384,8 +388,9 @@ fn run(args: &RunArgs) -> Result<(), SimError> {
     };
     let c = g.genesis.config();
     println!(
-        "genesis aggregation={} optimizer={} ppo={}",
+        "genesis aggregation={} codec={} optimizer={} ppo={}",
         c.aggregation,
+        c.codec,
         serde_json::to_string(&c.server_optimizer).unwrap_or_default(),
         serde_json::to_string(&g.ppo).unwrap_or_default()
     );
@@ -795,8 +800,9 @@ fn nodes(args: &NodesArgs) -> Result<(), SimError> {
 fn genesis_note(g: &swarm_worker::genesis::NodeGenesis) -> String {
     let c = g.genesis.config();
     format!(
-        "aggregation {}, server optimizer {}, PPO {} envs x {} steps, {} epochs, minibatch {}, lr {}, model {:?}",
+        "aggregation {}, codec {}, server optimizer {}, PPO {} envs x {} steps, {} epochs, minibatch {}, lr {}, model {:?}",
         c.aggregation,
+        c.codec,
         serde_json::to_string(&c.server_optimizer).unwrap_or_default(),
         g.ppo.num_envs,
         g.ppo.rollout_steps,

@@ -410,10 +410,14 @@ impl Swarm {
             let Some(update) = local.pending_update(max_norm) else {
                 continue;
             };
-            local.sent(&update);
-            sent.push(update.clone());
             let work = [(*tip, self.share_nonces)];
             let (msg, _) = self.sign(&work, update, out.env_steps, stats_of(out));
+            // What the chain will read (a lossy codec's decoding): the rest of the
+            // progress stays local and goes out with the next update (error feedback).
+            if let Some(local) = self.locals.get_mut(i) {
+                local.sent(msg.update());
+            }
+            sent.push(msg.update().to_vec());
             // 3. Some updates miss this block and reach the next.
             if self.late_fraction > 0.0 && self.chance.random_bool(self.late_fraction) {
                 late.push(msg);
@@ -559,7 +563,7 @@ impl Swarm {
             .collect();
         shares.sort_by_key(|s| s.hash().to_bytes());
         shares.truncate(cap);
-        let msg = UpdateMsg::sign(
+        let msg = UpdateMsg::sign_with(
             UpdateParts {
                 chain_id: self.chain_id,
                 base,
@@ -569,6 +573,7 @@ impl Swarm {
                 stats,
                 shares,
             },
+            g.config().codec,
             &key,
         );
         (msg, pseudonym)

@@ -188,6 +188,7 @@ pub fn compute_values(config: &GenesisConfig) -> Result<GenesisValues, GenesisEr
         actor_params: u32_of(policy.actor_len(), "model.actor_params")?,
         model_root: state.model_root().to_hex(),
         min_msg_bytes: swarm_chain::update::msg_encoded_len(
+            &config.codec,
             policy.param_count(),
             usize::try_from(config.limits.max_shares()).unwrap_or(usize::MAX),
         ) as u64,
@@ -315,6 +316,8 @@ pub struct GenesisSpec {
     pub init_seed: u64,
     /// `aggregation`.
     pub aggregation: swarm_chain::aggregate::AggregationRule,
+    /// `codec` (how updates travel).
+    pub codec: swarm_chain::codec::UpdateCodec,
     /// `server_optimizer`.
     pub server_optimizer: swarm_chain::state::ServerOptimizer,
     /// `arm`.
@@ -383,6 +386,7 @@ pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, GenesisError> {
         },
         model: placeholder,
         aggregation: spec.aggregation,
+        codec: spec.codec,
         server_optimizer: spec.server_optimizer,
         arm: to_json(&spec.arm)?,
         ppo: to_json(&spec.ppo)?,
@@ -474,6 +478,7 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
         },
         init_seed: 1,
         aggregation: swarm_chain::aggregate::AggregationRule::SqrtScaledMedian,
+        codec: swarm_chain::codec::UpdateCodec::F32,
         server_optimizer: swarm_chain::state::ServerOptimizer::Sgd { lr: 1.0 },
         arm: ArmConfig::default(),
         ppo: PpoConfig::default(),

@@ -1,0 +1,348 @@
+//! Update codecs: how an update's vector travels, is hashed and is read back.
+//!
+//! Sits between the worker's f32 update and everything downstream of decoding. Genesis
+//! picks one codec for the whole chain; the signed `payload_hash` is over the codec's own
+//! payload bytes, and every consumer (norm checks, aggregation, state) reads the decoded
+//! f32 vector, so the state rule never sees the wire form. Decoding is part of consensus:
+//! one IEEE multiply per value (`f32(q) * scale`), so every machine reads the same bits.
+//!
+//! - `f32`: `n` little-endian bit patterns (4 bytes a value).
+//! - `int8 { chunk: L }`: `ceil(n / L)` f32 scales, then `n` signed bytes; value `j` is
+//!   `f32(q_j) * scale[j / L]`. About a quarter of f32's bytes. Each scale is finite and
+//!   not negative, each `q_j` in `-127..=127` (so a chunk's range is symmetric and
+//!   `-128` never needs a meaning). The worker's quantiser (`pack`) rounds to nearest,
+//!   ties to even, against `scale = max|x| / 127`; other quantisers are valid too, since
+//!   only decoding is a rule.
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::encode::put_f32_slice;
+use crate::error::ChainError;
+use crate::hash::PayloadHash;
+
+/// Largest `int8` chunk genesis may choose (one scale per 2^20 values is already less than
+/// a byte per million).
+pub const MAX_INT8_CHUNK: u32 = 1 << 20;
+
+/// The chain's update codec (genesis `codec`; absent means `f32`).
+///
+/// JSON: `{"kind":"f32"}`, `{"kind":"int8","chunk":1024}`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum UpdateCodec {
+    /// Raw f32 bit patterns.
+    #[default]
+    F32,
+    /// Signed bytes with one f32 scale per `chunk` values.
+    Int8 {
+        /// Values per scale, `1..=MAX_INT8_CHUNK`.
+        chunk: u32,
+    },
+}
+
+impl UpdateCodec {
+    /// True for the default (left out of the canonical genesis JSON, so a genesis without
+    /// `codec` keeps its chain id).
+    #[must_use]
+    pub fn is_f32(&self) -> bool {
+        *self == Self::F32
+    }
+
+    /// Payload bytes of an `n`-value vector (saturating: only compared with limits).
+    #[must_use]
+    pub const fn payload_len(&self, n: usize) -> usize {
+        match self {
+            Self::F32 => n.saturating_mul(4),
+            Self::Int8 { chunk } => scale_count(n, *chunk).saturating_mul(4).saturating_add(n),
+        }
+    }
+
+    /// Range check of the genesis field.
+    ///
+    /// # Errors
+    /// `GenesisField` for an `int8` chunk outside `1..=MAX_INT8_CHUNK`.
+    pub fn check(&self) -> Result<(), ChainError> {
+        match self {
+            Self::F32 => Ok(()),
+            Self::Int8 { chunk } if (1..=MAX_INT8_CHUNK).contains(chunk) => Ok(()),
+            Self::Int8 { chunk } => Err(ChainError::GenesisField {
+                field: "codec.chunk",
+                got: chunk.to_string(),
+                expected: format!("1..={MAX_INT8_CHUNK}"),
+            }),
+        }
+    }
+}
+
+impl std::fmt::Display for UpdateCodec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::F32 => write!(f, "f32"),
+            Self::Int8 { chunk } => write!(f, "int8/{chunk}"),
+        }
+    }
+}
+
+/// `ceil(n / chunk)` (0 for a zero chunk, which genesis refuses).
+const fn scale_count(n: usize, chunk: u32) -> usize {
+    if chunk == 0 {
+        0
+    } else {
+        n.div_ceil(chunk as usize)
+    }
+}
+
+/// An update's wire form beside its decoded values: what `encode` writes and
+/// `payload_hash` covers.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Packed {
+    /// The decoded values are the payload.
+    F32,
+    /// Quantised values and their scales.
+    Int8 {
+        /// Values per scale.
+        chunk: u32,
+        /// One per chunk.
+        scales: Vec<f32>,
+        /// One per value.
+        q: Vec<i8>,
+    },
+}
+
+impl Packed {
+    /// The codec this form belongs to.
+    #[must_use]
+    pub const fn codec(&self) -> UpdateCodec {
+        match self {
+            Self::F32 => UpdateCodec::F32,
+            Self::Int8 { chunk, .. } => UpdateCodec::Int8 { chunk: *chunk },
+        }
+    }
+
+    /// Appends the payload bytes (`values` are the decoded values, used by `F32`).
+    pub fn write(&self, values: &[f32], out: &mut Vec<u8>) {
+        match self {
+            Self::F32 => put_f32_slice(out, values),
+            Self::Int8 { scales, q, .. } => {
+                put_f32_slice(out, scales);
+                out.extend(q.iter().map(|x| x.to_le_bytes()[0]));
+            }
+        }
+    }
+
+    /// `sha256` of the payload bytes, streamed without a copy of an f32 payload.
+    #[must_use]
+    pub fn hash(&self, values: &[f32]) -> PayloadHash {
+        match self {
+            Self::F32 => crate::update::payload_hash(values),
+            Self::Int8 { .. } => {
+                let mut bytes = Vec::new();
+                self.write(values, &mut bytes);
+                PayloadHash::from_bytes(Sha256::digest(&bytes).into())
+            }
+        }
+    }
+}
+
+/// Encodes `values` with `codec`: the wire form and the values a decoder reads back
+/// (for `f32` the values themselves).
+#[must_use]
+pub fn pack(codec: UpdateCodec, values: Vec<f32>) -> (Packed, Vec<f32>) {
+    match codec {
+        UpdateCodec::F32 => (Packed::F32, values),
+        UpdateCodec::Int8 { chunk } => {
+            let step = usize::try_from(chunk).unwrap_or(usize::MAX).max(1);
+            let mut scales = Vec::with_capacity(scale_count(values.len(), chunk));
+            let mut q = Vec::with_capacity(values.len());
+            for part in values.chunks(step) {
+                let max = part.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+                let scale = if max.is_finite() && max > 0.0 {
+                    max / 127.0
+                } else {
+                    0.0
+                };
+                scales.push(scale);
+                q.extend(part.iter().map(|&x| quantise(x, scale)));
+            }
+            let decoded = dequantise(step, &scales, &q);
+            (Packed::Int8 { chunk, scales, q }, decoded)
+        }
+    }
+}
+
+/// Nearest of `-127..=127` to `x / scale` (0 for a zero scale or a non-finite ratio).
+fn quantise(x: f32, scale: f32) -> i8 {
+    let r = (x / scale).round_ties_even();
+    if r.is_finite() {
+        // Clamped to the i8 range first, so the cast is exact.
+        #[allow(clippy::cast_possible_truncation)]
+        let v = r.clamp(-127.0, 127.0) as i8;
+        v
+    } else {
+        0
+    }
+}
+
+/// `f32(q_j) * scales[j / step]`, the consensus reading.
+fn dequantise(step: usize, scales: &[f32], q: &[i8]) -> Vec<f32> {
+    q.chunks(step)
+        .zip(scales)
+        .flat_map(|(part, &s)| part.iter().map(move |&v| f32::from(v) * s))
+        .collect()
+}
+
+/// Reads an `n`-value payload (`bytes` is exactly `codec.payload_len(n)` long).
+///
+/// # Errors
+/// `EncodedScale` for a scale that is negative (sign bit set), infinite or NaN;
+/// `EncodedQuant` for a byte of value -128.
+pub fn unpack(codec: UpdateCodec, bytes: &[u8]) -> Result<(Packed, Vec<f32>), ChainError> {
+    match codec {
+        UpdateCodec::F32 => {
+            let (words, _) = bytes.as_chunks::<4>();
+            Ok((
+                Packed::F32,
+                words.iter().map(|c| f32::from_le_bytes(*c)).collect(),
+            ))
+        }
+        UpdateCodec::Int8 { chunk } => {
+            let step = usize::try_from(chunk).unwrap_or(usize::MAX).max(1);
+            // payload_len = 4 * ceil(n / L) + n: find n from the length.
+            let n = int8_values(bytes.len(), step);
+            let split = bytes.len().saturating_sub(n);
+            let (scale_bytes, q_bytes) = bytes.split_at(split);
+            let (words, _) = scale_bytes.as_chunks::<4>();
+            let scales: Vec<f32> = words.iter().map(|c| f32::from_le_bytes(*c)).collect();
+            for (index, s) in scales.iter().enumerate() {
+                if !s.is_finite() || s.is_sign_negative() {
+                    return Err(ChainError::EncodedScale {
+                        chunk: index as u64,
+                        bits: s.to_bits(),
+                    });
+                }
+            }
+            let q: Vec<i8> = q_bytes.iter().map(|b| i8::from_le_bytes([*b])).collect();
+            if let Some(index) = q.iter().position(|&v| v == i8::MIN) {
+                return Err(ChainError::EncodedQuant {
+                    index: index as u64,
+                });
+            }
+            let decoded = dequantise(step, &scales, &q);
+            Ok((Packed::Int8 { chunk, scales, q }, decoded))
+        }
+    }
+}
+
+/// The `n` with `4 * ceil(n / step) + n == len` (the largest `n` whose payload fits, for a
+/// length no `n` gives: the caller only passes lengths it computed from `n`).
+fn int8_values(len: usize, step: usize) -> usize {
+    // Each full chunk takes step + 4 bytes; the rest is a partial chunk's 4 + r bytes.
+    let per = step.saturating_add(4);
+    let full = len.checked_div(per).unwrap_or(0);
+    let rest = len.checked_rem(per).unwrap_or(0);
+    full.saturating_mul(step)
+        .saturating_add(rest.saturating_sub(4))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn payload_len_counts_one_scale_per_started_chunk() {
+        let c = UpdateCodec::Int8 { chunk: 4 };
+        assert_eq!(c.payload_len(0), 0);
+        assert_eq!(c.payload_len(1), 5);
+        assert_eq!(c.payload_len(4), 8);
+        assert_eq!(c.payload_len(5), 13);
+        assert_eq!(UpdateCodec::F32.payload_len(5), 20);
+        for n in 0..40 {
+            for step in 1..9 {
+                let len = UpdateCodec::Int8 { chunk: step }.payload_len(n);
+                assert_eq!(int8_values(len, step as usize), n, "n {n} chunk {step}");
+            }
+        }
+    }
+
+    #[test]
+    fn int8_roundtrips_through_its_bytes_and_stays_within_half_a_step() {
+        let values: Vec<f32> = (0..1000)
+            .map(|i| ((i * 7919) % 211) as f32 * 0.013 - 1.3)
+            .collect();
+        let codec = UpdateCodec::Int8 { chunk: 64 };
+        let (packed, decoded) = pack(codec, values.clone());
+        let mut bytes = Vec::new();
+        packed.write(&decoded, &mut bytes);
+        assert_eq!(bytes.len(), codec.payload_len(values.len()));
+        let (again, read) = unpack(codec, &bytes).unwrap();
+        assert_eq!(again, packed);
+        assert_eq!(
+            read.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            decoded.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        );
+        let Packed::Int8 { scales, .. } = &packed else {
+            panic!("int8 form expected");
+        };
+        for (j, (x, y)) in values.iter().zip(&decoded).enumerate() {
+            let s = scales[j / 64];
+            assert!((x - y).abs() <= 0.5 * s * 1.0001, "value {j}: {x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn int8_zero_chunk_has_zero_scale_and_reads_back_as_positive_zeros() {
+        let (packed, decoded) = pack(UpdateCodec::Int8 { chunk: 2 }, vec![0.0, -0.0, 1.0, -2.0]);
+        let Packed::Int8 { scales, q, .. } = &packed else {
+            panic!("int8 form expected");
+        };
+        assert_eq!(scales[0].to_bits(), 0);
+        assert_eq!(q, &[0, 0, 64, -127]);
+        assert_eq!(decoded[0].to_bits(), 0);
+        assert_eq!(decoded[1].to_bits(), 0);
+        assert_eq!(decoded[3], -2.0);
+    }
+
+    #[test]
+    fn int8_decoding_refuses_bad_scales_and_minus_128() {
+        let codec = UpdateCodec::Int8 { chunk: 2 };
+        let good = |scale: f32, q: [u8; 2]| {
+            let mut b = scale.to_bits().to_le_bytes().to_vec();
+            b.extend_from_slice(&q);
+            b
+        };
+        assert!(unpack(codec, &good(0.5, [1, 0xff])).is_ok());
+        for s in [-0.0f32, -1.0, f32::INFINITY, f32::NAN] {
+            assert!(
+                matches!(
+                    unpack(codec, &good(s, [1, 1])),
+                    Err(ChainError::EncodedScale { chunk: 0, .. })
+                ),
+                "scale {s}"
+            );
+        }
+        assert!(matches!(
+            unpack(codec, &good(0.5, [1, 0x80])),
+            Err(ChainError::EncodedQuant { index: 1 })
+        ));
+    }
+
+    #[test]
+    fn codec_json_is_tagged_and_refuses_unknown_fields() {
+        let c: UpdateCodec = serde_json::from_str(r#"{"kind":"int8","chunk":1024}"#).unwrap();
+        assert_eq!(c, UpdateCodec::Int8 { chunk: 1024 });
+        assert_eq!(
+            serde_json::to_string(&c).unwrap(),
+            r#"{"kind":"int8","chunk":1024}"#
+        );
+        assert!(serde_json::from_str::<UpdateCodec>(r#"{"kind":"int8","chunk":1,"x":2}"#).is_err());
+        assert!(UpdateCodec::Int8 { chunk: 0 }.check().is_err());
+        assert!(
+            UpdateCodec::Int8 {
+                chunk: MAX_INT8_CHUNK + 1
+            }
+            .check()
+            .is_err()
+        );
+    }
+}
