@@ -13,6 +13,11 @@
 //!   `-128` never needs a meaning). The worker's quantiser (`pack`) rounds to nearest,
 //!   ties to even, against `scale = max|x| / 127`; other quantisers are valid too, since
 //!   only decoding is a rule.
+//! - `top_k { k, chunk: L }`: `k` u32 indices, strictly ascending and below `n`, then the
+//!   `k` kept values as int8 (`ceil(k / L)` scales, `k` bytes); every other value is
+//!   +0.0. The worker keeps the `k` largest magnitudes; what it leaves out stays in its
+//!   local model and goes out with its next update (error feedback, `swarm-worker`'s
+//!   `LocalModel::sent`), the recipe of deep gradient compression.
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -27,7 +32,8 @@ pub const MAX_INT8_CHUNK: u32 = 1 << 20;
 
 /// The chain's update codec (genesis `codec`; absent means `f32`).
 ///
-/// JSON: `{"kind":"f32"}`, `{"kind":"int8","chunk":1024}`.
+/// JSON: `{"kind":"f32"}`, `{"kind":"int8","chunk":1024}`,
+/// `{"kind":"top_k","k":2816,"chunk":1024}`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum UpdateCodec {
@@ -37,6 +43,13 @@ pub enum UpdateCodec {
     /// Signed bytes with one f32 scale per `chunk` values.
     Int8 {
         /// Values per scale, `1..=MAX_INT8_CHUNK`.
+        chunk: u32,
+    },
+    /// The `k` largest values, by index, as int8 with one scale per `chunk` of them.
+    TopK {
+        /// Values kept, `1..=param_count`.
+        k: u32,
+        /// Kept values per scale, `1..=MAX_INT8_CHUNK`.
         chunk: u32,
     },
 }
@@ -55,22 +68,44 @@ impl UpdateCodec {
         match self {
             Self::F32 => n.saturating_mul(4),
             Self::Int8 { chunk } => scale_count(n, *chunk).saturating_mul(4).saturating_add(n),
+            Self::TopK { k, chunk } => {
+                let k = *k as usize;
+                k.saturating_mul(5)
+                    .saturating_add(scale_count(k, *chunk).saturating_mul(4))
+            }
         }
     }
 
     /// Range check of the genesis field.
     ///
     /// # Errors
-    /// `GenesisField` for an `int8` chunk outside `1..=MAX_INT8_CHUNK`.
-    pub fn check(&self) -> Result<(), ChainError> {
-        match self {
+    /// `GenesisField` for a chunk outside `1..=MAX_INT8_CHUNK` or a top-k `k` outside
+    /// `1..=param_count`.
+    pub fn check(&self, param_count: u32) -> Result<(), ChainError> {
+        let chunk_ok = |chunk: u32| {
+            if (1..=MAX_INT8_CHUNK).contains(&chunk) {
+                Ok(())
+            } else {
+                Err(ChainError::GenesisField {
+                    field: "codec.chunk",
+                    got: chunk.to_string(),
+                    expected: format!("1..={MAX_INT8_CHUNK}"),
+                })
+            }
+        };
+        match *self {
             Self::F32 => Ok(()),
-            Self::Int8 { chunk } if (1..=MAX_INT8_CHUNK).contains(chunk) => Ok(()),
-            Self::Int8 { chunk } => Err(ChainError::GenesisField {
-                field: "codec.chunk",
-                got: chunk.to_string(),
-                expected: format!("1..={MAX_INT8_CHUNK}"),
-            }),
+            Self::Int8 { chunk } => chunk_ok(chunk),
+            Self::TopK { k, chunk } => {
+                if !(1..=param_count).contains(&k) {
+                    return Err(ChainError::GenesisField {
+                        field: "codec.k",
+                        got: k.to_string(),
+                        expected: format!("1..={param_count} (model.param_count)"),
+                    });
+                }
+                chunk_ok(chunk)
+            }
         }
     }
 }
@@ -80,6 +115,7 @@ impl std::fmt::Display for UpdateCodec {
         match self {
             Self::F32 => write!(f, "f32"),
             Self::Int8 { chunk } => write!(f, "int8/{chunk}"),
+            Self::TopK { k, chunk } => write!(f, "top_k/{k}/int8/{chunk}"),
         }
     }
 }
@@ -108,15 +144,30 @@ pub enum Packed {
         /// One per value.
         q: Vec<i8>,
     },
+    /// Kept indices, their scales and quantised values.
+    TopK {
+        /// Kept values per scale.
+        chunk: u32,
+        /// Ascending.
+        idx: Vec<u32>,
+        /// One per chunk of kept values.
+        scales: Vec<f32>,
+        /// One per kept value.
+        q: Vec<i8>,
+    },
 }
 
 impl Packed {
     /// The codec this form belongs to.
     #[must_use]
-    pub const fn codec(&self) -> UpdateCodec {
+    pub fn codec(&self) -> UpdateCodec {
         match self {
             Self::F32 => UpdateCodec::F32,
             Self::Int8 { chunk, .. } => UpdateCodec::Int8 { chunk: *chunk },
+            Self::TopK { chunk, idx, .. } => UpdateCodec::TopK {
+                k: u32::try_from(idx.len()).unwrap_or(u32::MAX),
+                chunk: *chunk,
+            },
         }
     }
 
@@ -128,6 +179,13 @@ impl Packed {
                 put_f32_slice(out, scales);
                 out.extend(q.iter().map(|x| x.to_le_bytes()[0]));
             }
+            Self::TopK { idx, scales, q, .. } => {
+                for i in idx {
+                    out.extend_from_slice(&i.to_le_bytes());
+                }
+                put_f32_slice(out, scales);
+                out.extend(q.iter().map(|x| x.to_le_bytes()[0]));
+            }
         }
     }
 
@@ -136,7 +194,7 @@ impl Packed {
     pub fn hash(&self, values: &[f32]) -> PayloadHash {
         match self {
             Self::F32 => crate::update::payload_hash(values),
-            Self::Int8 { .. } => {
+            Self::Int8 { .. } | Self::TopK { .. } => {
                 let mut bytes = Vec::new();
                 self.write(values, &mut bytes);
                 PayloadHash::from_bytes(Sha256::digest(&bytes).into())
@@ -152,23 +210,64 @@ pub fn pack(codec: UpdateCodec, values: Vec<f32>) -> (Packed, Vec<f32>) {
     match codec {
         UpdateCodec::F32 => (Packed::F32, values),
         UpdateCodec::Int8 { chunk } => {
-            let step = usize::try_from(chunk).unwrap_or(usize::MAX).max(1);
-            let mut scales = Vec::with_capacity(scale_count(values.len(), chunk));
-            let mut q = Vec::with_capacity(values.len());
-            for part in values.chunks(step) {
-                let max = part.iter().fold(0.0f32, |m, x| m.max(x.abs()));
-                let scale = if max.is_finite() && max > 0.0 {
-                    max / 127.0
-                } else {
-                    0.0
-                };
-                scales.push(scale);
-                q.extend(part.iter().map(|&x| quantise(x, scale)));
-            }
-            let decoded = dequantise(step, &scales, &q);
+            let (scales, q) = quantise_all(&values, chunk);
+            let decoded = dequantise(chunk, &scales, &q);
             (Packed::Int8 { chunk, scales, q }, decoded)
         }
+        UpdateCodec::TopK { k, chunk } => {
+            let idx = largest(&values, usize::try_from(k).unwrap_or(usize::MAX));
+            let kept: Vec<f32> = idx
+                .iter()
+                .map(|&i| values.get(i as usize).copied().unwrap_or(0.0))
+                .collect();
+            let (scales, q) = quantise_all(&kept, chunk);
+            let decoded = scatter(values.len(), &idx, &dequantise(chunk, &scales, &q));
+            (
+                Packed::TopK {
+                    chunk,
+                    idx,
+                    scales,
+                    q,
+                },
+                decoded,
+            )
+        }
     }
+}
+
+/// The indices of the `k` largest magnitudes, ascending (ties: the lower index).
+fn largest(values: &[f32], k: usize) -> Vec<u32> {
+    let mut order: Vec<u32> = (0..values.len())
+        .map(|i| u32::try_from(i).unwrap_or(u32::MAX))
+        .collect();
+    let mag = |i: &u32| values.get(*i as usize).map_or(0.0, |x| x.abs());
+    let by_size = |a: &u32, b: &u32| mag(b).total_cmp(&mag(a)).then(a.cmp(b));
+    let k = k.min(order.len());
+    if k > 0 && k < order.len() {
+        order.select_nth_unstable_by(k.saturating_sub(1), by_size);
+    }
+    order.truncate(k);
+    order.sort_unstable();
+    order
+}
+
+/// Per-chunk scales (`max|x| / 127`, 0 for an all-zero or non-finite chunk) and the
+/// values rounded to them.
+fn quantise_all(values: &[f32], chunk: u32) -> (Vec<f32>, Vec<i8>) {
+    let step = usize::try_from(chunk).unwrap_or(usize::MAX).max(1);
+    let mut scales = Vec::with_capacity(scale_count(values.len(), chunk));
+    let mut q = Vec::with_capacity(values.len());
+    for part in values.chunks(step) {
+        let max = part.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+        let scale = if max.is_finite() && max > 0.0 {
+            max / 127.0
+        } else {
+            0.0
+        };
+        scales.push(scale);
+        q.extend(part.iter().map(|&x| quantise(x, scale)));
+    }
+    (scales, q)
 }
 
 /// Nearest of `-127..=127` to `x / scale` (0 for a zero scale or a non-finite ratio).
@@ -184,65 +283,101 @@ fn quantise(x: f32, scale: f32) -> i8 {
     }
 }
 
-/// `f32(q_j) * scales[j / step]`, the consensus reading.
-fn dequantise(step: usize, scales: &[f32], q: &[i8]) -> Vec<f32> {
+/// `f32(q_j) * scales[j / chunk]`, the consensus reading.
+fn dequantise(chunk: u32, scales: &[f32], q: &[i8]) -> Vec<f32> {
+    let step = usize::try_from(chunk).unwrap_or(usize::MAX).max(1);
     q.chunks(step)
         .zip(scales)
         .flat_map(|(part, &s)| part.iter().map(move |&v| f32::from(v) * s))
         .collect()
 }
 
-/// Reads an `n`-value payload (`bytes` is exactly `codec.payload_len(n)` long).
+/// An `n`-vector of +0.0 with `kept[i]` at `idx[i]`.
+fn scatter(n: usize, idx: &[u32], kept: &[f32]) -> Vec<f32> {
+    let mut out = vec![0.0f32; n];
+    for (&i, &x) in idx.iter().zip(kept) {
+        if let Some(slot) = out.get_mut(i as usize) {
+            *slot = x;
+        }
+    }
+    out
+}
+
+/// Reads the payload of an `n`-value vector (`bytes` is exactly `codec.payload_len(n)`
+/// long: the caller took that many).
 ///
 /// # Errors
 /// `EncodedScale` for a scale that is negative (sign bit set), infinite or NaN;
-/// `EncodedQuant` for a byte of value -128.
-pub fn unpack(codec: UpdateCodec, bytes: &[u8]) -> Result<(Packed, Vec<f32>), ChainError> {
+/// `EncodedQuant` for a byte of value -128; `EncodedIndex` for a top-k index not above
+/// the previous one or not below `n`.
+pub fn unpack(
+    codec: UpdateCodec,
+    n: usize,
+    bytes: &[u8],
+) -> Result<(Packed, Vec<f32>), ChainError> {
     match codec {
-        UpdateCodec::F32 => {
-            let (words, _) = bytes.as_chunks::<4>();
-            Ok((
-                Packed::F32,
-                words.iter().map(|c| f32::from_le_bytes(*c)).collect(),
-            ))
-        }
+        UpdateCodec::F32 => Ok((Packed::F32, f32s(bytes))),
         UpdateCodec::Int8 { chunk } => {
-            let step = usize::try_from(chunk).unwrap_or(usize::MAX).max(1);
-            // payload_len = 4 * ceil(n / L) + n: find n from the length.
-            let n = int8_values(bytes.len(), step);
-            let split = bytes.len().saturating_sub(n);
-            let (scale_bytes, q_bytes) = bytes.split_at(split);
-            let (words, _) = scale_bytes.as_chunks::<4>();
-            let scales: Vec<f32> = words.iter().map(|c| f32::from_le_bytes(*c)).collect();
-            for (index, s) in scales.iter().enumerate() {
-                if !s.is_finite() || s.is_sign_negative() {
-                    return Err(ChainError::EncodedScale {
-                        chunk: index as u64,
-                        bits: s.to_bits(),
+            let (scales, q) = read_int8(bytes, scale_count(n, chunk))?;
+            let decoded = dequantise(chunk, &scales, &q);
+            Ok((Packed::Int8 { chunk, scales, q }, decoded))
+        }
+        UpdateCodec::TopK { k, chunk } => {
+            let k = usize::try_from(k).unwrap_or(usize::MAX);
+            let (idx_bytes, rest) = bytes.split_at(k.saturating_mul(4).min(bytes.len()));
+            let (words, _) = idx_bytes.as_chunks::<4>();
+            let idx: Vec<u32> = words.iter().map(|c| u32::from_le_bytes(*c)).collect();
+            let mut floor = 0u64;
+            for (position, &i) in idx.iter().enumerate() {
+                if u64::from(i) < floor || usize::try_from(i).map_or(true, |i| i >= n) {
+                    return Err(ChainError::EncodedIndex {
+                        position: position as u64,
+                        index: i,
                     });
                 }
+                floor = u64::from(i).saturating_add(1);
             }
-            let q: Vec<i8> = q_bytes.iter().map(|b| i8::from_le_bytes([*b])).collect();
-            if let Some(index) = q.iter().position(|&v| v == i8::MIN) {
-                return Err(ChainError::EncodedQuant {
-                    index: index as u64,
-                });
-            }
-            let decoded = dequantise(step, &scales, &q);
-            Ok((Packed::Int8 { chunk, scales, q }, decoded))
+            let (scales, q) = read_int8(rest, scale_count(k, chunk))?;
+            let decoded = scatter(n, &idx, &dequantise(chunk, &scales, &q));
+            Ok((
+                Packed::TopK {
+                    chunk,
+                    idx,
+                    scales,
+                    q,
+                },
+                decoded,
+            ))
         }
     }
 }
 
-/// The `n` with `4 * ceil(n / step) + n == len` (the largest `n` whose payload fits, for a
-/// length no `n` gives: the caller only passes lengths it computed from `n`).
-fn int8_values(len: usize, step: usize) -> usize {
-    // Each full chunk takes step + 4 bytes; the rest is a partial chunk's 4 + r bytes.
-    let per = step.saturating_add(4);
-    let full = len.checked_div(per).unwrap_or(0);
-    let rest = len.checked_rem(per).unwrap_or(0);
-    full.saturating_mul(step)
-        .saturating_add(rest.saturating_sub(4))
+fn f32s(bytes: &[u8]) -> Vec<f32> {
+    let (words, _) = bytes.as_chunks::<4>();
+    words.iter().map(|c| f32::from_le_bytes(*c)).collect()
+}
+
+/// `count` scales, then one signed byte per remaining byte, each checked.
+fn read_int8(bytes: &[u8], count: usize) -> Result<(Vec<f32>, Vec<i8>), ChainError> {
+    let (scale_bytes, q_bytes) = bytes.split_at(count.saturating_mul(4).min(bytes.len()));
+    let scales = f32s(scale_bytes);
+    if let Some((chunk, s)) = scales
+        .iter()
+        .enumerate()
+        .find(|(_, s)| !s.is_finite() || s.is_sign_negative())
+    {
+        return Err(ChainError::EncodedScale {
+            chunk: chunk as u64,
+            bits: s.to_bits(),
+        });
+    }
+    let q: Vec<i8> = q_bytes.iter().map(|b| i8::from_le_bytes([*b])).collect();
+    if let Some(index) = q.iter().position(|&v| v == i8::MIN) {
+        return Err(ChainError::EncodedQuant {
+            index: index as u64,
+        });
+    }
+    Ok((scales, q))
 }
 
 #[cfg(test)]
@@ -257,11 +392,43 @@ mod tests {
         assert_eq!(c.payload_len(4), 8);
         assert_eq!(c.payload_len(5), 13);
         assert_eq!(UpdateCodec::F32.payload_len(5), 20);
-        for n in 0..40 {
-            for step in 1..9 {
-                let len = UpdateCodec::Int8 { chunk: step }.payload_len(n);
-                assert_eq!(int8_values(len, step as usize), n, "n {n} chunk {step}");
+        let t = UpdateCodec::TopK { k: 5, chunk: 4 };
+        assert_eq!(t.payload_len(1000), 5 * 4 + 2 * 4 + 5);
+    }
+
+    #[test]
+    fn top_k_keeps_the_largest_and_reads_back_through_its_bytes() {
+        let values = vec![0.1, -3.0, 0.0, 2.0, -0.5, 2.0, 0.2];
+        let codec = UpdateCodec::TopK { k: 3, chunk: 2 };
+        let (packed, decoded) = pack(codec, values.clone());
+        let Packed::TopK { idx, .. } = &packed else {
+            panic!("top-k form expected");
+        };
+        // |-3.0| first, then the two 2.0s.
+        assert_eq!(idx, &[1, 3, 5]);
+        assert_eq!(packed.codec(), codec);
+        let mut bytes = Vec::new();
+        packed.write(&decoded, &mut bytes);
+        assert_eq!(bytes.len(), codec.payload_len(values.len()));
+        let (again, read) = unpack(codec, values.len(), &bytes).unwrap();
+        assert_eq!(again, packed);
+        assert_eq!(read, decoded);
+        assert_eq!(decoded[0].to_bits(), 0);
+        assert_eq!(decoded[1], -3.0);
+        assert!((decoded[3] - 2.0).abs() < 0.01);
+        // Indices out of order, repeated, or past n.
+        for (bad, position) in [([3u32, 1, 5], 1), ([1, 1, 5], 1), ([1, 3, 7], 2)] {
+            let mut b = bytes.clone();
+            for (j, i) in bad.iter().enumerate() {
+                b[4 * j..4 * j + 4].copy_from_slice(&i.to_le_bytes());
             }
+            assert!(
+                matches!(
+                    unpack(codec, values.len(), &b),
+                    Err(ChainError::EncodedIndex { position: p, .. }) if p == position
+                ),
+                "{bad:?}"
+            );
         }
     }
 
@@ -275,7 +442,7 @@ mod tests {
         let mut bytes = Vec::new();
         packed.write(&decoded, &mut bytes);
         assert_eq!(bytes.len(), codec.payload_len(values.len()));
-        let (again, read) = unpack(codec, &bytes).unwrap();
+        let (again, read) = unpack(codec, values.len(), &bytes).unwrap();
         assert_eq!(again, packed);
         assert_eq!(
             read.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
@@ -311,18 +478,18 @@ mod tests {
             b.extend_from_slice(&q);
             b
         };
-        assert!(unpack(codec, &good(0.5, [1, 0xff])).is_ok());
+        assert!(unpack(codec, 2, &good(0.5, [1, 0xff])).is_ok());
         for s in [-0.0f32, -1.0, f32::INFINITY, f32::NAN] {
             assert!(
                 matches!(
-                    unpack(codec, &good(s, [1, 1])),
+                    unpack(codec, 2, &good(s, [1, 1])),
                     Err(ChainError::EncodedScale { chunk: 0, .. })
                 ),
                 "scale {s}"
             );
         }
         assert!(matches!(
-            unpack(codec, &good(0.5, [1, 0x80])),
+            unpack(codec, 2, &good(0.5, [1, 0x80])),
             Err(ChainError::EncodedQuant { index: 1 })
         ));
     }
@@ -336,13 +503,16 @@ mod tests {
             r#"{"kind":"int8","chunk":1024}"#
         );
         assert!(serde_json::from_str::<UpdateCodec>(r#"{"kind":"int8","chunk":1,"x":2}"#).is_err());
-        assert!(UpdateCodec::Int8 { chunk: 0 }.check().is_err());
+        assert!(UpdateCodec::Int8 { chunk: 0 }.check(10).is_err());
         assert!(
             UpdateCodec::Int8 {
                 chunk: MAX_INT8_CHUNK + 1
             }
-            .check()
+            .check(10)
             .is_err()
         );
+        assert!(UpdateCodec::TopK { k: 10, chunk: 4 }.check(10).is_ok());
+        assert!(UpdateCodec::TopK { k: 11, chunk: 4 }.check(10).is_err());
+        assert!(UpdateCodec::TopK { k: 0, chunk: 4 }.check(10).is_err());
     }
 }

@@ -92,6 +92,16 @@ pub enum ChainError {
         /// Value index.
         index: u64,
     },
+    /// A top-k payload's index is not above the previous one, or not below `param_count`.
+    #[error(
+        "encoded update's kept index {position} is {index}, expected ascending and below param_count"
+    )]
+    EncodedIndex {
+        /// Position in the index list.
+        position: u64,
+        /// The index.
+        index: u32,
+    },
     /// A message's payload is in another codec than genesis `codec` (only a locally built
     /// message can be: decoding reads the genesis codec).
     #[error("update {index} is encoded as {got}, expected the genesis codec {expected}")]
@@ -641,6 +651,7 @@ impl ChainError {
             | Self::EncodedTooManyShares { .. }
             | Self::EncodedScale { .. }
             | Self::EncodedQuant { .. }
+            | Self::EncodedIndex { .. }
             | Self::MsgsRootMismatch { .. }
             | Self::UpdateCountMismatch { .. }
             | Self::BodyBytesMismatch { .. } => Mutated,
@@ -992,6 +1003,13 @@ mod tests {
             (ChainError::EncodedTooManyShares { got: 2, max: 1 }, Mutated),
             (ChainError::EncodedScale { chunk: 0, bits: 0 }, Mutated),
             (ChainError::EncodedQuant { index: 0 }, Mutated),
+            (
+                ChainError::EncodedIndex {
+                    position: 0,
+                    index: 0,
+                },
+                Mutated,
+            ),
             (
                 ChainError::WrongCodec {
                     index: 0,

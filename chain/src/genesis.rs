@@ -376,7 +376,7 @@ impl GenesisConfig {
         }
         let params = usize::try_from(self.model.param_count).unwrap_or(usize::MAX);
         let shares = usize::try_from(l.max_shares()).unwrap_or(usize::MAX);
-        self.codec.check()?;
+        self.codec.check(self.model.param_count)?;
         let msg = msg_encoded_len(&self.codec, params, shares);
         if usize::try_from(l.max_msg_bytes).unwrap_or(usize::MAX) < msg {
             return Err(field(

@@ -239,7 +239,7 @@ impl UpdateMsg {
 
     /// The codec the payload is in.
     #[must_use]
-    pub const fn codec(&self) -> UpdateCodec {
+    pub fn codec(&self) -> UpdateCodec {
         self.packed.codec()
     }
 
@@ -358,7 +358,11 @@ impl Decode for UpdateMsg {
             .payload_len(usize::try_from(n).unwrap_or(usize::MAX));
         let payload_bytes = r.take(payload_len)?;
         let payload_hash = PayloadHash::from_bytes(Sha256::digest(payload_bytes).into());
-        let (packed, update) = unpack(limits.codec, payload_bytes)?;
+        let (packed, update) = unpack(
+            limits.codec,
+            usize::try_from(n).unwrap_or(usize::MAX),
+            payload_bytes,
+        )?;
         let samples = r.u64()?;
         let stats = UpdateStats {
             episodes: r.u32()?,

@@ -1,8 +1,9 @@
-//! The int8 update codec as a consensus rule: messages round-trip through their bytes, a
-//! block of them validates and its state is computed from the decoded values, and every
-//! way an int8 payload can be wrong is refused with its own error (decoding: a scale that
-//! is negative, infinite or NaN, the byte -128, a payload of another codec's length;
-//! validation: a message in another codec, a payload byte changed after signing).
+//! The int8 and top-k update codecs as consensus rules: messages round-trip through their
+//! bytes, a block of them validates and its state is computed from the decoded values, and
+//! every way a payload can be wrong is refused with its own error (decoding: a scale that
+//! is negative, infinite or NaN, the byte -128, a top-k index out of order or past the
+//! model, a payload of another codec's length; validation: a message in another codec, a
+//! payload byte changed after signing).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -203,35 +204,124 @@ proptest! {
     }
 }
 
-fn corpus_dir() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/corpus/decode_update_int8")
+fn corpus_dir(target: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../fuzz/corpus")
+        .join(target)
 }
 
-/// The int8 target's checked-in seeds decode canonically under its limits.
+/// The codec targets' checked-in seeds decode canonically under their limits.
 #[test]
-fn int8_fuzz_seeds_decode_canonically() {
-    let mut accepted = 0;
-    for e in std::fs::read_dir(corpus_dir()).unwrap() {
-        let bytes = std::fs::read(e.unwrap().path()).unwrap();
-        let m = UpdateMsg::decode(&bytes, &LIMITS).unwrap();
-        assert_eq!(m.encode(), bytes);
-        accepted += 1;
+fn codec_fuzz_seeds_decode_canonically() {
+    for (target, limits) in [
+        ("decode_update_int8", LIMITS),
+        ("decode_update_top_k", TOP_K_LIMITS),
+    ] {
+        let mut accepted = 0;
+        for e in std::fs::read_dir(corpus_dir(target)).unwrap() {
+            let bytes = std::fs::read(e.unwrap().path()).unwrap();
+            let m = UpdateMsg::decode(&bytes, &limits).unwrap();
+            assert_eq!(m.encode(), bytes);
+            accepted += 1;
+        }
+        assert!(accepted >= 2, "{target}");
     }
-    assert!(accepted >= 2);
 }
 
-/// Regenerates the int8 seeds (run by hand:
-/// `cargo test --release -p swarm-chain --test codec -- --ignored write_int8_fuzz_corpus`).
+/// Regenerates the codec seeds (run by hand:
+/// `cargo test --release -p swarm-chain --test codec -- --ignored write_codec_fuzz_corpus`).
 #[test]
 #[ignore = "writes into fuzz/corpus; run by hand to regenerate the seeds"]
-fn write_int8_fuzz_corpus() {
-    let g = int8_genesis();
-    std::fs::create_dir_all(corpus_dir()).unwrap();
-    for seed in [1, 2] {
-        std::fs::write(
-            corpus_dir().join(format!("msg{seed}")),
-            int8_msg(&g, seed).encode(),
-        )
-        .unwrap();
+fn write_codec_fuzz_corpus() {
+    let int8 = int8_genesis();
+    let top_k = tiny_with(|c| c.codec = TOP_K);
+    let write = |target: &str, msgs: [UpdateMsg; 2]| {
+        std::fs::create_dir_all(corpus_dir(target)).unwrap();
+        for (i, m) in msgs.iter().enumerate() {
+            std::fs::write(corpus_dir(target).join(format!("msg{}", i + 1)), m.encode()).unwrap();
+        }
+    };
+    write(
+        "decode_update_int8",
+        [int8_msg(&int8, 1), int8_msg(&int8, 2)],
+    );
+    write(
+        "decode_update_top_k",
+        [top_k_msg(&top_k, 1), top_k_msg(&top_k, 2)],
+    );
+}
+
+const TOP_K: UpdateCodec = UpdateCodec::TopK { k: 8, chunk: 4 };
+
+/// The top-k fuzz target's limits (the tiny genesis with [`TOP_K`]).
+const TOP_K_LIMITS: DecodeLimits = DecodeLimits {
+    codec: TOP_K,
+    ..LIMITS
+};
+
+fn top_k_msg(g: &Genesis, seed: u64) -> UpdateMsg {
+    UpdateMsg::sign_with(
+        parts(g, g.header().hash(), seed, update_vec(seed)),
+        TOP_K,
+        &key(seed),
+    )
+}
+
+#[test]
+fn a_block_of_top_k_updates_validates_and_each_bad_index_is_refused() {
+    let g = tiny_with(|c| c.codec = TOP_K);
+    assert_eq!(g.decode_limits(), TOP_K_LIMITS);
+    let mut view = MemView::new(&g);
+    let msgs: Vec<_> = (1..=3).map(|s| top_k_msg(&g, s)).collect();
+    // Eight values kept of 64, the rest +0.0; 8 x 4 index bytes + 2 scales + 8 bytes.
+    assert_eq!(
+        msgs[0].update().iter().filter(|x| x.to_bits() != 0).count(),
+        8
+    );
+    assert_eq!(msgs[0].encode().len(), MSG_FIXED_BYTES + 32 + 8 + 8);
+    let block = block_on(&g, &view, g.header(), msgs);
+    accept(&g, &mut view, block);
+
+    let bytes = top_k_msg(&g, 4).encode();
+    let index = |b: &mut Vec<u8>, j: usize, i: u32| {
+        b[PAYLOAD + 4 * j..PAYLOAD + 4 * j + 4].copy_from_slice(&i.to_le_bytes());
+    };
+    let first = u32::from_le_bytes(bytes[PAYLOAD..PAYLOAD + 4].try_into().unwrap());
+    for (name, j, i) in [
+        ("past param_count", 7, DIM as u32),
+        ("repeated", 1, first),
+        ("descending", 1, 0),
+    ] {
+        let mut b = bytes.clone();
+        if name == "descending" {
+            index(&mut b, 0, first.max(1));
+        }
+        index(&mut b, j, i);
+        let e = UpdateMsg::decode(&b, &TOP_K_LIMITS).unwrap_err();
+        assert!(
+            matches!(e, ChainError::EncodedIndex { position, index }
+                if position == j as u64 && index == i),
+            "{name}: {e}"
+        );
     }
+}
+
+#[test]
+fn genesis_refuses_a_top_k_beyond_the_model() {
+    let mut c: GenesisConfig = swarm_chain::testkit::tiny_config();
+    c.codec = UpdateCodec::TopK {
+        k: DIM as u32 + 1,
+        chunk: 4,
+    };
+    let e = c.check().unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            ChainError::GenesisField {
+                field: "codec.k",
+                ..
+            }
+        ),
+        "{e}"
+    );
 }
