@@ -128,14 +128,16 @@ pub const SIM_SHARES: ShareRule = ShareRule {
 };
 
 /// The devnet genesis with `overrides` applied, at [`SIM_GENESIS_MS`], without its share
-/// rule unless the overrides set one: every update then weighs 1, as before the rule
-/// existed, so the simulated chain ids and block orders of earlier results still hold.
+/// rule unless the overrides set one (every update then weighs 1, as before the rule
+/// existed) and with f32 updates unless the overrides set a codec, so the simulated chain
+/// ids, block orders and trajectories of earlier results still hold.
 ///
 /// # Errors
 /// An override that does not parse, or a genesis the node's checks reject.
 pub fn devnet(overrides: &Overrides) -> Result<NodeGenesis, SimError> {
     let mut spec = devnet_spec(SIM_GENESIS_MS);
     spec.shares = None;
+    spec.codec = swarm_chain::codec::UpdateCodec::F32;
     overrides.apply(&mut spec)?;
     Overrides::fit_min_updates(&mut spec);
     Ok(NodeGenesis::from_config(build_config(&spec)?)?)

@@ -439,6 +439,13 @@ pub const DEVNET_SHARES: ShareRule = ShareRule {
     max_per_update: 64,
 };
 
+/// The devnet's update codec: int8 with one f32 scale per 1024 values, 0.25 of f32's
+/// payload bytes, and as fast to learn (sim, N = 3, 16 seeds, shares: median 2531 episodes
+/// per worker against f32's 2441, geometric means 2452 against 2594; results/codec.md).
+/// Top-k at a twentieth of the bytes learned 4-6x slower, so it is not the default.
+pub const DEVNET_CODEC: swarm_chain::codec::UpdateCodec =
+    swarm_chain::codec::UpdateCodec::Int8 { chunk: 1024 };
+
 /// The devnet's genesis (what the repo's genesis.json holds): rl's tuned arm and PPO
 /// defaults and model, `sqrt_scaled_median` + sgd lr 1 (the share-weighted median, which a
 /// Sybil with a minority of the hashing cannot move out of the honest values, times the
@@ -448,7 +455,8 @@ pub const DEVNET_SHARES: ShareRule = ShareRule {
 /// round trains in ~0.1 s; a shorter interval would grow the store by ~1 MB per block
 /// several times a second), a 10 s ASERT half-life, 6 s future drift, a difficulty floor of
 /// 2^20 expected hashes (`0x1e100000` = 2^236; ~0.1 s of one core), min 1 update (a lone node progresses), max 8,
-/// staleness 2, the block step and sample claims bounded, updates weighed by shares.
+/// staleness 2, the block step and sample claims bounded, updates weighed by shares and
+/// sent as int8 with one scale per 1024 values ([`DEVNET_CODEC`]).
 #[must_use]
 pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
     let model = ModelConfig::default();
@@ -478,7 +486,7 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
         },
         init_seed: 1,
         aggregation: swarm_chain::aggregate::AggregationRule::SqrtScaledMedian,
-        codec: swarm_chain::codec::UpdateCodec::F32,
+        codec: DEVNET_CODEC,
         server_optimizer: swarm_chain::state::ServerOptimizer::Sgd { lr: 1.0 },
         arm: ArmConfig::default(),
         ppo: PpoConfig::default(),

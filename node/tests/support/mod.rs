@@ -46,6 +46,9 @@ pub fn test_spec(pow_limit: u32) -> GenesisSpec {
     // last third: 10.7-17.6 over 6 runs against 15.8-20.9 over 16 with the mean), so the
     // node tests' learning bounds keep the mean; devnet3 runs the devnet's pair.
     spec.aggregation = swarm_chain::aggregate::AggregationRule::SqrtScaledMean;
+    // The raw peers build their messages as f32 (devnet3 and devnet_script run the
+    // devnet's int8).
+    spec.codec = swarm_chain::codec::UpdateCodec::F32;
     spec
 }
 
