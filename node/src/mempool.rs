@@ -665,8 +665,9 @@ mod tests {
     fn genesis() -> Arc<Genesis> {
         let mut spec = devnet_spec(1_700_000_000_000);
         spec.hidden = vec![4];
-        // These tests' updates carry no shares.
+        // These tests' updates carry no shares and are built as f32.
         spec.shares = None;
+        spec.codec = swarm_chain::codec::UpdateCodec::F32;
         let g = NodeGenesis::from_config(build_config(&spec).unwrap()).unwrap();
         Arc::new(g.genesis)
     }
@@ -691,7 +692,7 @@ mod tests {
 
     fn msg(g: &Genesis, base: BlockHash, key: &ed25519_dalek::SigningKey) -> UpdateMsg {
         let n = usize::try_from(g.config().model.param_count).unwrap();
-        UpdateMsg::sign(
+        UpdateMsg::sign_with(
             UpdateParts {
                 chain_id: g.chain_id(),
                 base,
@@ -705,6 +706,7 @@ mod tests {
                 },
                 shares: Vec::new(),
             },
+            g.config().codec,
             key,
         )
     }
@@ -855,11 +857,12 @@ mod tests {
     ) -> UpdateMsg {
         let pseudonym = key.verifying_key().to_bytes();
         let shares = swarm_chain::share::mine(g, on, pseudonym, 0..u64::MAX, 2);
-        UpdateMsg::sign(
+        UpdateMsg::sign_with(
             UpdateParts {
                 shares,
                 ..msg(g, base.hash(), key).parts().clone()
             },
+            g.config().codec,
             key,
         )
     }
@@ -909,11 +912,12 @@ mod tests {
             let k = key();
             let shares =
                 swarm_chain::share::mine(&g, &h1, k.verifying_key().to_bytes(), 0..u64::MAX, 1);
-            UpdateMsg::sign(
+            UpdateMsg::sign_with(
                 UpdateParts {
                     shares,
                     ..msg(&g, h1.hash(), &k).parts().clone()
                 },
+                g.config().codec,
                 &k,
             )
         };
