@@ -15,6 +15,10 @@ pub struct Cli {
     /// Genesis file of the chain to join.
     #[arg(long, value_name = "FILE")]
     pub genesis: PathBuf,
+    /// Log lines: `text` (coloured only on a terminal, never with `NO_COLOR` set) or
+    /// `json` (one object a line, for log collectors). `RUST_LOG` picks the levels.
+    #[arg(long, value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
     /// Data directory (block store, node key).
     #[arg(long, value_name = "DIR", default_value = "swarm-node-data")]
     pub data_dir: PathBuf,
@@ -143,4 +147,13 @@ mod tests {
         let msg = parse_multiaddr("nonsense").unwrap_err().to_string();
         assert!(msg.contains("nonsense") && msg.contains("/ip4/"), "{msg}");
     }
+}
+
+/// How `swarm-node` writes its log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object a line.
+    Json,
 }

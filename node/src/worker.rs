@@ -26,7 +26,7 @@ use swarm_rl::config::{ModelConfig, PpoConfig};
 use swarm_rl::round::Worker;
 use tokio::runtime::Handle;
 use tokio::sync::watch;
-use tracing::{info, warn};
+use tracing::{debug, info, warn};
 
 use crate::NodeError;
 use crate::chain_service::{ChainHandle, Tip};
@@ -322,13 +322,13 @@ fn send_update(
         if let Some(net) = &links.net
             && let Err(e) = rt.block_on(net.publish(TopicKind::Updates, bytes))
         {
-            // No peers yet: our miner still has it.
-            info!(error = %e, "update not published");
+            // No peers yet (a lone node, every round): our miner still has it.
+            debug!(error = %e, "update not published");
         }
     } else {
         // A full pool, or the tip moved on again: the progress stays local and goes into
         // the next update.
-        info!(?admission, "own update not admitted");
+        debug!(?admission, "own update not admitted");
     }
     Ok(())
 }

@@ -2,24 +2,20 @@
 //! and runs it until SIGINT/SIGTERM (exit 0) or an essential task fails (exit 1). Errors
 //! at start exit non-zero with one clear line.
 
+use std::io::IsTerminal;
 use std::process::ExitCode;
 
 use clap::Parser;
 use swarm_node::{
     NodeError,
-    cli::Cli,
+    cli::{Cli, LogFormat},
     node::{Node, NodeOptions},
 };
 use swarm_worker::genesis;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
+    init_logs(cli.log_format);
     if cli.print_genesis_values {
         return match print_values(&cli) {
             Ok(()) => ExitCode::SUCCESS,
@@ -44,6 +40,23 @@ fn main() -> ExitCode {
         Err(e) => {
             eprintln!("swarm-node: {e}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+/// Levels from `RUST_LOG` (default `info`). Text is coloured only when stdout is a
+/// terminal and `NO_COLOR` is unset or empty (no-color.org), so a log file holds no
+/// escape codes.
+fn init_logs(format: LogFormat) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let logs = tracing_subscriber::fmt().with_env_filter(filter);
+    match format {
+        LogFormat::Json => logs.json().init(),
+        LogFormat::Text => {
+            let no_color = std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty());
+            logs.with_ansi(std::io::stdout().is_terminal() && !no_color)
+                .init();
         }
     }
 }
