@@ -22,7 +22,7 @@
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::encode::put_f32_slice;
+use crate::encode::{f32s_from_le, put_f32_slice};
 use crate::error::ChainError;
 use crate::hash::PayloadHash;
 
@@ -175,16 +175,12 @@ impl Packed {
     pub fn write(&self, values: &[f32], out: &mut Vec<u8>) {
         match self {
             Self::F32 => put_f32_slice(out, values),
-            Self::Int8 { scales, q, .. } => {
-                put_f32_slice(out, scales);
-                out.extend(q.iter().map(|x| x.to_le_bytes()[0]));
-            }
+            Self::Int8 { scales, q, .. } => write_int8(scales, q, out),
             Self::TopK { idx, scales, q, .. } => {
                 for i in idx {
                     out.extend_from_slice(&i.to_le_bytes());
                 }
-                put_f32_slice(out, scales);
-                out.extend(q.iter().map(|x| x.to_le_bytes()[0]));
+                write_int8(scales, q, out);
             }
         }
     }
@@ -316,7 +312,7 @@ pub fn unpack(
     bytes: &[u8],
 ) -> Result<(Packed, Vec<f32>), ChainError> {
     match codec {
-        UpdateCodec::F32 => Ok((Packed::F32, f32s(bytes))),
+        UpdateCodec::F32 => Ok((Packed::F32, f32s_from_le(bytes))),
         UpdateCodec::Int8 { chunk } => {
             let (scales, q) = read_int8(bytes, scale_count(n, chunk))?;
             let decoded = dequantise(chunk, &scales, &q);
@@ -352,15 +348,16 @@ pub fn unpack(
     }
 }
 
-fn f32s(bytes: &[u8]) -> Vec<f32> {
-    let (words, _) = bytes.as_chunks::<4>();
-    words.iter().map(|c| f32::from_le_bytes(*c)).collect()
+/// The int8 payload [`read_int8`] reads: the scales, then one byte per value.
+fn write_int8(scales: &[f32], q: &[i8], out: &mut Vec<u8>) {
+    put_f32_slice(out, scales);
+    out.extend(q.iter().map(|x| x.to_le_bytes()[0]));
 }
 
 /// `count` scales, then one signed byte per remaining byte, each checked.
 fn read_int8(bytes: &[u8], count: usize) -> Result<(Vec<f32>, Vec<i8>), ChainError> {
     let (scale_bytes, q_bytes) = bytes.split_at(count.saturating_mul(4).min(bytes.len()));
-    let scales = f32s(scale_bytes);
+    let scales = f32s_from_le(scale_bytes);
     if let Some((chunk, s)) = scales
         .iter()
         .enumerate()

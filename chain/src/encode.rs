@@ -126,18 +126,18 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// Appends a `u32`-prefixed f32 vector (bit patterns, little-endian). The caller keeps
-/// lengths within `u32` (genesis bounds `param_count` by a `u32`).
-pub fn put_f32_vec(out: &mut Vec<u8>, v: &[f32]) {
-    let n = u32::try_from(v.len()).unwrap_or(u32::MAX);
-    out.extend_from_slice(&n.to_le_bytes());
-    put_f32_slice(out, v);
-}
-
 /// Appends f32 values as little-endian bit patterns, without a length prefix.
 pub fn put_f32_slice(out: &mut Vec<u8>, v: &[f32]) {
     out.reserve(v.len().saturating_mul(4));
     for x in v {
         out.extend_from_slice(&x.to_bits().to_le_bytes());
     }
+}
+
+/// The f32 values whose little-endian bit patterns `bytes` holds (bit-exact, NaN payloads
+/// included; a trailing partial word is ignored: callers pass whole words).
+#[must_use]
+pub fn f32s_from_le(bytes: &[u8]) -> Vec<f32> {
+    let (words, _) = bytes.as_chunks::<4>();
+    words.iter().map(|w| f32::from_le_bytes(*w)).collect()
 }

@@ -528,10 +528,7 @@ fn read_f32s(
     let bytes = r
         .take(expected.saturating_mul(4))
         .map_err(|e| ChainError::StateEncoding(format!("{what}: {e}")))?;
-    let xs: Vec<f32> = bytes
-        .chunks_exact(4)
-        .map(|c| <[u8; 4]>::try_from(c).map_or(f32::NAN, |b| f32::from_bits(u32::from_le_bytes(b))))
-        .collect();
+    let xs = crate::encode::f32s_from_le(bytes);
     check_finite(what, &xs).map_err(state_err)?;
     Ok(xs)
 }

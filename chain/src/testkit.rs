@@ -330,6 +330,13 @@ pub fn msgs(g: &Genesis, base: BlockHash, n: u64) -> Vec<UpdateMsg> {
         .collect()
 }
 
+/// The checked-in seed corpus of fuzz target `target` (`fuzz/corpus/<target>`).
+pub fn fuzz_corpus_dir(target: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../fuzz/corpus")
+        .join(target)
+}
+
 /// A nonce whose hash does NOT meet the target.
 pub fn unmine(mut header: Header) -> SealedHeader {
     let target = Target::from_compact(header.target).unwrap();

@@ -204,12 +204,6 @@ proptest! {
     }
 }
 
-fn corpus_dir(target: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../fuzz/corpus")
-        .join(target)
-}
-
 /// The codec targets' checked-in seeds decode canonically under their limits.
 #[test]
 fn codec_fuzz_seeds_decode_canonically() {
@@ -218,7 +212,7 @@ fn codec_fuzz_seeds_decode_canonically() {
         ("decode_update_top_k", TOP_K_LIMITS),
     ] {
         let mut accepted = 0;
-        for e in std::fs::read_dir(corpus_dir(target)).unwrap() {
+        for e in std::fs::read_dir(swarm_chain::testkit::fuzz_corpus_dir(target)).unwrap() {
             let bytes = std::fs::read(e.unwrap().path()).unwrap();
             let m = UpdateMsg::decode(&bytes, &limits).unwrap();
             assert_eq!(m.encode(), bytes);
@@ -236,9 +230,13 @@ fn write_codec_fuzz_corpus() {
     let int8 = int8_genesis();
     let top_k = tiny_with(|c| c.codec = TOP_K);
     let write = |target: &str, msgs: [UpdateMsg; 2]| {
-        std::fs::create_dir_all(corpus_dir(target)).unwrap();
+        std::fs::create_dir_all(swarm_chain::testkit::fuzz_corpus_dir(target)).unwrap();
         for (i, m) in msgs.iter().enumerate() {
-            std::fs::write(corpus_dir(target).join(format!("msg{}", i + 1)), m.encode()).unwrap();
+            std::fs::write(
+                swarm_chain::testkit::fuzz_corpus_dir(target).join(format!("msg{}", i + 1)),
+                m.encode(),
+            )
+            .unwrap();
         }
     };
     write(

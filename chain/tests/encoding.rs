@@ -243,12 +243,6 @@ fn message_id_commits_to_every_byte() {
     }
 }
 
-fn corpus_dir(target: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../fuzz/corpus")
-        .join(target)
-}
-
 /// Every checked-in seed runs through the decoders the fuzz targets call.
 #[test]
 fn fuzz_corpus_seeds_decode_canonically() {
@@ -260,7 +254,7 @@ fn fuzz_corpus_seeds_decode_canonically() {
     ];
     let mut accepted = 0;
     for (target, run) in targets {
-        let dir = corpus_dir(target);
+        let dir = swarm_chain::testkit::fuzz_corpus_dir(target);
         let entries = std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{dir:?}: {e}"));
         let mut n = 0;
         for e in entries {
@@ -295,7 +289,7 @@ fn write_fuzz_corpus() {
         swarm_chain::testkit::msgs(&g, h1.hash(), 4),
     );
     let write = |target: &str, name: &str, bytes: &[u8]| {
-        let dir = corpus_dir(target);
+        let dir = swarm_chain::testkit::fuzz_corpus_dir(target);
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join(name), bytes).unwrap();
     };
