@@ -193,6 +193,9 @@ pub struct MsgView {
     pub success_rate: f32,
     /// L2 norm of the update (f64, as the norm rule computes it).
     pub update_norm: f64,
+    /// Proof-of-work shares it carries (0 on a chain without a share rule).
+    #[serde(default)]
+    pub shares: u32,
 }
 
 impl MsgView {
@@ -212,6 +215,7 @@ impl MsgView {
             mean_return: s.mean_return,
             success_rate: s.success_rate,
             update_norm: l2_norm(m.update()),
+            shares: u32::try_from(m.shares().len()).unwrap_or(u32::MAX),
         }
     }
 }
@@ -235,16 +239,30 @@ pub struct BlockView {
     pub best_chain: bool,
     /// Its messages, in block order.
     pub msgs: Vec<MsgView>,
+    /// On a chain that weighs by shares, the block's total weight: its updates' shares on
+    /// its parent or grandparent (what the state rule counts, and what scales the step
+    /// bound under `limits.shares.step_weight`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight: Option<u64>,
 }
 
 impl BlockView {
     /// The view of a block.
     #[must_use]
     pub fn from_block(b: &Block<Checked>, best_chain: bool) -> Self {
+        let height = b.header().height;
+        let weighed = b.msgs().iter().any(|m| !m.shares().is_empty());
+        let weight = weighed.then(|| {
+            b.msgs()
+                .iter()
+                .map(|m| swarm_chain::share::counted_shares(m, height))
+                .sum()
+        });
         Self {
             header: HeaderView::from_header(b.header()),
             best_chain,
             msgs: b.msgs().iter().map(MsgView::from_msg).collect(),
+            weight,
         }
     }
 }

@@ -29,6 +29,7 @@ const GENESIS_MS: u64 = 1_700_000_000_000;
 const SHARES: ShareRule = ShareRule {
     ratio_log2: 6,
     max_per_update: 64,
+    step_weight: None,
 };
 
 /// With `shares`, blocks take about 4096 hashes (`0x1f0fffff` is 2^244) so shares, 64

@@ -366,6 +366,18 @@ impl GenesisConfig {
                     format!("1..={MAX_SHARES_CAP}"),
                 ));
             }
+            if let Some(w) = rule.step_weight {
+                if w == 0 {
+                    return Err(field("limits.shares.step_weight", &w, "1..=4294967295"));
+                }
+                if l.max_step_norm.is_none() {
+                    return Err(field(
+                        "limits.shares.step_weight",
+                        &w,
+                        "only with limits.max_step_norm (it scales that bound)",
+                    ));
+                }
+            }
             if !self.aggregation.takes_weights() {
                 return Err(field(
                     "aggregation",

@@ -59,6 +59,36 @@ pub struct ShareRule {
     pub ratio_log2: u32,
     /// Most shares one update may carry (its weight cap); 1 to [`MAX_SHARES_CAP`].
     pub max_per_update: u32,
+    /// The block weight at which a block takes its whole `limits.max_step_norm` step: a
+    /// block whose updates weigh `W < step_weight` in it may move the model at most
+    /// `max_step_norm * W / step_weight` ([`step_bound`]). Absent: every block's bound
+    /// is `max_step_norm`. Needs `limits.max_step_norm`; 1 to 2^32 - 1.
+    ///
+    /// Why: a miner chooses its block's updates, so a minority miner can fill its own
+    /// blocks with its own updates and the weighted rules then weigh only its work. With
+    /// the step scaled by the work in the block, a block moves the model only as far as
+    /// the hashing its updates carry: the swarm finds about `2^ratio_log2` shares an
+    /// interval and a block counts two intervals of anyone's shares, so with
+    /// `step_weight = 2^ratio_log2` a miner with a fraction `f` of the hashing moves the
+    /// model at most `2 f max_step_norm` with a block of its own updates, while a block of
+    /// the whole swarm's updates takes (nearly) its full step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step_weight: Option<u32>,
+}
+
+/// The most a block whose updates weigh `block_weight` in it may move the model:
+/// `max_step_norm`, scaled by `block_weight / step_weight` (f64, one division and one
+/// multiplication, both exact-rounded IEEE operations) when the share rule sets a
+/// `step_weight` above the block's weight.
+#[must_use]
+#[allow(clippy::arithmetic_side_effects, clippy::cast_precision_loss)] // f64 only; u64 sums << 2^53
+pub fn step_bound(max_step_norm: f64, rule: Option<&ShareRule>, block_weight: u64) -> f64 {
+    match rule.and_then(|r| r.step_weight) {
+        Some(full) if block_weight < u64::from(full) => {
+            max_step_norm * (block_weight as f64 / f64::from(full))
+        }
+        _ => max_step_norm,
+    }
 }
 
 /// The target a share on `parent` must meet: the target of a child of `parent`, made
@@ -146,13 +176,20 @@ pub fn mine(
 #[must_use]
 pub fn weight(genesis: &Genesis, m: &UpdateMsg, height: u64) -> u64 {
     if genesis.limits().shares.is_some() {
-        m.shares()
-            .iter()
-            .filter(|s| s.height.saturating_add(1) >= height)
-            .count() as u64
+        counted_shares(m, height)
     } else {
         1
     }
+}
+
+/// How many of `m`'s shares count in a block at `height`: those with share height
+/// `>= height - 1` (the block's parent or grandparent), [`weight`] under a share rule.
+#[must_use]
+pub fn counted_shares(m: &UpdateMsg, height: u64) -> u64 {
+    m.shares()
+        .iter()
+        .filter(|s| s.height.saturating_add(1) >= height)
+        .count() as u64
 }
 
 /// Rule 6d for message `m` (at `index` in a block at `height`) whose base header is

@@ -20,7 +20,9 @@
 //! With genesis `limits.max_step_norm = S` the block's change is bounded: `g_bar` is scaled
 //! to norm `S` before the optimizer and the parameter change to norm `S` after it
 //! ([`apply_updates`]), so no block, whatever its updates, aggregation or optimizer,
-//! moves the model further than `S`.
+//! moves the model further than `S`. With `limits.shares.step_weight` the bound is
+//! `S * min(1, W / step_weight)`, `W` the block's total share weight
+//! (`share::step_bound`): a block moves the model only as far as the work it carries.
 //!
 //! A state with any NaN or infinity is never produced: [`apply`] returns
 //! `ChainError::NonFiniteState` and the block that caused it is invalid.
@@ -394,9 +396,11 @@ pub fn apply_updates(
         .collect();
     let cfg = genesis.config();
     let mut g_bar = aggregate(cfg.aggregation, &views)?;
-    let Some(bound) = cfg.limits.max_step_norm else {
+    let Some(max_step) = cfg.limits.max_step_norm else {
         return apply(parent_state, &g_bar, &cfg.server_optimizer);
     };
+    let block_weight = views.iter().fold(0u64, |w, v| w.saturating_add(v.weight));
+    let bound = crate::share::step_bound(max_step, cfg.limits.shares.as_ref(), block_weight);
     scale_to_norm(&mut g_bar, bound);
     let mut next = apply(parent_state, &g_bar, &cfg.server_optimizer)?;
     bound_step(parent_state.params(), &mut next.params, bound)?;

@@ -34,6 +34,7 @@ fn shares_genesis(rule: AggregationRule) -> Genesis {
         c.limits.shares = Some(ShareRule {
             ratio_log2: 4,
             max_per_update: CAP,
+            step_weight: None,
         });
         let msg = swarm_chain::update::msg_encoded_len(
             &swarm_chain::codec::UpdateCodec::F32,
@@ -496,6 +497,77 @@ fn weighted_rules_are_the_expanded_unweighted_rules() {
     }
 }
 
+/// `limits.shares.step_weight`: a block whose updates weigh `W` below it moves the model at
+/// most `max_step_norm * W / step_weight` (the plain bound, scaled, in the shared state
+/// rule); a block weighing at least `step_weight` takes the plain bound; a block committed
+/// to the unscaled step is invalid.
+#[test]
+fn a_block_moves_the_model_only_as_far_as_its_work() {
+    const STEP: f64 = 0.05;
+    const FULL: u32 = 8;
+    let with_bound = |bound: f64, step_weight: Option<u32>| {
+        let mut c = shares_genesis(AggregationRule::Mean).config().clone();
+        c.limits.max_step_norm = Some(bound);
+        if let Some(rule) = c.limits.shares.as_mut() {
+            rule.step_weight = step_weight;
+        }
+        Genesis::new(c, initial_params(DIM)).unwrap()
+    };
+    let g = with_bound(STEP, Some(FULL));
+    let mut view = MemView::new(&g);
+    let ms = vec![msg_with_shares(&g, g.header(), 1, 2)];
+    let b1 = block_on(&g, &view, g.header(), ms);
+    let h1 = accept(&g, &mut view, b1);
+    let parent = view.state_of(&h1.hash());
+    let light = vec![
+        msg_with_shares(&g, &h1, 10, 1),
+        msg_with_shares(&g, &h1, 11, 2),
+    ];
+    let moved = |s: &swarm_chain::state::ModelState| {
+        let d: Vec<f32> = s
+            .params()
+            .iter()
+            .zip(parent.params())
+            .map(|(&n, &o)| n - o)
+            .collect();
+        swarm_chain::validate::l2_norm(&d)
+    };
+    // W = 3 of 8: the plain bound times 3/8, bit for bit.
+    let scaled = swarm_chain::apply_updates(&g, 2, &parent, &light).unwrap();
+    let by_spec =
+        swarm_chain::apply_updates(&with_bound(STEP * (3.0 / 8.0), None), 2, &parent, &light)
+            .unwrap();
+    assert_eq!(scaled.model_root(), by_spec.model_root());
+    let unscaled = swarm_chain::apply_updates(&with_bound(STEP, None), 2, &parent, &light).unwrap();
+    assert!(
+        moved(&unscaled) > STEP * (1.0 - 1e-6),
+        "the test must exercise the bound: {}",
+        moved(&unscaled)
+    );
+    assert!(
+        moved(&scaled) <= STEP * 0.375 * (1.0 + 1e-6),
+        "{}",
+        moved(&scaled)
+    );
+    // The same block committed to the unscaled step is rejected and changes nothing.
+    let b2 = block_on(&g, &view, &h1, light);
+    let bad = remine(b2.clone(), |h| h.model_root = unscaled.model_root());
+    let e = reject(&g, &view, bad);
+    assert!(matches!(e, ChainError::ModelRootMismatch { .. }), "{e}");
+    assert_eq!(e.disposition(), Disposition::Invalid);
+    let h2 = accept(&g, &mut view, b2);
+    assert_eq!(view.state_of(&h2.hash()).model_root(), scaled.model_root());
+    // W = 6 + 5 >= 8: the plain bound.
+    let parent = view.state_of(&h2.hash());
+    let heavy = vec![
+        msg_with_shares(&g, &h2, 20, 6),
+        msg_with_shares(&g, &h2, 21, 5),
+    ];
+    let full = swarm_chain::apply_updates(&g, 3, &parent, &heavy).unwrap();
+    let plain = swarm_chain::apply_updates(&with_bound(STEP, None), 3, &parent, &heavy).unwrap();
+    assert_eq!(full.model_root(), plain.model_root());
+}
+
 #[test]
 fn genesis_refuses_share_rules_it_cannot_apply() {
     let field_of = |edit: &dyn Fn(&mut swarm_chain::GenesisConfig)| {
@@ -503,6 +575,7 @@ fn genesis_refuses_share_rules_it_cannot_apply() {
         c.limits.shares = Some(ShareRule {
             ratio_log2: 4,
             max_per_update: 2,
+            step_weight: None,
         });
         c.limits.max_msg_bytes =
             swarm_chain::update::msg_encoded_len(&swarm_chain::codec::UpdateCodec::F32, DIM, 2)
@@ -536,11 +609,32 @@ fn genesis_refuses_share_rules_it_cannot_apply() {
         field_of(&|c| c.limits.shares.as_mut().unwrap().max_per_update = 3),
         "limits.max_msg_bytes"
     );
+    assert_eq!(
+        field_of(&|c| {
+            c.limits.max_step_norm = Some(1.0);
+            c.limits.shares.as_mut().unwrap().step_weight = Some(0);
+        }),
+        "limits.shares.step_weight"
+    );
+    assert_eq!(
+        field_of(&|c| c.limits.shares.as_mut().unwrap().step_weight = Some(64)),
+        "limits.shares.step_weight"
+    );
     // The JSON form, and that the rule is part of the chain id.
     let rule: ShareRule =
         serde_json::from_str(r#"{"ratio_log2": 6, "max_per_update": 64}"#).unwrap();
     assert_eq!(rule.max_per_update, 64);
     assert!(serde_json::from_str::<ShareRule>(r#"{"ratio_log2": 6}"#).is_err());
+    assert_eq!(rule.step_weight, None);
+    assert_eq!(
+        serde_json::to_string(&rule).unwrap(),
+        r#"{"ratio_log2":6,"max_per_update":64}"#,
+        "absent step_weight is left out, so earlier chain ids hold"
+    );
+    let weighted: ShareRule =
+        serde_json::from_str(r#"{"ratio_log2": 6, "max_per_update": 64, "step_weight": 64}"#)
+            .unwrap();
+    assert_eq!(weighted.step_weight, Some(64));
     assert_ne!(
         shares_genesis(AggregationRule::Mean).chain_id(),
         tiny_with(|c| {

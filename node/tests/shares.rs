@@ -71,6 +71,7 @@ async fn sybil_pseudonyms_buy_slots_but_not_weight() {
     spec.shares = Some(ShareRule {
         ratio_log2: 5,
         max_per_update: 256,
+        step_weight: None,
     });
     let genesis = support::write_genesis(dir.path(), &spec);
     let (nodes, addrs) = support::setup(&genesis, dir.path(), 2).await;

@@ -49,6 +49,9 @@ pub struct Overrides {
     /// simulation's default (every update weighs 1), `Some(Some(rule))` to weigh by shares
     /// (the simulated workers then hash, see `NetworkConfig::share_nonces`).
     pub shares: Option<Option<ShareRule>>,
+    /// `limits.shares.step_weight` (a block's step bound scaled by its weight), applied
+    /// to the share rule when there is one.
+    pub step_weight: Option<u32>,
 }
 
 impl Overrides {
@@ -93,6 +96,9 @@ impl Overrides {
         if let Some(r) = self.shares {
             spec.shares = r;
         }
+        if let (Some(w), Some(rule)) = (self.step_weight, spec.shares.as_mut()) {
+            rule.step_weight = Some(w);
+        }
         Ok(())
     }
 
@@ -125,6 +131,7 @@ fn merge_ppo(
 pub const SIM_SHARES: ShareRule = ShareRule {
     ratio_log2: 16,
     max_per_update: 64,
+    step_weight: None,
 };
 
 /// The devnet genesis with `overrides` applied, at [`SIM_GENESIS_MS`], without its share

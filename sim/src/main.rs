@@ -252,6 +252,11 @@ struct GenesisArgs {
     /// then hash for their updates).
     #[arg(long)]
     weigh_by_shares: bool,
+    /// `limits.shares.step_weight` with --weigh-by-shares: the block weight that takes the
+    /// whole step bound (a lighter block's bound is scaled down by its weight), e.g. 96,
+    /// the shares three simulated workers find a round.
+    #[arg(long, requires = "weigh_by_shares")]
+    step_weight: Option<u32>,
 }
 
 impl GenesisArgs {
@@ -274,6 +279,7 @@ impl GenesisArgs {
             max_norm_to_median: self.max_norm_to_median,
             max_step_norm: self.max_step_norm.map(Some),
             shares: self.weigh_by_shares.then_some(Some(genesis::SIM_SHARES)),
+            step_weight: self.step_weight,
             ..Overrides::default()
         })
     }
@@ -623,7 +629,7 @@ fn trust(args: &TrustArgs) -> Result<(), SimError> {
     })?;
     let g = genesis::devnet(&base)?;
     let note = format!(
-        "Simulated (`swarm-sim trust`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds, so at the same honest episodes per worker, as the mean success over the evaluations of those last {} rounds. The attacker builds each block with probability f (its own random stream) from {} copies of its crafted update under fresh pseudonyms, through the real template, so every block it makes is valid: sign_flip = minus the honest updates' sum at the per-update bound ({}), sign_flip_edge = minus the honest aggregate at the honest block's own length, reset = back toward the genesis model as far as the rules allow. Its blocks hold none of the honest updates, which stay candidates for the next honest block. Genesis as the devnet's ({}) with its `limits.max_step_norm` removed (`unbounded`) or set to S (`step<=S`).",
+        "Simulated (`swarm-sim trust`), {} honest workers, seeds {:?}: each honest-only run goes to {:.0} % deterministic success ({} episodes, every {} rounds) and {} rounds beyond; each attacked run (same seeds) is measured at the same rounds, so at the same honest episodes per worker, as the mean success over the evaluations of those last {} rounds. The attacker builds each block with probability f (its own random stream) from {} copies of its crafted update under fresh pseudonyms, through the real template, so every block it makes is valid: sign_flip = minus the honest updates' sum at the per-update bound ({}), sign_flip_edge = minus the honest aggregate at the honest block's own length, reset = back toward the genesis model as far as the rules allow. Its blocks hold none of the honest updates, which stay candidates for the next honest block; under a share rule its updates carry the shares of its hashing (the share f of all hashing, the honest workers' the rest, banked over the two intervals a block counts). Genesis as the devnet's ({}) with its `limits.max_step_norm` removed (`unbounded`) or set to S (`step<=S`).",
         args.workers,
         args.seeds,
         args.stop.threshold * 100.0,

@@ -333,7 +333,8 @@ impl Swarm {
     }
 
     /// The Byzantine miner's block on `tip`: `max_updates` copies of its crafted vector
-    /// under fresh pseudonyms, through the template (so it is valid). The round's honest
+    /// under fresh pseudonyms, carrying the shares of its hashing when genesis weighs by
+    /// them, through the template (so it is valid). The round's honest
     /// messages stay candidates for the next block, as they stay in honest mempools.
     fn seal_attacker_block(
         &mut self,
@@ -360,9 +361,19 @@ impl Swarm {
         let Some((samples, stats)) = stats.filter(|_| !v.is_empty()) else {
             return Ok(None);
         };
-        let nonces = self.share_nonces;
+        // Its hashing: the share `f` of all of it (the honest workers' `share_nonces` each
+        // are the rest), banked over the two intervals a block counts (on the tip's parent
+        // and on the tip) and split over its copies: the most weight a block of its own can
+        // carry.
+        let honest = self.share_nonces as f64 * self.workers.len() as f64;
+        let f = self.byzantine_miner.map_or(0.0, |(f, _)| f.min(0.99));
+        let nonces = (honest * f / (1.0 - f) / copies.max(1) as f64).round() as u64;
+        let mut work = vec![(*tip, nonces)];
+        if let Some(parent) = self.ledger.header(&tip.parent) {
+            work.push((parent, nonces));
+        }
         let msgs: Vec<UpdateMsg> = (0..copies)
-            .map(|_| self.sign(&[(*tip, nonces)], v.clone(), samples, stats).0)
+            .map(|_| self.sign(&work, v.clone(), samples, stats).0)
             .collect();
         let now_ms = tip.timestamp_ms.saturating_add(
             self.genesis

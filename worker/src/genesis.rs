@@ -418,12 +418,12 @@ fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value, GenesisError> {
     serde_json::from_str(&text).map_err(|e| bad("(section)", e.to_string()))
 }
 
-/// The devnet's bound on one block's model step (`limits.max_step_norm`): above every
-/// honest block step measured (simulation N = 3: p50 1.7-1.8, max 2.41 over 4 seeds; a
-/// loaded 3-node devnet: p50 1.85, p90 2.8), so honest learning is untouched, while a
-/// block holding only a Byzantine miner's updates moves the model 3 instead of ~283
-/// (results/trust.md).
-pub const DEVNET_MAX_STEP_NORM: f64 = 3.0;
+/// The devnet's bound on one block's model step (`limits.max_step_norm`). Honest blocks
+/// step ~2.8 (p50, a 3-node devnet) under a bound of 3; capping them at 2 costs nothing
+/// measurable (simulation N = 3, int8, 16 seeds: median 2543 episodes per worker against
+/// 2531; with 4 rounds a block 3837 against 4358) and takes a third off what a block of
+/// a Byzantine miner's own updates can do (results/trust_scaled_median.md).
+pub const DEVNET_MAX_STEP_NORM: f64 = 2.0;
 
 /// The devnet's bound on an update's `samples` claim: far above what a pipelined worker
 /// reports (512 env steps a round, at most 16 rounds an update), and 4096 of them fit a
@@ -433,10 +433,17 @@ pub const DEVNET_MAX_SAMPLES: u64 = 1 << 20;
 /// The devnet's share rule (`limits.shares`): updates weigh their proof-of-work shares.
 /// 2^6 shares per block interval across the swarm: an update of a node among 8 carries
 /// ~8 (none at all once in ~3 000), among 3 ~21; at most 64 (10.75 KB, 3.7 % of an
-/// update's 291 KB).
+/// update's 291 KB). A block weighing under 2^6, an interval of the swarm's shares,
+/// takes a proportionally shorter step (`step_weight`): a miner with a fraction `f` of
+/// the hashing moves the model at most `2 f` of the bound with a block of its own
+/// updates (simulation, f = 0.1 resetting toward genesis: -4.0 success points at a full
+/// interval against -10.4 at half of one; results/trust_step_weight.md). Honest blocks'
+/// weight follows their memoryless intervals (a 3-node devnet: mean 71, median 58), and
+/// so does the training their updates hold, so a short interval's block steps less.
 pub const DEVNET_SHARES: ShareRule = ShareRule {
     ratio_log2: 6,
     max_per_update: 64,
+    step_weight: Some(64),
 };
 
 /// The devnet's update codec: int8 with one f32 scale per 1024 values, 0.25 of f32's

@@ -119,18 +119,29 @@ pub fn block(b: &BlockView) -> String {
         "best chain",
         if b.best_chain { "yes" } else { "no" },
     );
+    if let Some(w) = b.weight {
+        kv(&mut o, "share weight", w);
+    }
     if b.msgs.is_empty() {
         return o;
     }
     let _ = writeln!(
         o,
-        "\n{:>3}  {:<64}  {:<16}  {:>9}  {:>8}  {:>11}  {:>7}  {:>9}",
-        "#", "msg id", "pseudonym", "env_steps", "episodes", "mean_return", "success", "norm"
+        "\n{:>3}  {:<64}  {:<16}  {:>9}  {:>8}  {:>11}  {:>7}  {:>9}  {:>6}",
+        "#",
+        "msg id",
+        "pseudonym",
+        "env_steps",
+        "episodes",
+        "mean_return",
+        "success",
+        "norm",
+        "shares"
     );
     for (i, m) in b.msgs.iter().enumerate() {
         let _ = writeln!(
             o,
-            "{:>3}  {:<64}  {:<16}  {:>9}  {:>8}  {:>11.3}  {:>7.3}  {:>9.4}",
+            "{:>3}  {:<64}  {:<16}  {:>9}  {:>8}  {:>11.3}  {:>7.3}  {:>9.4}  {:>6}",
             i,
             m.id,
             short(&m.pseudonym),
@@ -138,7 +149,8 @@ pub fn block(b: &BlockView) -> String {
             m.episodes,
             m.mean_return,
             m.success_rate,
-            m.update_norm
+            m.update_norm,
+            m.shares
         );
     }
     o
@@ -187,6 +199,7 @@ fn msg_fields(o: &mut String, m: &MsgView) {
     kv(o, "mean return", format!("{:.4}", m.mean_return));
     kv(o, "success rate", format!("{:.4}", m.success_rate));
     kv(o, "update norm", format!("{:.6}", m.update_norm));
+    kv(o, "shares", m.shares);
 }
 
 /// `msg`.
