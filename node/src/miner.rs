@@ -22,20 +22,20 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use swarm_chain::Encode;
 use swarm_chain::block::Block;
 use swarm_chain::blocktree::Accepted;
 use swarm_chain::hash::BlockHash;
 use swarm_chain::header::{HEADER_LEN, SealedHeader};
 use swarm_chain::share::{share_only_header, share_target};
 use swarm_chain::template::Template;
+use swarm_chain::{Encode, UpdateMsg};
 use swarm_consensus::pow::{NONCE_OFFSET, SearchOutcome, with_nonce};
 use swarm_consensus::target::Target;
 use tokio::sync::{mpsc, oneshot, watch};
 use tracing::{debug, info, warn};
 
 use crate::NodeError;
-use crate::chain_service::{BlockOrigin, ChainHandle, now_ms};
+use crate::chain_service::{BlockOrigin, ChainHandle, Tip, now_ms};
 use crate::mempool::MempoolHandle;
 use crate::metrics::Metrics;
 use crate::network::{NetworkClient, TopicKind};
@@ -57,6 +57,22 @@ pub struct MinerLinks {
     pub stop: watch::Receiver<bool>,
     /// Where the hash thread puts the shares it finds (genesis `limits.shares` only).
     pub shares: Option<Arc<ShareBook>>,
+    /// Tests only: the updates to build each block from instead of the mempool's.
+    pub source: Option<BlockSource>,
+}
+
+/// A test's stand-in for the mempool: given the tip, the updates a block on it should
+/// hold (`None`: no block on this tip; the miner waits for the next).
+#[derive(Clone)]
+pub struct BlockSource(pub Arc<BlockSourceFn>);
+
+/// What a [`BlockSource`] calls.
+pub type BlockSourceFn = dyn Fn(&Tip) -> Option<Vec<UpdateMsg>> + Send + Sync;
+
+impl std::fmt::Debug for BlockSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("BlockSource")
+    }
 }
 
 /// How a search ended: the outcome, nonces tried, time taken, and the `miner` the
@@ -225,6 +241,15 @@ pub async fn run(
         let tip_hash = tip.info.hash;
         // Either a template to mine, or how long to wait (`None`: until something changes).
         let step: Result<Template, Option<Duration>> = 'step: {
+            if let Some(source) = &links.source {
+                let Some(msgs) = (source.0)(&tip) else {
+                    break 'step Err(None);
+                };
+                break 'step match links.chain.template(tip_hash, msgs, now_ms()).await? {
+                    Ok(t) => Ok(t),
+                    Err(_) => Err(None),
+                };
+            }
             if pool.tip != tip_hash || pool.for_tip < min.max(1) {
                 break 'step Err(None);
             }

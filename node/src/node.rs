@@ -89,7 +89,7 @@ impl NodeOptions {
 /// Settings that are not command-line flags: knobs for tests (and, for the clock, an
 /// operator's stopgap). Kept apart from [`NodeOptions`] so that adding one does not touch
 /// every place that spells the options out.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default)]
 pub struct NodeTuning {
     /// Added to the wall clock wherever the node reads the time for the chain (the
     /// future-timestamp rule, the miner's header timestamps), in milliseconds. Zero in
@@ -97,6 +97,10 @@ pub struct NodeTuning {
     pub clock_offset_ms: i64,
     /// Connection caps (per peer, per IP, in total); tests lower them to reach them cheaply.
     pub connections: network::ConnectionCaps,
+    /// Where the miner takes its blocks' updates from instead of the mempool: the
+    /// Byzantine miner of the trust tests, hashing at the node's own rate. Never set in
+    /// production.
+    pub block_source: Option<miner::BlockSource>,
 }
 
 /// A running node.
@@ -117,7 +121,7 @@ pub struct Node {
 fn network_config(
     opts: &NodeOptions,
     genesis: &NodeGenesis,
-    tuning: NodeTuning,
+    tuning: &NodeTuning,
 ) -> Result<NetworkConfig, NodeError> {
     let keypair = identity::load_or_create(&opts.data_dir)?;
     let g = &genesis.genesis;
@@ -176,7 +180,7 @@ struct Links {
 async fn open_chain(
     opts: &NodeOptions,
     genesis: &NodeGenesis,
-    tuning: NodeTuning,
+    tuning: &NodeTuning,
     supervisor: &Supervisor,
 ) -> Result<(ChainService, mpsc::Receiver<ChainEvent>), NodeError> {
     std::fs::create_dir_all(&opts.data_dir).map_err(|source| NodeError::Io {
@@ -205,7 +209,7 @@ async fn open_chain(
 fn start_network(
     opts: &NodeOptions,
     genesis: &NodeGenesis,
-    tuning: NodeTuning,
+    tuning: &NodeTuning,
     links: &Links,
     supervisor: &Supervisor,
 ) -> Result<(NetworkClient, tokio::task::JoinHandle<()>), NodeError> {
@@ -256,7 +260,7 @@ async fn start_rpc(
 }
 
 /// The miner task (and its hash thread).
-fn start_miner(links: &Links, supervisor: &Supervisor) {
+fn start_miner(links: &Links, source: Option<miner::BlockSource>, supervisor: &Supervisor) {
     let miner_links = miner::MinerLinks {
         chain: links.chain.clone(),
         mempool: links.mempool.clone(),
@@ -264,6 +268,7 @@ fn start_miner(links: &Links, supervisor: &Supervisor) {
         metrics: Arc::clone(&links.metrics),
         stop: links.stop.clone(),
         shares: links.shares.clone(),
+        source,
     };
     let (e1, e2) = (supervisor.guard("miner"), supervisor.guard("hash"));
     tokio::spawn(async move {
@@ -326,7 +331,7 @@ impl Node {
         let arm = genesis.local_arm(&opts.env)?;
         let (supervisor, exits) = Supervisor::new();
         let metrics = Arc::new(Metrics::default());
-        let (chain_service, events) = open_chain(&opts, &genesis, tuning, &supervisor).await?;
+        let (chain_service, events) = open_chain(&opts, &genesis, &tuning, &supervisor).await?;
         let chain = chain_service.handle();
         let g = Arc::clone(chain.genesis());
         let mempool = mempool::spawn(
@@ -351,7 +356,7 @@ impl Node {
         let (net, network_task) = if opts.solo {
             (None, None)
         } else {
-            let (client, task) = start_network(&opts, &genesis, tuning, &links, &supervisor)?;
+            let (client, task) = start_network(&opts, &genesis, &tuning, &links, &supervisor)?;
             (Some(client), Some(task))
         };
         let links = Links { net, ..links };
@@ -363,7 +368,7 @@ impl Node {
             None => (None, None),
         };
         if opts.mine {
-            start_miner(&links, &supervisor);
+            start_miner(&links, tuning.block_source.clone(), &supervisor);
         }
         if opts.train {
             start_worker(&opts, &genesis, arm, &links, &supervisor)?;
