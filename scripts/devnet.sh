@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# A local devnet of N swarm-node processes on 127.0.0.1, each bootstrapped to every other.
+# A local devnet of N swarm-node processes on 127.0.0.1, each bootstrapped to every other
+# (or, with DEVNET_TOPOLOGY=star, to node 0 only: the rest they find through the DHT).
 #
 #   scripts/devnet.sh up [N]     build once (release), start N nodes (3..8, default 3)
 #   scripts/devnet.sh status     height, tip, peers, mean return, success rate per node
@@ -23,6 +24,8 @@
 #   DEVNET_DIR        state directory (default: .devnet in the repository)
 #   DEVNET_PORT_BASE  node I listens on p2p port BASE+I and RPC port BASE+100+I (default 47100)
 #   DEVNET_GENESIS    genesis file to run on instead of a fresh one
+#   DEVNET_TOPOLOGY   mesh (default: every node bootstraps from every other) or star
+#                     (every node from node 0 only)
 #   SWARM_BIN_DIR     directory holding prebuilt swarm-node, swarm-genesis and swarm-cli:
 #                     skips the build
 set -euo pipefail
@@ -35,6 +38,8 @@ p2p_base="${DEVNET_PORT_BASE:-47100}"
 [[ "$p2p_base" =~ ^[0-9]+$ ]] && [ "$p2p_base" -ge 1024 ] && [ "$p2p_base" -le 65400 ] ||
   { echo "devnet: DEVNET_PORT_BASE must be 1024 to 65400, got '$p2p_base'" >&2; exit 1; }
 rpc_base=$((p2p_base + 100))
+topology="${DEVNET_TOPOLOGY:-mesh}"
+case "$topology" in mesh | star) ;; *) echo "devnet: DEVNET_TOPOLOGY must be mesh or star, not $topology" >&2; exit 2 ;; esac
 
 die() { echo "devnet: $*" >&2; exit 1; }
 
@@ -72,7 +77,9 @@ up() {
   for ((i = 0; i < n; i++)); do
     peers=()
     for ((j = 0; j < n; j++)); do
-      [ "$j" -ne "$i" ] && peers+=(--peer "/ip4/127.0.0.1/tcp/$((p2p_base + j))")
+      [ "$j" -eq "$i" ] && continue
+      [ "$topology" = star ] && [ "$j" -ne 0 ] && continue
+      peers+=(--peer "/ip4/127.0.0.1/tcp/$((p2p_base + j))")
     done
     RUST_LOG="${RUST_LOG:-info}" "$bin" --genesis "$genesis" \
       --data-dir "$dir/node-$i" --listen "/ip4/127.0.0.1/tcp/$((p2p_base + i))" \

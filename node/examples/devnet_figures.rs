@@ -26,6 +26,7 @@ fn options(genesis: &Path, dir: PathBuf, peers: Vec<libp2p::Multiaddr>, seed: u6
         genesis: genesis.to_owned(),
         data_dir: dir,
         listen: vec!["/ip4/127.0.0.1/tcp/0".parse().unwrap()],
+        announce: Vec::new(),
         peers,
         rpc: None,
         mine: true,

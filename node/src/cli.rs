@@ -25,6 +25,11 @@ pub struct Cli {
     /// Listen address (a multiaddr); the default picks a free port on all interfaces.
     #[arg(long, value_name = "MULTIADDR", default_value = "/ip4/0.0.0.0/tcp/0", value_parser = parse_multiaddr)]
     pub listen: Multiaddr,
+    /// Address other machines reach this node at (a multiaddr, e.g. the public IP and the
+    /// forwarded port behind NAT; repeatable): told to peers by identify and the DHT
+    /// beside the listen addresses.
+    #[arg(long = "announce", value_name = "MULTIADDR", value_parser = parse_multiaddr)]
+    pub announce: Vec<Multiaddr>,
     /// Bootstrap peer to dial and keep connected (repeatable).
     #[arg(long = "peer", value_name = "MULTIADDR", value_parser = parse_multiaddr)]
     pub peers: Vec<Multiaddr>,
@@ -110,6 +115,8 @@ mod tests {
             "d",
             "--listen",
             "/ip4/127.0.0.1/tcp/4001",
+            "--announce",
+            "/ip4/203.0.113.7/tcp/4001",
             "--peer",
             "/ip4/127.0.0.1/tcp/4002",
             "--peer",
@@ -129,6 +136,7 @@ mod tests {
         assert_eq!(cli.keep_blocks, 500);
         assert!(!cli.archive);
         assert_eq!(cli.peers.len(), 2);
+        assert_eq!(cli.announce, ["/ip4/203.0.113.7/tcp/4001".parse().unwrap()]);
         assert_eq!(cli.env, [("link_mass".to_owned(), "1.5".to_owned())]);
         assert!(cli.no_mine && cli.no_mdns && !cli.no_train && !cli.solo);
         assert_eq!(cli.seed, Some(7));
@@ -138,6 +146,7 @@ mod tests {
     fn rejects_malformed_values() {
         assert!(parse(&[]).is_err(), "--genesis is required");
         assert!(parse(&["--genesis", "g", "--peer", "127.0.0.1:4001"]).is_err());
+        assert!(parse(&["--genesis", "g", "--announce", "203.0.113.7"]).is_err());
         assert!(parse(&["--genesis", "g", "--env", "novalue"]).is_err());
         assert!(parse(&["--genesis", "g", "--env", "=1"]).is_err());
         assert!(parse(&["--genesis", "g", "--env", "k="]).is_err());

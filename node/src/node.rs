@@ -45,6 +45,8 @@ pub struct NodeOptions {
     pub data_dir: PathBuf,
     /// Listen addresses.
     pub listen: Vec<Multiaddr>,
+    /// Addresses announced to peers as this node's (`--announce`).
+    pub announce: Vec<Multiaddr>,
     /// Bootstrap peers (genesis's are added).
     pub peers: Vec<Multiaddr>,
     /// RPC address (`None`: no RPC server).
@@ -73,6 +75,7 @@ impl NodeOptions {
             genesis: cli.genesis.clone(),
             data_dir: cli.data_dir.clone(),
             listen: vec![cli.listen.clone()],
+            announce: cli.announce.clone(),
             peers: cli.peers.clone(),
             rpc: Some(cli.rpc),
             mine: !cli.no_mine,
@@ -127,6 +130,7 @@ fn network_config(
     let g = &genesis.genesis;
     let mut cfg = NetworkConfig::new(keypair, g.chain_id().to_hex());
     cfg.listen.clone_from(&opts.listen);
+    cfg.announce.clone_from(&opts.announce);
     cfg.bootstrap.clone_from(&opts.peers);
     for p in &g.config().bootstrap_peers {
         let addr = crate::cli::parse_multiaddr(p).map_err(|_| NodeError::Genesis {

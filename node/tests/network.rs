@@ -32,6 +32,8 @@ impl Node {
         let mut config = NetworkConfig::new(Keypair::generate_ed25519(), CHAIN);
         config.listen = vec!["/ip4/127.0.0.1/tcp/0".parse().unwrap()];
         config.mdns = false;
+        // The topologies (a relay line) are what these tests test: no DHT shortcuts.
+        config.target_peers = 0;
         config.heartbeat = Duration::from_millis(200);
         configure(&mut config);
         let (client, events, event_loop) = network::new(config).unwrap();

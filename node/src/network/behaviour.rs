@@ -1,11 +1,11 @@
 //! The composed libp2p behaviour: gossip for updates and blocks, request-response for
-//! sync, identify, optional mDNS, a block list the node (and tests) use to shut peers
+//! sync, identify, Kademlia peer discovery, optional mDNS, a block list the node (and tests) use to shut peers
 //! out, and connection caps (per peer, per IP, in total).
 
 use libp2p::{
     allow_block_list::{self, BlockedPeers},
     connection_limits::{self, ConnectionLimits},
-    identify, mdns,
+    identify, kad, mdns,
     request_response::{self, ProtocolSupport},
     swarm::{NetworkBehaviour, behaviour::toggle::Toggle},
 };
@@ -33,6 +33,11 @@ pub(crate) struct Behaviour {
     pub(crate) gossipsub: gossip_guard::Guarded,
     pub(crate) sync: request_response::Behaviour<FrameCodec>,
     pub(crate) identify: identify::Behaviour,
+    /// Peer discovery beyond the bootstrap peers (DESIGN.md §4): a DHT of this chain's
+    /// nodes, walked for random keys while the node has fewer peers than it wants. Off
+    /// with `target_peers` 0 (kad would still bootstrap on its own whenever its routing
+    /// table grows, and so connect the node to peers it was not given).
+    pub(crate) kad: Toggle<kad::Behaviour<kad::store::MemoryStore>>,
     pub(crate) mdns: Toggle<mdns::tokio::Behaviour>,
 }
 
@@ -49,6 +54,18 @@ impl Behaviour {
             identify::Config::new(IDENTIFY_PROTOCOL.to_owned(), keypair.public())
                 .with_agent_version(format!("swarm-node/{}", env!("CARGO_PKG_VERSION"))),
         );
+        // Server mode from the start: kad would otherwise stay a client (answering no
+        // queries) until an external address is confirmed, which loopback and LAN
+        // devnets never get.
+        let kad = (config.target_peers > 0).then(|| {
+            let mut kad = kad::Behaviour::with_config(
+                local,
+                kad::store::MemoryStore::new(local),
+                kad::Config::new(names.kad_protocol().clone()),
+            );
+            kad.set_mode(Some(kad::Mode::Server));
+            kad
+        });
         let mdns = if config.mdns {
             Some(
                 mdns::tokio::Behaviour::new(mdns::Config::default(), local)
@@ -64,6 +81,7 @@ impl Behaviour {
             gossipsub: gossip_guard::Guarded::new(gossip::behaviour(config, names)?),
             sync,
             identify,
+            kad: kad.into(),
             mdns: mdns.into(),
         })
     }

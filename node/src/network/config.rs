@@ -91,11 +91,19 @@ pub struct NetworkConfig {
     pub chain_id: String,
     /// Addresses to listen on, e.g. `/ip4/127.0.0.1/tcp/0`.
     pub listen: Vec<Multiaddr>,
+    /// Addresses announced as this node's (`--announce`): swarm external addresses, so
+    /// identify and Kademlia hand them to peers.
+    pub announce: Vec<Multiaddr>,
     /// Bootstrap peers: dialled at start and redialled with exponential backoff whenever
     /// the connection is lost.
     pub bootstrap: Vec<Multiaddr>,
     /// LAN discovery via mDNS (off on devnets and in tests, which dial explicit addresses).
     pub mdns: bool,
+    /// Peers the node looks for: below this many connections it walks the DHT every
+    /// second and dials what it finds (Kademlia), at or above it every 30 s. 0: no
+    /// Kademlia at all, so the node holds only the connections it dials or is dialled
+    /// (the tests' raw peers, whose topology is part of what they test).
+    pub target_peers: usize,
     /// Gossip payload limits.
     pub gossip_limits: GossipLimits,
     /// Sync frame limits.
@@ -132,8 +140,10 @@ impl NetworkConfig {
                     .with(libp2p::multiaddr::Protocol::Ip4([0, 0, 0, 0].into()))
                     .with(libp2p::multiaddr::Protocol::Tcp(0)),
             ],
+            announce: Vec::new(),
             bootstrap: Vec::new(),
             mdns: true,
+            target_peers: 8,
             gossip_limits: GossipLimits::default(),
             frame_limits: FrameLimits::default(),
             heartbeat: Duration::from_millis(700),

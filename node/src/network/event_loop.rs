@@ -17,7 +17,7 @@ use libp2p::{
     Multiaddr, PeerId, Swarm,
     futures::StreamExt,
     gossipsub::{self, MessageAcceptance, MessageId},
-    identify, mdns,
+    identify, kad, mdns,
     request_response::InboundRequestId,
     swarm::{
         SwarmEvent,
@@ -32,6 +32,7 @@ use super::{
     client::{Command, PeerInfo},
     codec::FrameLimits,
     config::{GossipLimits, ScoreConfig},
+    discovery::Discovery,
     event::{GossipMessage, NetworkEvent, Validation},
     redial::Redialer,
     requests::Requests,
@@ -55,6 +56,7 @@ pub struct EventLoop {
     listen_addrs: Vec<Multiaddr>,
     requests: Requests,
     redial: Redialer,
+    discovery: Discovery,
     bans: HashMap<PeerId, Instant>,
     gossip_limits: GossipLimits,
     frame_limits: FrameLimits,
@@ -78,6 +80,7 @@ pub(crate) struct Parts {
     pub(crate) events: mpsc::Sender<NetworkEvent>,
     pub(crate) outbox_cap: usize,
     pub(crate) redial: Redialer,
+    pub(crate) discovery: Discovery,
     pub(crate) gossip_limits: GossipLimits,
     pub(crate) frame_limits: FrameLimits,
     pub(crate) score: ScoreConfig,
@@ -97,6 +100,7 @@ impl EventLoop {
             listen_addrs: Vec::new(),
             requests: Requests::default(),
             redial: parts.redial,
+            discovery: parts.discovery,
             bans: HashMap::new(),
             gossip_limits: parts.gossip_limits,
             frame_limits: parts.frame_limits,
@@ -157,6 +161,13 @@ impl EventLoop {
             if let Err(e) = self.swarm.dial(opts) {
                 debug!(error = %e, "bootstrap dial did not start");
                 self.redial.dial_failed(id, now);
+            }
+        }
+        if self.discovery.walk_due(now, self.peers.len()) {
+            // A lookup of a random key visits peers all over the key space; what it
+            // finds comes back as `GetClosestPeers` (no known peer yet: nothing to walk).
+            if let Some(kad) = self.swarm.behaviour_mut().kad.as_mut() {
+                kad.get_closest_peers(PeerId::random());
             }
         }
         let expired: Vec<PeerId> = self
@@ -356,6 +367,7 @@ impl EventLoop {
             }
             SwarmEvent::Behaviour(BehaviourEvent::Identify(event)) => self.on_identify(event),
             SwarmEvent::Behaviour(BehaviourEvent::Mdns(event)) => self.on_mdns(event),
+            SwarmEvent::Behaviour(BehaviourEvent::Kad(event)) => self.on_kad(event),
             SwarmEvent::Behaviour(
                 BehaviourEvent::BlockList(never)
                 | BehaviourEvent::IpLimits(never)
@@ -483,10 +495,52 @@ impl EventLoop {
     fn on_identify(&mut self, event: identify::Event) {
         if let identify::Event::Received { peer_id, info, .. } = event {
             debug!(peer = %peer_id, agent = %info.agent_version, "identified");
-            // Lets request-response and redials reach the peer by id later.
+            let in_dht = info.protocols.contains(self.names.kad_protocol());
+            // Lets request-response and redials reach the peer by id later, and puts a
+            // node of this chain into the DHT's routing table.
             for addr in info.listen_addrs {
+                if in_dht && let Some(kad) = self.swarm.behaviour_mut().kad.as_mut() {
+                    kad.add_address(&peer_id, addr.clone());
+                }
                 self.swarm.add_peer_address(peer_id, addr);
             }
+        }
+    }
+
+    fn on_kad(&mut self, event: kad::Event) {
+        match event {
+            kad::Event::RoutingUpdated {
+                peer, addresses, ..
+            } => self.discovered(peer, addresses.into_vec()),
+            kad::Event::OutboundQueryProgressed {
+                result: kad::QueryResult::GetClosestPeers(Ok(found)),
+                ..
+            } => {
+                for p in found.peers {
+                    self.discovered(p.peer_id, p.addrs);
+                }
+            }
+            other => debug!(event = ?other, "kad"),
+        }
+    }
+
+    /// A peer the DHT knows: dialled while the node has fewer peers than it wants.
+    fn discovered(&mut self, peer: PeerId, addrs: Vec<Multiaddr>) {
+        if peer == *self.swarm.local_peer_id()
+            || addrs.is_empty()
+            || self.swarm.is_connected(&peer)
+            || self.bans.contains_key(&peer)
+            || !self.discovery.wants_peers(self.peers.len())
+        {
+            return;
+        }
+        debug!(%peer, "dht discovered");
+        let opts = DialOpts::peer_id(peer)
+            .addresses(addrs)
+            .condition(PeerCondition::DisconnectedAndNotDialing)
+            .build();
+        if let Err(e) = self.swarm.dial(opts) {
+            debug!(%peer, error = %e, "dht dial did not start");
         }
     }
 

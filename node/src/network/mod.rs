@@ -14,6 +14,7 @@ mod behaviour;
 mod client;
 mod codec;
 mod config;
+mod discovery;
 mod event;
 mod event_loop;
 mod gossip;
@@ -80,6 +81,9 @@ pub fn new_metered(
                 reason: e.to_string(),
             })?;
     }
+    for addr in &config.announce {
+        swarm.add_external_address(addr.clone());
+    }
     let capacity = config.channel_capacity.max(1);
     let (command_tx, command_rx) = mpsc::channel(capacity);
     let (event_tx, event_rx) = mpsc::channel(capacity);
@@ -98,6 +102,7 @@ pub fn new_metered(
             events: event_tx,
             outbox_cap: capacity,
             redial,
+            discovery: discovery::Discovery::new(config.target_peers, Instant::now()),
             gossip_limits: config.gossip_limits,
             frame_limits: config.frame_limits,
             score: config.score,

@@ -26,13 +26,14 @@ impl TopicKind {
     }
 }
 
-/// Names of everything a chain id scopes: topics and the sync protocol.
+/// Names of everything a chain id scopes: topics, the sync protocol and the DHT.
 #[derive(Debug, Clone)]
 pub struct ChainNames {
     chain_id: String,
     updates: IdentTopic,
     blocks: IdentTopic,
     sync: StreamProtocol,
+    kad: StreamProtocol,
 }
 
 impl ChainNames {
@@ -51,17 +52,20 @@ impl ChainNames {
         }
         let topic =
             |kind: TopicKind| IdentTopic::new(format!("/swarm-rl/{chain_id}/{}", kind.suffix()));
-        let sync = StreamProtocol::try_from_owned(format!("/swarm-rl/{chain_id}/sync/2")).map_err(
-            |_| NodeError::ChainId {
-                got: chain_id.to_owned(),
-                expected: "a chain id that forms a valid protocol name",
-            },
-        )?;
+        let protocol = |name: &str| {
+            StreamProtocol::try_from_owned(format!("/swarm-rl/{chain_id}/{name}")).map_err(|_| {
+                NodeError::ChainId {
+                    got: chain_id.to_owned(),
+                    expected: "a chain id that forms a valid protocol name",
+                }
+            })
+        };
         Ok(Self {
             chain_id: chain_id.to_owned(),
             updates: topic(TopicKind::Updates),
             blocks: topic(TopicKind::Blocks),
-            sync,
+            sync: protocol("sync/2")?,
+            kad: protocol("kad/1")?,
         })
     }
 
@@ -90,6 +94,12 @@ impl ChainNames {
     pub fn sync_protocol(&self) -> &StreamProtocol {
         &self.sync
     }
+
+    /// The Kademlia protocol: `/swarm-rl/<chain-id>/kad/1`, so each chain's nodes form a
+    /// DHT of their own and a lookup only ever returns peers of this chain.
+    pub fn kad_protocol(&self) -> &StreamProtocol {
+        &self.kad
+    }
 }
 
 #[cfg(test)]
@@ -108,6 +118,7 @@ mod tests {
             "/swarm-rl/00ab/blocks"
         );
         assert_eq!(names.sync_protocol().as_ref(), "/swarm-rl/00ab/sync/2");
+        assert_eq!(names.kad_protocol().as_ref(), "/swarm-rl/00ab/kad/1");
         let hash = names.topic(TopicKind::Blocks).hash();
         assert_eq!(names.kind_of(&hash), Some(TopicKind::Blocks));
     }

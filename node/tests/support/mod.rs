@@ -71,6 +71,7 @@ pub fn options(
         genesis: genesis.to_owned(),
         data_dir: data_dir.to_owned(),
         listen: vec!["/ip4/127.0.0.1/tcp/0".parse().unwrap()],
+        announce: Vec::new(),
         peers,
         rpc: None,
         mine: true,

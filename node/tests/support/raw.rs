@@ -54,6 +54,9 @@ impl RawPeer {
         let mut cfg = NetworkConfig::new(Keypair::generate_ed25519(), genesis.chain_id().to_hex());
         cfg.listen = vec!["/ip4/127.0.0.1/tcp/0".parse().unwrap()];
         cfg.mdns = false;
+        // Only the connections a test sets up: a spy must hear attackers through the
+        // node, never directly.
+        cfg.target_peers = 0;
         cfg.bootstrap = bootstrap;
         cfg.heartbeat = Duration::from_millis(200);
         cfg.redial_initial = Duration::from_millis(100);
