@@ -80,21 +80,6 @@ fn reset_updates(g: &Genesis, base: BlockHash, w: &[f32], w0: &[f32], seed: u64)
         .collect()
 }
 
-/// Episode-weighted mean return the honest updates of blocks `from..=to` report (the
-/// attacker's report no episodes).
-async fn mean_return(chain: &swarm_node::chain_service::ChainHandle, from: u64, to: u64) -> f64 {
-    let (mut sum, mut episodes) = (0.0, 0.0);
-    for h in from..=to {
-        let block = chain.block_at(h).await.unwrap().unwrap();
-        for m in block.msgs() {
-            let s = m.stats();
-            sum += f64::from(s.mean_return) * f64::from(s.episodes);
-            episodes += f64::from(s.episodes);
-        }
-    }
-    sum / episodes.max(1.0)
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_byzantine_miner_is_held_to_the_step_bound_and_honest_nodes_keep_mining() {
     support::init_logs();
@@ -174,19 +159,7 @@ async fn a_byzantine_miner_is_held_to_the_step_bound_and_honest_nodes_keep_minin
     for h in 1..=tip.height {
         let block = chain.block_at(h).await.unwrap().unwrap();
         let hash = block.header().hash();
-        let parent = chain
-            .state_at(block.header().parent)
-            .await
-            .unwrap()
-            .unwrap();
-        let state = chain.state_at(hash).await.unwrap().unwrap();
-        let step: Vec<f32> = state
-            .params()
-            .iter()
-            .zip(parent.params())
-            .map(|(a, b)| a - b)
-            .collect();
-        let moved = l2_norm(&step);
+        let moved = support::block_step(chain, &block).await;
         assert!(
             moved <= STEP * (1.0 + 1e-5),
             "block {h} moved the model {moved}"
@@ -208,8 +181,8 @@ async fn a_byzantine_miner_is_held_to_the_step_bound_and_honest_nodes_keep_minin
     let end = chain.state_at(tip.hash).await.unwrap().unwrap();
     let away: Vec<f32> = end.params().iter().zip(&w0).map(|(a, b)| a - b).collect();
     let third = tip.height / 3;
-    let first = mean_return(chain, 1, third).await;
-    let last = mean_return(chain, tip.height - third + 1, tip.height).await;
+    let first = support::mean_return(chain, 1, third).await;
+    let last = support::mean_return(chain, tip.height - third + 1, tip.height).await;
     println!(
         "attacker blocks {on_chain}/{} on chain, model {:.3} from genesis at height {}; honest mean return first third {first:.2}, last third {last:.2}; honest block steps p50 {:.3} max {:.3}",
         attacked.len(),

@@ -7,24 +7,8 @@ mod support;
 
 use std::time::Duration;
 
-use swarm_node::node::Node;
-
 /// Blocks the nodes must agree on; the learning check compares its first and last third.
 const AGREE_HEIGHT: u64 = 30;
-
-/// Episode-weighted mean return of the updates in blocks `from..=to` of the best chain.
-async fn mean_return(node: &Node, from: u64, to: u64) -> f64 {
-    let (mut sum, mut episodes) = (0.0, 0.0);
-    for h in from..=to {
-        let block = node.chain().block_at(h).await.unwrap().unwrap();
-        for m in block.msgs() {
-            let s = m.stats();
-            sum += f64::from(s.mean_return) * f64::from(s.episodes);
-            episodes += f64::from(s.episodes);
-        }
-    }
-    sum / episodes.max(1.0)
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn three_nodes_agree_and_aggregate_each_others_updates() {
@@ -73,8 +57,8 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
     // The learning curve the chain records: the episode-weighted mean return of the
     // updates in the first and the last third of the chain.
     let third = AGREE_HEIGHT / 3;
-    let early = mean_return(&nodes[0], 1, third).await;
-    let late = mean_return(&nodes[0], AGREE_HEIGHT - third + 1, AGREE_HEIGHT).await;
+    let early = support::mean_return(nodes[0].chain(), 1, third).await;
+    let late = support::mean_return(nodes[0].chain(), AGREE_HEIGHT - third + 1, AGREE_HEIGHT).await;
     eprintln!("chain mean return: blocks 1..={third}: {early:.3}, last {third} blocks: {late:.3}");
     // Measured on both gemm paths (6 runs): early 3.6-5.8, late 12.5-15.1, a rise of
     // 6.7-10.6; a rise of 2 keeps every run 4.7 clear.

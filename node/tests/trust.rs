@@ -112,21 +112,6 @@ async fn miner_blocks(
     n
 }
 
-/// Episode-weighted mean return the honest updates of blocks `from..=to` report (the
-/// attacker's report no episodes).
-async fn mean_return(chain: &swarm_node::chain_service::ChainHandle, from: u64, to: u64) -> f64 {
-    let (mut sum, mut episodes) = (0.0, 0.0);
-    for h in from..=to {
-        let block = chain.block_at(h).await.unwrap().unwrap();
-        for m in block.msgs() {
-            let s = m.stats();
-            sum += f64::from(s.mean_return) * f64::from(s.episodes);
-            episodes += f64::from(s.episodes);
-        }
-    }
-    sum / episodes.max(1.0)
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_minority_miner_and_a_sybil_of_many_peer_ids_cannot_steer_the_model() {
     support::init_logs();
@@ -228,20 +213,7 @@ async fn a_minority_miner_and_a_sybil_of_many_peer_ids_cannot_steer_the_model() 
     let (mut weight, mut sybil_weight, mut slots, mut sybil_slots) = (0u64, 0u64, 0u64, 0u64);
     for h in 1..=tip.height {
         let block = chain.block_at(h).await.unwrap().unwrap();
-        let hash = block.header().hash();
-        let parent = chain
-            .state_at(block.header().parent)
-            .await
-            .unwrap()
-            .unwrap();
-        let state = chain.state_at(hash).await.unwrap().unwrap();
-        let step: Vec<f32> = state
-            .params()
-            .iter()
-            .zip(parent.params())
-            .map(|(a, b)| a - b)
-            .collect();
-        let moved = l2_norm(&step);
+        let moved = support::block_step(chain, &block).await;
         let w: u64 = block
             .msgs()
             .iter()
@@ -286,8 +258,8 @@ async fn a_minority_miner_and_a_sybil_of_many_peer_ids_cannot_steer_the_model() 
     let weight_share = sybil_weight as f64 / weight.max(1) as f64;
     let slot_share = sybil_slots as f64 / slots.max(1) as f64;
     let third = tip.height / 3;
-    let first = mean_return(chain, 1, third).await;
-    let last = mean_return(chain, tip.height - third + 1, tip.height).await;
+    let first = support::mean_return(chain, 1, third).await;
+    let last = support::mean_return(chain, tip.height - third + 1, tip.height).await;
     let mined: Vec<u64> = nodes
         .iter()
         .map(|n| n.metrics().blocks_mined.get())

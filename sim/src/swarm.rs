@@ -332,6 +332,12 @@ impl Swarm {
         Ok(r)
     }
 
+    /// Nonces all honest workers hash in a round together: the yardstick for an
+    /// attacker's compute share.
+    fn honest_nonces(&self) -> f64 {
+        self.share_nonces as f64 * self.workers.len() as f64
+    }
+
     /// The Byzantine miner's block on `tip`: `max_updates` copies of its crafted vector
     /// under fresh pseudonyms, carrying the shares of its hashing when genesis weighs by
     /// them, through the template (so it is valid). The round's honest
@@ -365,7 +371,7 @@ impl Swarm {
         // are the rest), banked over the two intervals a block counts (on the tip's parent
         // and on the tip) and split over its copies: the most weight a block of its own can
         // carry.
-        let honest = self.share_nonces as f64 * self.workers.len() as f64;
+        let honest = self.honest_nonces();
         let f = self.byzantine_miner.map_or(0.0, |(f, _)| f.min(0.99));
         let nonces = (honest * f / (1.0 - f) / copies.max(1) as f64).round() as u64;
         let mut work = vec![(*tip, nonces)];
@@ -450,7 +456,7 @@ impl Swarm {
             let nonces = match self.byzantine_compute {
                 None => self.share_nonces,
                 Some(beta) => {
-                    let all = self.share_nonces as f64 * self.workers.len() as f64;
+                    let all = self.honest_nonces();
                     let theirs = all * beta / (1.0 - beta);
                     (theirs / count.max(1) as f64).round() as u64
                 }

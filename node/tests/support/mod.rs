@@ -268,3 +268,39 @@ pub fn services(chain: Chain) -> Services {
         _exits: exits,
     }
 }
+
+/// Episode-weighted mean return the updates of blocks `from..=to` of `chain`'s best chain
+/// report (an attacker's updates report no episodes, so they do not count).
+pub async fn mean_return(chain: &ChainHandle, from: u64, to: u64) -> f64 {
+    let (mut sum, mut episodes) = (0.0, 0.0);
+    for h in from..=to {
+        let block = chain.block_at(h).await.unwrap().unwrap();
+        for m in block.msgs() {
+            let s = m.stats();
+            sum += f64::from(s.mean_return) * f64::from(s.episodes);
+            episodes += f64::from(s.episodes);
+        }
+    }
+    sum / episodes.max(1.0)
+}
+
+/// The L2 length of the model step `block` made: its state's params minus its parent's.
+pub async fn block_step(chain: &ChainHandle, block: &Block<Checked>) -> f64 {
+    let parent = chain
+        .state_at(block.header().parent)
+        .await
+        .unwrap()
+        .unwrap();
+    let state = chain
+        .state_at(block.header().hash())
+        .await
+        .unwrap()
+        .unwrap();
+    let step: Vec<f32> = state
+        .params()
+        .iter()
+        .zip(parent.params())
+        .map(|(a, b)| a - b)
+        .collect();
+    swarm_chain::validate::l2_norm(&step)
+}
