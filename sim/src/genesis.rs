@@ -136,8 +136,9 @@ pub const SIM_SHARES: ShareRule = ShareRule {
 
 /// The devnet genesis with `overrides` applied, at [`SIM_GENESIS_MS`], without its share
 /// rule unless the overrides set one (every update then weighs 1, as before the rule
-/// existed) and with f32 updates unless the overrides set a codec, so the simulated chain
-/// ids, block orders and trajectories of earlier results still hold.
+/// existed), with f32 updates unless the overrides set a codec, and with at most 8 updates
+/// a block unless the overrides set `max_updates` (N = 16 and 32 ask for 32), so the
+/// simulated chain ids, block orders and trajectories of earlier results still hold.
 ///
 /// # Errors
 /// An override that does not parse, or a genesis the node's checks reject.
@@ -145,6 +146,7 @@ pub fn devnet(overrides: &Overrides) -> Result<NodeGenesis, SimError> {
     let mut spec = devnet_spec(SIM_GENESIS_MS);
     spec.shares = None;
     spec.codec = swarm_chain::codec::UpdateCodec::F32;
+    spec.max_updates = 8;
     overrides.apply(&mut spec)?;
     Overrides::fit_min_updates(&mut spec);
     Ok(NodeGenesis::from_config(build_config(&spec)?)?)

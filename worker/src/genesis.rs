@@ -425,6 +425,14 @@ fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value, GenesisError> {
 /// a Byzantine miner's own updates can do (results/trust_scaled_median.md).
 pub const DEVNET_MAX_STEP_NORM: f64 = 2.0;
 
+/// The most updates a devnet block carries. The block's real budget is its bytes
+/// (`limits.max_block_bytes`, this many messages of the devnet codec at the share cap:
+/// 2.69 MB with int8, what 9 f32 updates took), so a swarm of up to 32 nodes gets every
+/// node's update into each block; the count bounds the aggregation's work (a median over
+/// 32 x 72 714 values) and how far `sqrt_scaled_median` can stretch a step (by at most
+/// `sqrt(32 / n)`, and never past `max_step_norm`).
+pub const DEVNET_MAX_UPDATES: u32 = 32;
+
 /// The devnet's bound on an update's `samples` claim: far above what a pipelined worker
 /// reports (512 env steps a round, at most 16 rounds an update), and 4096 of them fit a
 /// u64 total.
@@ -461,8 +469,8 @@ pub const DEVNET_CODEC: swarm_chain::codec::UpdateCodec =
 /// results/scaled_median.md), a 1 s block interval (rl's default
 /// round trains in ~0.1 s; a shorter interval would grow the store by ~1 MB per block
 /// several times a second), a 10 s ASERT half-life, 6 s future drift, a difficulty floor of
-/// 2^20 expected hashes (`0x1e100000` = 2^236; ~0.1 s of one core), min 1 update (a lone node progresses), max 8,
-/// staleness 2, the block step and sample claims bounded, updates weighed by shares and
+/// 2^20 expected hashes (`0x1e100000` = 2^236; ~0.1 s of one core), min 1 update (a lone node progresses), max
+/// [`DEVNET_MAX_UPDATES`], staleness 2, the block step and sample claims bounded, updates weighed by shares and
 /// sent as int8 with one scale per 1024 values ([`DEVNET_CODEC`]).
 #[must_use]
 pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
@@ -475,7 +483,7 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
         half_life_ms: 10_000,
         max_future_drift_ms: 6_000,
         min_updates: 1,
-        max_updates: 8,
+        max_updates: DEVNET_MAX_UPDATES,
         max_update_norm: 100.0,
         staleness_blocks: 2,
         max_norm_to_median: None,

@@ -49,6 +49,9 @@ pub fn test_spec(pow_limit: u32) -> GenesisSpec {
     // The raw peers build their messages as f32 (devnet3 and devnet_script run the
     // devnet's int8).
     spec.codec = swarm_chain::codec::UpdateCodec::F32;
+    // Blocks of at most 8 (f32) updates, as these tests' attack and flood figures were
+    // measured with; the devnet's 32 is a byte budget for int8.
+    spec.max_updates = 8;
     spec
 }
 
