@@ -12,6 +12,22 @@ cd "$(dirname "$0")/.."
 log="$(mktemp)"
 trap 'rm -f "$log"' EXIT
 
+# The dashboard test drives a real browser: Debian's chromium and chromedriver. Installed
+# here when missing and this is root with apt (CI's machines); once they are in, the test
+# must run rather than skip. Elsewhere it says it skipped.
+if [ ! -x /usr/bin/chromium ] || [ ! -x /usr/bin/chromedriver ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get > /dev/null; then
+    echo "installing chromium and chromium-driver for the dashboard test"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get install -y -q chromium chromium-driver > /dev/null 2>&1 ||
+      { apt-get update -q > /dev/null 2>&1 && apt-get install -y -q chromium chromium-driver > /dev/null 2>&1; } ||
+      echo "could not install chromium: the dashboard test will skip"
+  fi
+fi
+if [ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ]; then
+  export SWARM_REQUIRE_BROWSER=1
+fi
+
 cargo test --workspace --release 2>&1 | tee -a "$log"
 
 if grep -qw avx512f /proc/cpuinfo 2>/dev/null; then other=portable; else other=avx512-model; fi

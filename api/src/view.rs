@@ -354,7 +354,39 @@ pub struct Live {
     pub hash_rate: Option<f64>,
     /// The last round.
     pub last_round: LastRound,
+    /// Blocks this node mined since it started.
+    #[serde(default)]
+    pub blocks_mined: u64,
+    /// This node's updates found in best-chain blocks since it started.
+    #[serde(default)]
+    pub own_updates_included: u64,
+    /// The best tip's height when the node started: the blocks above it are the ones its
+    /// `own_updates_included` can be a share of.
+    #[serde(default)]
+    pub start_height: u64,
 }
+
+/// One round of the node's own worker, as `/rounds` lists them (the node keeps its last
+/// [`RECENT_ROUNDS`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RoundPoint {
+    /// The round's number (1 = the first since the node started).
+    pub round: u64,
+    /// The best tip's height when the round ended.
+    pub height: u64,
+    /// Episodes the round finished.
+    pub episodes: u32,
+    /// Their mean return.
+    pub mean_return: f64,
+    /// Their success rate.
+    pub success_rate: f64,
+    /// When the round ended, ms since the Unix epoch.
+    pub time_ms: u64,
+}
+
+/// How many of its last rounds a node lists at `/rounds`: about an hour of 1-2 s rounds,
+/// 100 KB of JSON.
+pub const RECENT_ROUNDS: usize = 2048;
 
 /// Where a chain stands: what a running node and a data dir both know.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -185,6 +185,8 @@ pub struct Metrics {
     pub mean_return: Gauge,
     /// Success rate of the local worker's last round.
     pub success_rate: Gauge,
+    /// The local worker's last rounds (`/rounds`, the dashboard's own curve).
+    pub recent_rounds: crate::round_log::RoundLog,
     /// The gauges [`Self::collect`] sets at scrape time.
     live: Live,
     /// Every metric above under `swarm_`, and libp2p's once the network registers them.
@@ -283,6 +285,7 @@ impl Metrics {
             validate_seconds: f.total("validate"),
             mean_return: Gauge::default(),
             success_rate: Gauge::default(),
+            recent_rounds: crate::round_log::RoundLog::default(),
             live: Live::default(),
             registry: Mutex::default(),
         };

@@ -256,6 +256,7 @@ async fn start_rpc(
             mempool: links.mempool.clone(),
             net: links.net.clone(),
             metrics: Arc::clone(&links.metrics),
+            start_height: links.chain.tip().height,
         },
     )
     .await?;

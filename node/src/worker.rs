@@ -355,6 +355,14 @@ fn record_round(
         .set((m.validate_seconds.get() - validated_before).max(0.0));
     m.mean_return.set(f64::from(stats.mean_return));
     m.success_rate.set(f64::from(stats.success_rate));
+    m.recent_rounds.push(swarm_api::view::RoundPoint {
+        round: m.rounds.get(),
+        height: p.tip.info.height,
+        episodes: stats.episodes,
+        mean_return: f64::from(stats.mean_return),
+        success_rate: f64::from(stats.success_rate),
+        time_ms: crate::chain_service::now_ms(),
+    });
     info!(
         height = p.tip.info.height,
         round = p.round,

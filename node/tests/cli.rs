@@ -195,6 +195,7 @@ fn serve(f: &Fixture) -> Server {
         mempool: svc.mempool.clone(),
         net: None,
         metrics: Arc::new(Metrics::default()),
+        start_height: 0,
     };
     let (addr, _task) = rt
         .block_on(rpc::serve("127.0.0.1:0".parse().unwrap(), ctx))

@@ -32,6 +32,7 @@ async fn rpc_serves_a_stored_chain() {
         mempool: svc.mempool.clone(),
         net: None,
         metrics,
+        start_height: 0,
     };
     let (addr, server) = rpc::serve("127.0.0.1:0".parse().unwrap(), ctx)
         .await

@@ -361,6 +361,9 @@ impl Swarm {
             copies,
             max_norm,
         );
+        // What the chain reads is the codec's decoding: a lossy codec can round a vector
+        // crafted at the norm bound just past it, and the template would drop every copy.
+        let v = fit_decoded_norm(cfg.codec, v, max_norm);
         let stats = on_time.first().map(|m| (m.samples(), m.stats()));
         self.pending.extend(on_time);
         self.pending.extend(late);
@@ -730,4 +733,24 @@ fn train_all(
         }
         Ok(outputs)
     })
+}
+
+/// `v` scaled down, if need be, until the values `codec` decodes it to are within
+/// `max_norm` (the per-update bound the chain checks on the decoded values).
+fn fit_decoded_norm(
+    codec: swarm_chain::codec::UpdateCodec,
+    v: Vec<f32>,
+    max_norm: f64,
+) -> Vec<f32> {
+    let mut v = v;
+    for _ in 0..8 {
+        let (_, decoded) = swarm_chain::codec::pack(codec, v.clone());
+        let norm = swarm_chain::validate::l2_norm(&decoded);
+        if norm <= max_norm {
+            return v;
+        }
+        let k = (max_norm / norm * (1.0 - 1e-4)) as f32;
+        v.iter_mut().for_each(|x| *x *= k);
+    }
+    v
 }

@@ -8,7 +8,9 @@
 //!
 //! | route | answer |
 //! |---|---|
+//! | `GET /` | the dashboard (one embedded page polling the routes below) |
 //! | `GET /status` | chain id, genesis, tip, height, total work, model root, peers, mempool, round stats |
+//! | `GET /rounds` | the local worker's last rounds (height, episodes, mean return, success) |
 //! | `GET /blocks/{height_or_hash}` | header, hash, best-chain flag, total work, messages (no vectors) |
 //! | `GET /headers?from=H&count=N` | best-chain headers `H..H+N` (N <= 2000, default 100) |
 //! | `GET /blocks/{height_or_hash}/raw` | the block's canonical encoding, as stored |
@@ -24,6 +26,7 @@
 //! Errors are JSON `{"error": "..."}` naming what was not found (404) or what was malformed
 //! (400); a stopped service is 503.
 
+mod dashboard;
 pub mod routes;
 
 use std::net::SocketAddr;
@@ -51,6 +54,8 @@ pub struct RpcCtx {
     pub net: Option<NetworkClient>,
     /// Counters.
     pub metrics: Arc<Metrics>,
+    /// The best tip's height when the node started (`/status`'s `start_height`).
+    pub start_height: u64,
 }
 
 /// Binds `addr` and serves the API on a spawned task until it is aborted. Returns the

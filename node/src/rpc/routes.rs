@@ -16,7 +16,7 @@ use crate::metrics::LiveGauges;
 use crate::wire::MAX_HEADERS;
 use swarm_api::view::{
     BlockId, BlockSummary, BlockView, ChainStatus, FoundMsg, HeaderView, LastRound, Live,
-    MempoolIds, MempoolView, MsgView, ParamSummary, PeerView, StatusView,
+    MempoolIds, MempoolView, MsgView, ParamSummary, PeerView, RoundPoint, StatusView,
 };
 
 /// How many best-chain blocks `/msg/{id}` searches after the mempool.
@@ -32,7 +32,9 @@ type ApiResult<T> = Result<T, ApiError>;
 /// Every route, over `ctx`.
 pub fn router(ctx: RpcCtx) -> Router {
     Router::new()
+        .route("/", get(super::dashboard::page))
         .route("/status", get(status))
+        .route("/rounds", get(rounds))
         .route("/blocks/{id}", get(block))
         .route("/blocks/{id}/raw", get(block_raw))
         .route("/summaries", get(summaries))
@@ -92,8 +94,16 @@ async fn status(State(ctx): State<RpcCtx>) -> ApiResult<Json<StatusView>> {
                 mine_seconds: Some(m.round_mine_seconds.get()),
                 validate_seconds: Some(m.round_validate_seconds.get()),
             },
+            blocks_mined: m.blocks_mined.get(),
+            own_updates_included: m.own_updates_included.get(),
+            start_height: ctx.start_height,
         },
     }))
+}
+
+/// The local worker's last rounds, oldest first (the dashboard's own curve).
+async fn rounds(State(ctx): State<RpcCtx>) -> Json<Vec<RoundPoint>> {
+    Json(ctx.metrics.recent_rounds.snapshot())
 }
 
 async fn block(State(ctx): State<RpcCtx>, Path(id): Path<String>) -> ApiResult<Json<BlockView>> {
