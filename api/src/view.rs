@@ -364,6 +364,29 @@ pub struct Live {
     /// `own_updates_included` can be a share of.
     #[serde(default)]
     pub start_height: u64,
+    /// Differential privacy of the node's updates (`None`: it publishes them as trained).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub privacy: Option<PrivacyView>,
+}
+
+/// What a node's published updates have spent of its privacy (user-level DP: the node is
+/// the user, each update one Gaussian release; see swarm-worker's `privacy`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PrivacyView {
+    /// Epsilon at `delta` over every update the node has published (Renyi-DP accountant).
+    pub epsilon: f64,
+    /// The delta epsilon is stated at.
+    pub delta: f64,
+    /// Updates published under the mechanism.
+    pub releases: u64,
+    /// The L2 norm each update is clipped to.
+    pub clip: f64,
+    /// Noise standard deviation over `clip`.
+    pub noise_multiplier: f64,
+    /// The epsilon the node stops publishing at, if any.
+    pub epsilon_budget: Option<f64>,
+    /// Whether one more update would pass the budget (the node no longer contributes).
+    pub budget_spent: bool,
 }
 
 /// One round of the node's own worker, as `/rounds` lists them (the node keeps its last

@@ -36,6 +36,7 @@ fn options(genesis: &Path, dir: PathBuf, peers: Vec<libp2p::Multiaddr>, seed: u6
         env: Vec::new(),
         seed: Some(seed),
         keep_blocks: Some(swarm_chain::blocktree::DEFAULT_KEEP_BLOCKS),
+        dp: None,
     }
 }
 

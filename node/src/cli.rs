@@ -64,6 +64,19 @@ pub struct Cli {
     #[arg(long, value_name = "N", default_value_t = swarm_chain::blocktree::DEFAULT_KEEP_BLOCKS,
         value_parser = clap::value_parser!(u64).range(64..))]
     pub keep_blocks: u64,
+    /// Differential privacy: clip each update to this L2 norm and add Gaussian noise of
+    /// `--dp-noise` times it to every value before signing (needs `--dp-noise`).
+    #[arg(long, value_name = "C", requires = "dp_noise")]
+    pub dp_clip: Option<f64>,
+    /// The noise multiplier sigma: noise standard deviation = sigma * C (needs `--dp-clip`).
+    #[arg(long, value_name = "SIGMA", requires = "dp_clip")]
+    pub dp_noise: Option<f64>,
+    /// The delta epsilon is stated at.
+    #[arg(long, value_name = "DELTA", default_value_t = 1e-5)]
+    pub dp_delta: f64,
+    /// Stop publishing updates before epsilon would pass this (needs `--dp-clip`).
+    #[arg(long, value_name = "EPSILON", requires = "dp_clip")]
+    pub dp_epsilon_budget: Option<f64>,
     /// Print the `model` values genesis must carry for its arm and model sections
     /// (obs_dim, param_count, actor_params, model_root) as JSON, and exit.
     #[arg(long)]
@@ -131,8 +144,16 @@ mod tests {
             "7",
             "--keep-blocks",
             "500",
+            "--dp-clip",
+            "0.5",
+            "--dp-noise",
+            "1.1",
+            "--dp-epsilon-budget",
+            "8",
         ])
         .unwrap();
+        assert_eq!((cli.dp_clip, cli.dp_noise), (Some(0.5), Some(1.1)));
+        assert_eq!((cli.dp_delta, cli.dp_epsilon_budget), (1e-5, Some(8.0)));
         assert_eq!(cli.keep_blocks, 500);
         assert!(!cli.archive);
         assert_eq!(cli.peers.len(), 2);
@@ -153,6 +174,12 @@ mod tests {
         assert!(parse(&["--genesis", "g", "--solo", "--peer", "/ip4/1.2.3.4/tcp/1"]).is_err());
         assert!(parse(&["--genesis", "g", "--keep-blocks", "63"]).is_err());
         assert!(parse(&["--genesis", "g", "--archive", "--keep-blocks", "500"]).is_err());
+        assert!(
+            parse(&["--genesis", "g", "--dp-noise", "1"]).is_err(),
+            "needs --dp-clip"
+        );
+        assert!(parse(&["--genesis", "g", "--dp-epsilon-budget", "8"]).is_err());
+        assert!(parse(&["--genesis", "g", "--dp-clip", "x", "--dp-noise", "1"]).is_err());
         let msg = parse_multiaddr("nonsense").unwrap_err().to_string();
         assert!(msg.contains("nonsense") && msg.contains("/ip4/"), "{msg}");
     }

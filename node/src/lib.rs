@@ -31,6 +31,7 @@ pub mod mempool;
 pub mod miner;
 pub mod network;
 pub mod node;
+pub mod privacy;
 pub mod round_log;
 pub mod router;
 pub mod shares;

@@ -187,6 +187,11 @@ pub struct Metrics {
     pub success_rate: Gauge,
     /// The local worker's last rounds (`/rounds`, the dashboard's own curve).
     pub recent_rounds: crate::round_log::RoundLog,
+    /// Epsilon (at the node's `--dp-delta`) its published updates have spent; 0 without
+    /// differential privacy.
+    pub dp_epsilon: Gauge,
+    /// Where the privacy budget stands (`None` without `--dp-clip`).
+    privacy: Mutex<Option<swarm_api::view::PrivacyView>>,
     /// The gauges [`Self::collect`] sets at scrape time.
     live: Live,
     /// Every metric above under `swarm_`, and libp2p's once the network registers them.
@@ -244,6 +249,21 @@ impl Default for Metrics {
 }
 
 impl Metrics {
+    /// Where the privacy budget stands, if the node runs with differential privacy.
+    #[must_use]
+    pub fn privacy(&self) -> Option<swarm_api::view::PrivacyView> {
+        self.privacy
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
+    }
+
+    /// Records the privacy budget's state (the gauge and the view).
+    pub fn set_privacy(&self, view: swarm_api::view::PrivacyView) {
+        self.dp_epsilon.set(view.epsilon);
+        *self.privacy.lock().unwrap_or_else(PoisonError::into_inner) = Some(view);
+    }
+
     /// Every metric at zero, registered.
     #[must_use]
     pub fn new() -> Self {
@@ -286,6 +306,8 @@ impl Metrics {
             mean_return: Gauge::default(),
             success_rate: Gauge::default(),
             recent_rounds: crate::round_log::RoundLog::default(),
+            dp_epsilon: Gauge::default(),
+            privacy: Mutex::new(None),
             live: Live::default(),
             registry: Mutex::default(),
         };
@@ -399,6 +421,11 @@ impl Metrics {
                 "success_rate",
                 "Success rate of the last round",
                 &self.success_rate,
+            ),
+            (
+                "dp_epsilon",
+                "Differential-privacy epsilon the published updates have spent",
+                &self.dp_epsilon,
             ),
         ] {
             r.register(name, help, g.0.clone());
@@ -544,6 +571,7 @@ mod tests {
             ("phase_seconds", OpenMetricsType::Counter),
             ("mean_return", OpenMetricsType::Gauge),
             ("success_rate", OpenMetricsType::Gauge),
+            ("dp_epsilon", OpenMetricsType::Gauge),
         ] {
             let f = e
                 .families

@@ -65,6 +65,8 @@ pub struct NodeOptions {
     pub seed: Option<u64>,
     /// Block bodies kept below the tip (`None`: archival, every body kept).
     pub keep_blocks: Option<u64>,
+    /// Differential privacy of the published updates (`None`: none).
+    pub dp: Option<swarm_worker::privacy::DpConfig>,
 }
 
 impl NodeOptions {
@@ -85,6 +87,15 @@ impl NodeOptions {
             env: cli.env.clone(),
             seed: cli.seed,
             keep_blocks: (!cli.archive).then_some(cli.keep_blocks),
+            dp: cli
+                .dp_clip
+                .zip(cli.dp_noise)
+                .map(|(clip, noise_multiplier)| swarm_worker::privacy::DpConfig {
+                    clip,
+                    noise_multiplier,
+                    delta: cli.dp_delta,
+                    epsilon_budget: cli.dp_epsilon_budget,
+                }),
         }
     }
 }
@@ -283,6 +294,28 @@ fn start_miner(links: &Links, source: Option<miner::BlockSource>, supervisor: &S
     });
 }
 
+/// Refuses DP settings whose noise alone would take every update past genesis
+/// `max_update_norm` (the noise's norm is `sigma * clip * sqrt(n)` within a percent for
+/// n parameters): such a node could never publish.
+fn check_dp_noise(
+    dp: &swarm_worker::privacy::DpConfig,
+    genesis: &NodeGenesis,
+) -> Result<(), NodeError> {
+    let g = &genesis.genesis;
+    let n = f64::from(g.config().model.param_count);
+    let noise = dp.noise_multiplier * dp.clip * n.sqrt();
+    let max = g.limits().max_update_norm;
+    if dp.clip + 1.01 * noise > max {
+        return Err(NodeError::Usage(format!(
+            "--dp-clip {} with --dp-noise {}: the noise's norm is ~{noise:.1} over {n} parameters, \
+             and genesis max_update_norm is {max}: every update would be invalid \
+             (keep clip * sigma * sqrt(n) under the bound)",
+            dp.clip, dp.noise_multiplier
+        )));
+    }
+    Ok(())
+}
+
 /// The PPO worker thread on the local arm (`--seed`, or one from the OS).
 fn start_worker(
     opts: &NodeOptions,
@@ -301,6 +334,13 @@ fn start_worker(
         model: genesis.model.clone(),
         seed,
     };
+    let privacy = match opts.dp {
+        Some(dp) => {
+            check_dp_noise(&dp, genesis)?;
+            Some(crate::privacy::Privacy::open(&opts.data_dir, dp)?)
+        }
+        None => None,
+    };
     worker::spawn(
         &cfg,
         WorkerLinks {
@@ -311,6 +351,7 @@ fn start_worker(
             stop: links.stop.clone(),
             shares: links.shares.clone(),
         },
+        privacy,
         tokio::runtime::Handle::current(),
         supervisor.guard("worker"),
     )?;

@@ -33,6 +33,7 @@ use crate::chain_service::{ChainHandle, Tip};
 use crate::mempool::MempoolHandle;
 use crate::metrics::Metrics;
 use crate::network::{NetworkClient, TopicKind};
+use crate::privacy::{Privacy, Release};
 use crate::shares::ShareBook;
 use crate::supervisor::Essential;
 use swarm_worker::local_model::LocalModel;
@@ -145,6 +146,7 @@ pub fn random_seed() -> Result<u64, NodeError> {
 pub fn spawn(
     cfg: &WorkerConfig,
     links: WorkerLinks,
+    privacy: Option<Privacy>,
     rt: Handle,
     essential: Essential,
 ) -> Result<JoinHandle<()>, NodeError> {
@@ -156,7 +158,7 @@ pub fn spawn(
         .name("ppo".to_owned())
         .spawn(move || {
             let _essential = essential;
-            if let Err(e) = run(worker, &links, &rt)
+            if let Err(e) = run(worker, &links, privacy, &rt)
                 && !*links.stop.borrow()
             {
                 warn!(error = %e, "worker stopped");
@@ -180,6 +182,10 @@ struct Progress {
     pending: OwnUpdates,
     /// Connected peers, for the progress line (asked once a tip).
     peers: usize,
+    /// The DP mechanism and its ledger (`--dp-clip`).
+    privacy: Option<Privacy>,
+    /// Whether the spent budget was logged (once).
+    budget_logged: bool,
 }
 
 /// One round's wall-clock split.
@@ -189,7 +195,12 @@ struct RoundTimes {
     publish: Duration,
 }
 
-fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(), NodeError> {
+fn run(
+    mut worker: Worker<ArmEnv>,
+    links: &WorkerLinks,
+    privacy: Option<Privacy>,
+    rt: &Handle,
+) -> Result<(), NodeError> {
     let genesis = Arc::clone(links.chain.genesis());
     let chain_id = genesis.chain_id();
     let max_norm = genesis.limits().max_update_norm;
@@ -203,7 +214,12 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
         tip,
         pending: OwnUpdates::default(),
         peers: 0,
+        privacy,
+        budget_logged: false,
     };
+    if let Some(dp) = &p.privacy {
+        links.metrics.set_privacy(dp.view());
+    }
     while !*stop.borrow() {
         let validated_before = links.metrics.validate_seconds.get();
         let started = Instant::now();
@@ -229,14 +245,16 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
         }
         let publish_started = Instant::now();
         follow_tip(&mut p, links, rt, &mut tip_rx)?;
-        if let Some(update) = p.local.pending_update(max_norm) {
+        if let Some(mut update) = p.local.pending_update(max_norm) {
             // Under a share rule an update weighs its shares: without one yet it waits
             // (the progress stays local and goes into a later update).
             let signer = match &links.shares {
                 None => Some((fresh_key()?, Vec::new())),
                 Some(book) => book.take(&p.tip.header, max_shares)?,
             };
-            if let Some((key, shares)) = signer {
+            if let Some((key, shares)) = signer
+                && release(&mut p, links, &mut update)?
+            {
                 let parts = UpdateParts {
                     chain_id,
                     base: p.local.base(),
@@ -257,6 +275,27 @@ fn run(mut worker: Worker<ArmEnv>, links: &WorkerLinks, rt: &Handle) -> Result<(
         record_round(&p, &worker, links, &times, stats, validated_before);
     }
     Ok(())
+}
+
+/// Under differential privacy, clips and noises `update` and records it in the ledger;
+/// false when it must not leave the node (the budget is spent). Without DP, true.
+fn release(p: &mut Progress, links: &WorkerLinks, update: &mut [f32]) -> Result<bool, NodeError> {
+    let Some(dp) = p.privacy.as_mut() else {
+        return Ok(true);
+    };
+    let r = dp.release(update)?;
+    let view = dp.view();
+    if r == Release::BudgetSpent && !p.budget_logged {
+        p.budget_logged = true;
+        info!(
+            epsilon = format_args!("{:.3}", view.epsilon),
+            delta = view.delta,
+            releases = view.releases,
+            "privacy budget reached: no more updates leave this node"
+        );
+    }
+    links.metrics.set_privacy(view);
+    Ok(r == Release::Publish)
 }
 
 /// Blocks until the tip moves (true) or the node stops (false).
@@ -376,6 +415,8 @@ fn record_round(
         wait_s = format_args!("{:.2}", t.wait.as_secs_f64()),
         publish_s = format_args!("{:.3}", t.publish.as_secs_f64()),
         mine_s = format_args!("{:.2}", mine.as_secs_f64()),
+        // Only under differential privacy (a `None` field is left out of the line).
+        dp_epsilon = p.privacy.as_ref().map(|dp| dp.view().epsilon),
         "round"
     );
 }

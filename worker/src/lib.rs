@@ -9,17 +9,20 @@
 //!     checked against the chain's model section; initial params from rl's init)
 //!  tip's global params --> local_model::LocalModel (+ own progress not yet on chain)
 //!     --> Worker::run_round (rl) --> LocalModel::trained --> pending_update (norm-bounded)
+//!     --> privacy::privatise (clip + Gaussian noise, when the node asks for DP)
 //!     --> UpdateMsg::sign (the node's worker, the simulation's swarm)
 //!  new tip --> LocalModel::rebase (carry the unsent progress onto it)
 //! ```
 //!
 //! Modules: [`genesis`] (genesis.json into the chain's `Genesis` plus rl's configs, and
 //! building consistent genesis files), [`local_model`] (the pipelining bookkeeping,
-//! DESIGN.md §5), [`error`].
+//! DESIGN.md §5), [`privacy`] (the Gaussian mechanism on an update before it is signed,
+//! and the accountant of what the node's updates have spent), [`error`].
 
 pub mod error;
 pub mod genesis;
 pub mod local_model;
+pub mod privacy;
 
 pub use error::GenesisError;
 pub use genesis::NodeGenesis;

@@ -84,6 +84,24 @@ pub fn status(s: &Status) -> String {
                 opt(r.validate_seconds, 2)
             ),
         );
+        if let Some(dp) = &l.privacy {
+            let budget = dp
+                .epsilon_budget
+                .map_or_else(|| "no budget".to_owned(), |b| format!("budget {b}"));
+            let spent = if dp.budget_spent {
+                ", spent: no more updates leave the node"
+            } else {
+                ""
+            };
+            kv(
+                &mut o,
+                "privacy",
+                format!(
+                    "epsilon {:.3} at delta {:e} over {} updates (clip {}, noise {}; {budget}{spent})",
+                    dp.epsilon, dp.delta, dp.releases, dp.clip, dp.noise_multiplier
+                ),
+            );
+        }
     }
     o
 }

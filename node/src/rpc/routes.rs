@@ -97,6 +97,7 @@ async fn status(State(ctx): State<RpcCtx>) -> ApiResult<Json<StatusView>> {
             blocks_mined: m.blocks_mined.get(),
             own_updates_included: m.own_updates_included.get(),
             start_height: ctx.start_height,
+            privacy: m.privacy(),
         },
     }))
 }

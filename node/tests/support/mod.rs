@@ -86,6 +86,7 @@ pub fn options(
         // Archival: these tests read whole chains back (`best_blocks`); pruning has its
         // own (snapshot_sync, and the devnet script's nodes run the default).
         keep_blocks: None,
+        dp: None,
     }
 }
 
