@@ -130,6 +130,7 @@ async fn a_running_nodes_metrics_parse_and_agree_with_what_it_did() {
         ("swarm_phase_seconds", Counter),
         ("swarm_mean_return", Gauge),
         ("swarm_success_rate", Gauge),
+        ("swarm_dp_epsilon", Gauge),
         ("libp2p_bandwidth_bytes", Counter),
     ] {
         let f = e.families.get(family);
