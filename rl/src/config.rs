@@ -42,7 +42,8 @@ pub struct PpoConfig {
     pub clip_coef: f32,
     /// Clip the value loss around the old values (with `clip_coef`).
     pub clip_vloss: bool,
-    /// Value loss weight.
+    /// Value loss weight, on CleanRL's `0.5 * mean((V - R)^2)`: SB3's `vf_coef` (on the
+    /// plain mean square) is half of it.
     pub vf_coef: f32,
     /// Entropy bonus weight.
     pub ent_coef: f32,
@@ -101,9 +102,13 @@ impl Default for PpoConfig {
 impl PpoConfig {
     /// rl-baselines3-zoo's CartPole-v1 settings (8 envs x 32 steps, minibatch 256,
     /// 20 epochs, gamma 0.98, lambda 0.8, lr 1e-3 and clip 0.2 both linear to 0 over 1e5
-    /// steps, no entropy bonus), with SB3's defaults for the rest.
+    /// steps, no entropy bonus), with SB3's defaults for the rest. SB3's value loss is
+    /// `F.mse_loss` (no CleanRL `0.5`), so its `vf_coef` 0.5 is this crate's 1.0: with 0.5
+    /// here the critic learned at half SB3's weight and CartPole took ~15 % more steps
+    /// (10 seeds, median 33 792 against 29 312; SB3 2.9 30 560).
     pub fn cartpole_zoo() -> Self {
         Self {
+            vf_coef: 1.0,
             num_envs: 8,
             rollout_steps: 32,
             minibatch_size: 256,

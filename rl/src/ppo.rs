@@ -17,7 +17,8 @@
 //! - **Clipped surrogate**: `ratio = exp(logp_new - logp_old)`,
 //!   `L_pg = mean(max(-A ratio, -A clip(ratio, 1 - c, 1 + c)))`.
 //! - **Value loss**: `0.5 * mean((V - R)^2)`, or with `clip_vloss` the max of that and
-//!   the loss of `V_old + clip(V - V_old, -c, c)`, weighted by `vf_coef`.
+//!   the loss of `V_old + clip(V - V_old, -c, c)`, weighted by `vf_coef`. SB3 writes
+//!   `F.mse_loss` without the `0.5`: its `vf_coef` is half of this one.
 //! - **Entropy bonus**: `- ent_coef * mean(H)`.
 //! - **Advantage normalisation per minibatch**: `(A - mean) / (std + 1e-8)` with the
 //!   unbiased std, as `torch.std`.

@@ -2,13 +2,14 @@
 //!
 //! For each of 5 seeds, train one worker (8 envs x 32 steps, minibatch 256, 20 epochs,
 //! gamma 0.98, lambda 0.8, lr 1e-3 and clip 0.2 linear to 0 over 1e5 steps, no entropy
-//! bonus, 64x64 tanh) and record the env steps at which the mean return of the last 20
-//! finished episodes first reaches 475. At least 4 of 5 seeds must get there within
-//! 100 000 env steps, and the median of the solved seeds must be at most 60 000 (SB3 with
-//! the same settings: 30-35 k). Measured on both gemm paths, seeds 1-5: portable
-//! [34 560, 33 536, 30 464, 28 928, 34 048] (median 33 536), AVX-512
-//! [38 912, 38 656, 28 672, 24 320, 44 800] (median 38 656): every seed solves, and the
-//! worst seed is 15 k steps clear of the median bound.
+//! bonus, 64x64 tanh, SB3's value-loss weight) and record the env steps at which the mean
+//! return of the last 20 finished episodes first reaches 475. At least 4 of 5 seeds must
+//! get there within 100 000 env steps, and the median of the solved seeds must be at most
+//! 40 000 (SB3 2.9 with the same settings, seeds 0-4: median 30 560). Measured on both
+//! gemm paths, seeds 1-10: portable [33 024, 29 440, 26 368, 33 792, 27 648, 42 752,
+//! 28 160, 29 184, 36 352, 19 968] (median 29 312), AVX-512 model [28 416, 27 648,
+//! 27 648, 41 216, 30 464, 27 648, 24 064, 33 792, 36 352, 30 464] (median 29 440): every
+//! seed solves; seeds 1-5 give medians 29 440 and 28 416, 10 k steps under the bound.
 
 use std::collections::VecDeque;
 
@@ -61,7 +62,7 @@ fn ppo_solves_cartpole_with_zoo_hyperparameters() {
     );
     let median = solved[solved.len() / 2];
     assert!(
-        median <= 60_000,
+        median <= 40_000,
         "median {median} env steps to solve CartPole: {results:?}"
     );
 }
