@@ -9,6 +9,10 @@
 #   scripts/devnet.sh resources [M [S]]  every S seconds (default 60) for M minutes
 #                                (default 30): node 0's height, then each node's disk (MB)
 #                                and RSS (MB): the figures a long run must keep bounded
+#   scripts/devnet.sh report [S] the long-run figures: block interval median and p90 after
+#                                the first S seconds, each node's disk (MB, MB an hour),
+#                                RSS, bytes on the wire per round, and the stale-update
+#                                share of the blocks node 0 holds bodies of
 #   scripts/devnet.sh logs I     follow node I's log
 #   scripts/devnet.sh rpc I      print node I's RPC URL
 #   scripts/devnet.sh down       stop the nodes this script started (by recorded pid)
@@ -164,6 +168,75 @@ resources() {
   done
 }
 
+# The figures of a long run, in one report: node 0's block intervals after the first
+# `skip` seconds (median, p90, against target_block_ms), then per node its disk (MB, and MB
+# per hour since genesis), RSS (MB), bytes on the wire per round trained (sent, received:
+# libp2p's counters over the node's rounds) and the stale share of the updates in the
+# blocks whose bodies node 0 still holds (base not the block's parent).
+report() {
+  local skip="${1:-120}"
+  [[ "$skip" =~ ^[0-9]+$ ]] || die "report: seconds must be a number, got '$skip'"
+  running || die "no devnet is running (scripts/devnet.sh up)"
+  local i f pid pids=() rss=() disk=()
+  for i in $(nodes); do
+    pid=$(cat "$dir/node-$i.pid")
+    pids+=("$i")
+    rss+=("$(( $(ps -o rss= -p "$pid" 2>/dev/null | tr -d ' ' || echo 0) / 1024 ))")
+    disk+=("$(du -sm "$dir/node-$i" | cut -f1)")
+  done
+  python3 - "$skip" "$rpc_base" "${pids[*]}" "${rss[*]}" "${disk[*]}" <<'EOF'
+import json, re, statistics, sys, time, urllib.request
+skip, base = int(sys.argv[1]) * 1000, int(sys.argv[2])
+ids, rss, disk = (list(map(int, a.split())) for a in sys.argv[3:6])
+def get(i, path, raw=False):
+    with urllib.request.urlopen("http://127.0.0.1:%d%s" % (base + i, path), timeout=10) as r:
+        b = r.read()
+    return b.decode() if raw else json.loads(b)
+g = get(ids[0], "/genesis")
+t0, target = g["timestamp_ms"], g["difficulty"]["asert"]["target_block_ms"]
+st = get(ids[0], "/status")
+hs = []
+while len(hs) <= st["height"]:
+    page = get(ids[0], "/headers?from=%d&count=2000" % len(hs))
+    if not page: break
+    hs += page
+ts = [h["timestamp_ms"] for h in hs if h["height"] > 0]
+iv = sorted(b - a for a, b in zip(ts, ts[1:]) if a - t0 >= skip)
+if iv:
+    p90 = iv[min(len(iv) - 1, int(0.9 * len(iv)))]
+    print("blocks %d; after the first %d s: %d intervals, median %.0f ms, p90 %.0f ms, mean %.0f ms (target %d ms)"
+          % (st["height"], skip // 1000, len(iv), statistics.median(iv), p90, statistics.mean(iv), target))
+else:
+    print("blocks %d; none yet %d s after genesis" % (st["height"], skip // 1000))
+hours = max(1e-9, (time.time() * 1000 - t0) / 3.6e6)
+print("%-5s %-8s %-9s %-7s %-8s %-12s %-12s" % ("node", "disk_mb", "mb_per_h", "rss_mb", "rounds", "sent_kb/rd", "recv_kb/rd"))
+for i, r, d in zip(ids, rss, disk):
+    m = get(i, "/metrics", raw=True)
+    wire = {"Outbound": 0.0, "Inbound": 0.0}
+    for line in m.splitlines():
+        if line.startswith("libp2p_bandwidth_bytes_total{"):
+            k = re.search(r'direction="(\w+)"', line)
+            if k and k.group(1) in wire:
+                wire[k.group(1)] += float(line.rsplit(" ", 1)[1])
+    rounds = next((float(l.split()[1]) for l in m.splitlines() if l.startswith("swarm_rounds_total ")), 0.0)
+    per = lambda x: "-" if rounds == 0 else "%.1f" % (x / rounds / 1000)
+    print("%-5d %-8d %-9.0f %-7d %-8d %-12s %-12s" % (i, d, d / hours, r, rounds, per(wire["Outbound"]), per(wire["Inbound"])))
+stale = total = 0
+h = st["height"]
+while h > 0:
+    try:
+        b = get(ids[0], "/blocks/%d" % h)
+    except Exception:
+        break  # pruned below here
+    total += len(b["msgs"])
+    stale += sum(1 for m in b["msgs"] if m["base"] != b["header"]["parent"])
+    h -= 1
+first = h + 1
+print("stale updates: %d of %d in blocks %d..%d (%.1f %%), base not the parent"
+      % (stale, total, first, st["height"], 100.0 * stale / max(1, total)))
+EOF
+}
+
 # Alive and not a zombie (an exited node whose parent has not reaped it yet holds no lock).
 alive() {
   kill -0 "$1" 2>/dev/null || return 1
@@ -196,8 +269,9 @@ case "${1:-}" in
   status) status ;;
   intervals) intervals "${2:-120}" ;;
   resources) resources "${2:-30}" "${3:-60}" ;;
+  report) report "${2:-120}" ;;
   logs) [ -n "${2:-}" ] || die "usage: devnet.sh logs I"; exec tail -F "$dir/node-$2.log" ;;
   rpc) [ -n "${2:-}" ] || die "usage: devnet.sh rpc I"; rpc_url "$2" ;;
   down) down ;;
-  *) die "usage: devnet.sh up [N] | status | intervals [S] | resources [M [S]] | logs I | rpc I | down" ;;
+  *) die "usage: devnet.sh up [N] | status | intervals [S] | resources [M [S]] | report [S] | logs I | rpc I | down" ;;
 esac
