@@ -27,6 +27,20 @@ fi
 if [ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ]; then
   export SWARM_REQUIRE_BROWSER=1
 fi
+# The separate-hosts test puts nodes in network namespaces with lossy links: root and
+# nftables. Installed the same way; required once root has it.
+if [ "$(id -u)" = 0 ]; then
+  if ! command -v nft > /dev/null && command -v apt-get > /dev/null; then
+    echo "installing nftables for the separate-hosts test"
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -q nftables > /dev/null 2>&1 ||
+      { apt-get update -q > /dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive apt-get install -y -q nftables > /dev/null 2>&1; } ||
+      echo "could not install nftables: the separate-hosts test will skip"
+  fi
+  if command -v nft > /dev/null && ip netns add swt-ci-probe 2> /dev/null; then
+    ip netns del swt-ci-probe
+    export SWARM_REQUIRE_NETNS=1
+  fi
+fi
 
 cargo test --workspace --release 2>&1 | tee -a "$log"
 

@@ -174,12 +174,23 @@ impl Partial {
     }
 }
 
+/// How long a rebuild waits for a fetch slot of its relayer, looking in the mempool again
+/// every [`SLOT_POLL`]: over a long link the relayer's earlier fetches take a round trip
+/// or more, and the missing updates are often on their way by gossip meanwhile.
+pub const SLOT_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
+/// How often a waiting rebuild looks in the mempool again.
+const SLOT_POLL: std::time::Duration = std::time::Duration::from_millis(100);
+
 /// Rebuilds the block of a checked compact block: mempool first, then one `GetUpdates` to
-/// `peer` for the rest, if `peer` has a fetch slot free ([`crate::fetch_slots`]).
+/// `peer` for the rest once `peer` has a fetch slot free ([`crate::fetch_slots`]; up to
+/// [`SLOT_WAIT`], the mempool checked again meanwhile, and only for
+/// [`crate::fetch_slots::MAX_WAITING_PER_PEER`] waiters a peer). A relayer that answers
+/// without some of the updates (its tip moved on, or a reorg took the block off its best
+/// chain) is asked for the whole block, under the same slot.
 ///
 /// # Errors
-/// `Request` when the peer has no fetch slot free, does not answer or lacks some updates (`Wire` if its answer is
-/// malformed); `ServiceStopped` when the mempool is gone.
+/// `Request` when the peer has no fetch slot free in time, does not answer or lacks the
+/// block (`Wire` if an answer is malformed); `ServiceStopped` when the mempool is gone.
 pub async fn rebuild(
     c: CompactBlock,
     peer: PeerId,
@@ -194,19 +205,35 @@ pub async fn rebuild(
         metrics.compact_full_hits.inc();
         return Ok(block);
     }
-    let missing = partial.missing();
     // Held until the answer (or the timeout): a relayer that never answers holds at most
-    // this many.
-    let Some(_slot) = ctx.fetches.try_take(peer) else {
-        metrics.compact_fetches_refused.inc();
-        return Err(NodeError::Request {
-            peer: peer.to_string(),
-            reason: format!(
-                "{} fetches already outstanding",
-                crate::fetch_slots::MAX_FETCHES_PER_PEER
-            ),
-        });
+    // this many, and this many waiters.
+    let slot = match ctx.fetches.try_take(peer) {
+        Some(slot) => slot,
+        None => {
+            let Some(_waiting) = ctx.fetches.try_wait(peer) else {
+                metrics.compact_fetches_refused.inc();
+                return Err(refused(peer));
+            };
+            let deadline = tokio::time::Instant::now() + SLOT_WAIT;
+            loop {
+                tokio::time::sleep(SLOT_POLL).await;
+                let local = ctx.mempool.get_many(partial.missing()).await?;
+                partial.fill(local.into_iter().flatten());
+                if let Some(block) = partial.take_block() {
+                    metrics.compact_full_hits.inc();
+                    return Ok(block);
+                }
+                if let Some(slot) = ctx.fetches.try_take(peer) {
+                    break slot;
+                }
+                if tokio::time::Instant::now() >= deadline {
+                    metrics.compact_fetches_refused.inc();
+                    return Err(refused(peer));
+                }
+            }
+        }
     };
+    let missing = partial.missing();
     let bytes = ctx
         .net
         .request(
@@ -228,14 +255,53 @@ pub async fn rebuild(
     };
     let got = partial.fill(msgs);
     metrics.compact_fetched_updates.add(got as u64);
-    partial
-        .take_block()
-        .ok_or_else(|| NodeError::PeerLacksUpdates {
-            peer: peer.to_string(),
-            block: partial.hash().to_string(),
-            missing: partial.missing().len(),
-            asked: missing.len(),
-        })
+    if let Some(block) = partial.take_block() {
+        return Ok(block);
+    }
+    let whole = whole_block(partial.hash(), peer, ctx, limits).await;
+    drop(slot);
+    whole.map_err(|_| NodeError::PeerLacksUpdates {
+        peer: peer.to_string(),
+        block: partial.hash().to_string(),
+        missing: partial.missing().len(),
+        asked: missing.len(),
+    })
+}
+
+fn refused(peer: PeerId) -> NodeError {
+    NodeError::Request {
+        peer: peer.to_string(),
+        reason: format!(
+            "{} fetches already outstanding",
+            crate::fetch_slots::MAX_FETCHES_PER_PEER
+        ),
+    }
+}
+
+/// The block `hash` from `peer` by `GetBlocks` (the relayer stored it, on whichever branch).
+async fn whole_block(
+    hash: BlockHash,
+    peer: PeerId,
+    ctx: &CompactCtx,
+    limits: &DecodeLimits,
+) -> Result<Block, NodeError> {
+    let bytes = ctx
+        .net
+        .request(peer, Request::GetBlocks { hashes: vec![hash] }.encode())
+        .await?;
+    match Response::decode(&bytes, limits)? {
+        Response::Blocks(bs) => bs
+            .into_iter()
+            .find(|b| b.header().hash() == hash)
+            .ok_or_else(|| NodeError::Request {
+                peer: peer.to_string(),
+                reason: format!("does not hold block {hash}"),
+            }),
+        other => Err(NodeError::Wire {
+            what: "getblocks answer",
+            reason: format!("expected Blocks, got {}", response_kind(&other)),
+        }),
+    }
 }
 
 pub(crate) const fn response_kind(r: &Response) -> &'static str {

@@ -24,6 +24,7 @@
 
 pub mod chain_service;
 pub mod cli;
+pub mod early_updates;
 mod error;
 pub mod identity;
 pub mod inspect;

@@ -41,6 +41,7 @@ use tracing::debug;
 
 use crate::NodeError;
 use crate::chain_service::{ChainEvent, Tip};
+use crate::early_updates::EarlyUpdates;
 use crate::supervisor::Essential;
 
 const REQUEST_QUEUE: usize = 256;
@@ -93,6 +94,9 @@ pub enum Admission {
     /// Its base is not the tip or one of the ancestors a child of the tip may build on
     /// (too old, on another branch, or not known yet).
     NotForTip,
+    /// Not for the tip either, but parked ([`crate::early_updates`]): offered again,
+    /// through every check, if its base becomes one a child of the tip may build on.
+    Early,
     /// Another update of the same pseudonym on the same base is held.
     PseudonymTaken,
     /// The pool is full of updates at least as useful.
@@ -138,6 +142,7 @@ enum Request {
         oneshot::Sender<Result<(Window, u64), Admission>>,
     ),
     Insert(Box<UpdateMsg>, Origin, oneshot::Sender<Admission>),
+    Park(Box<UpdateMsg>, Origin, oneshot::Sender<Admission>),
     Get(Vec<MsgId>, oneshot::Sender<Vec<Option<UpdateMsg>>>),
     IdsFor(BlockHash, oneshot::Sender<Vec<MsgId>>),
     Candidates(BlockHash, oneshot::Sender<Vec<UpdateMsg>>),
@@ -183,6 +188,8 @@ struct Pool {
     next_height: u64,
     allowed: Arc<HashSet<BlockHash>>,
     window: Window,
+    /// Updates whose base is not allowed yet.
+    early: EarlyUpdates,
     genesis: Arc<Genesis>,
     bytes: usize,
     seq: u64,
@@ -213,17 +220,57 @@ pub fn spawn(
         next_height: current.info.height.saturating_add(1),
         allowed: current.allowed_bases,
         window: current.window,
+        early: EarlyUpdates::default(),
         genesis: Arc::clone(&genesis),
         bytes: 0,
         seq: 0,
         version: 0,
     };
     let (status_tx, status_rx) = watch::channel(pool.status());
-    tokio::spawn(run(pool, rx, tip, events, status_tx, essential));
+    // Weak: the task re-offers parked updates through a handle of its own, which must not
+    // keep it alive once every outside handle is gone.
+    let readmit = Readmit {
+        tx: tx.downgrade(),
+        status: status_rx.clone(),
+        genesis: Arc::clone(&genesis),
+    };
+    tokio::spawn(run(pool, rx, tip, events, status_tx, readmit, essential));
     MempoolHandle {
         tx,
         status: status_rx,
         genesis,
+    }
+}
+
+/// What the task needs to offer parked updates again (a handle without a strong sender).
+struct Readmit {
+    tx: mpsc::WeakSender<Request>,
+    status: watch::Receiver<PoolStatus>,
+    genesis: Arc<Genesis>,
+}
+
+impl Readmit {
+    /// Offers `ready` again through the full admission path, off the pool's task (the
+    /// checks run on a blocking thread and end in a request to this task).
+    fn offer(&self, ready: Vec<(UpdateMsg, Origin)>) {
+        if ready.is_empty() {
+            return;
+        }
+        let Some(tx) = self.tx.upgrade() else { return };
+        let handle = MempoolHandle {
+            tx,
+            status: self.status.clone(),
+            genesis: Arc::clone(&self.genesis),
+        };
+        tokio::spawn(async move {
+            for (msg, origin) in ready {
+                let id = msg.id();
+                match handle.insert_from(msg, origin).await {
+                    Ok(a) => debug!(%id, admission = ?a, "parked update offered again"),
+                    Err(_) => return,
+                }
+            }
+        });
     }
 }
 
@@ -233,6 +280,7 @@ async fn run(
     mut tip: watch::Receiver<Tip>,
     mut events: mpsc::Receiver<ChainEvent>,
     status: watch::Sender<PoolStatus>,
+    readmit: Readmit,
     _essential: Essential,
 ) {
     let mut tip_open = true;
@@ -245,7 +293,7 @@ async fn run(
                     // tip from the same watch must find its base allowed here.
                     if tip_open && tip.has_changed().unwrap_or(false) {
                         let t = tip.borrow_and_update().clone();
-                        pool.retip(&t);
+                        readmit.offer(pool.retip(&t));
                     }
                     pool.serve(req);
                 }
@@ -254,7 +302,7 @@ async fn run(
             changed = tip.changed(), if tip_open => {
                 if changed.is_ok() {
                     let t = tip.borrow_and_update().clone();
-                    pool.retip(&t);
+                    readmit.offer(pool.retip(&t));
                 } else {
                     tip_open = false;
                 }
@@ -301,10 +349,20 @@ impl Pool {
             Request::Insert(msg, origin, reply) => {
                 let _ = reply.send(self.insert(*msg, origin));
             }
+            Request::Park(msg, origin, reply) => {
+                let _ = reply.send(self.park(*msg, origin));
+            }
             Request::Get(ids, reply) => {
+                // Parked updates too: a compact block naming one is rebuilt without a
+                // fetch (the block's validation checks every message).
                 let out = ids
                     .iter()
-                    .map(|id| self.entries.get(id).map(|e| e.msg.clone()))
+                    .map(|id| {
+                        self.entries
+                            .get(id)
+                            .map(|e| e.msg.clone())
+                            .or_else(|| self.early.get(id).cloned())
+                    })
                     .collect();
                 let _ = reply.send(out);
             }
@@ -333,6 +391,25 @@ impl Pool {
             Some(Admission::PseudonymTaken)
         } else {
             None
+        }
+    }
+
+    /// Parks a message found not for the tip whose base the chain does not hold, unless
+    /// the tip now allows its base (then it is refused as before: offered again, it goes
+    /// through).
+    fn park(&mut self, msg: UpdateMsg, origin: Origin) -> Admission {
+        if self.allowed.contains(&msg.base()) || self.mined.contains_key(&msg.id()) {
+            return Admission::NotForTip;
+        }
+        let staleness = self.genesis.limits().staleness_blocks;
+        let expires = self
+            .next_height
+            .saturating_add(u64::from(staleness))
+            .saturating_add(2);
+        if self.early.park(msg, origin, expires) {
+            Admission::Early
+        } else {
+            Admission::NotForTip
         }
     }
 
@@ -489,7 +566,8 @@ impl Pool {
         out
     }
 
-    fn retip(&mut self, t: &Tip) {
+    /// Follows the new tip; returns the parked updates whose base it now allows.
+    fn retip(&mut self, t: &Tip) -> Vec<(UpdateMsg, Origin)> {
         self.tip = t.info.hash;
         self.next_height = t.info.height.saturating_add(1);
         self.allowed = Arc::clone(&t.allowed_bases);
@@ -511,7 +589,8 @@ impl Pool {
         let allowed = Arc::clone(&self.allowed);
         self.mined.retain(|_, base| allowed.contains(base));
         self.version = self.version.wrapping_add(1);
-        debug!(tip = %self.tip, evicted = stale.len(), held = self.entries.len(), "mempool follows new tip");
+        debug!(tip = %self.tip, evicted = stale.len(), held = self.entries.len(), early = self.early.len(), "mempool follows new tip");
+        self.early.take_ready(&self.allowed, self.next_height)
     }
 
     fn chain_event(&mut self, ev: ChainEvent) {
@@ -596,6 +675,15 @@ impl MempoolHandle {
         }
         self.ask(|r| Request::Insert(Box::new(msg), origin, r))
             .await
+    }
+
+    /// Parks an update found [`Admission::NotForTip`] whose base the chain does not hold
+    /// (the caller asked it): [`Admission::Early`], or `NotForTip` if the lot refuses it.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn park(&self, msg: UpdateMsg, origin: Origin) -> Result<Admission, NodeError> {
+        self.ask(|r| Request::Park(Box::new(msg), origin, r)).await
     }
 
     /// The held message with this id.
@@ -745,12 +833,19 @@ mod tests {
         let k2 = crate::worker::fresh_key().unwrap();
         let forged = UpdateMsg::from_parts(msg(&g, base, &k2).parts().clone(), [7; 64]);
         assert!(pool.insert(forged).await.unwrap().is_invalid());
-        // A base a child of the tip may not build on.
-        let unknown = msg(&g, BlockHash::from_bytes([9; 32]), &k2);
+        // A base a child of the tip may not build on (here: not known yet): parked, not
+        // a candidate, but found by id (a compact block naming it rebuilds).
+        let early_base = BlockHash::from_bytes([9; 32]);
+        let unknown = msg(&g, early_base, &k2);
         assert!(matches!(
-            pool.insert(unknown).await.unwrap(),
+            pool.insert(unknown.clone()).await.unwrap(),
             Admission::NotForTip
         ));
+        assert!(matches!(
+            pool.park(unknown.clone(), Origin::Local).await.unwrap(),
+            Admission::Early
+        ));
+        assert_eq!(pool.get(unknown.id()).await.unwrap(), Some(unknown.clone()));
         assert_eq!(pool.candidates(base).await.unwrap().len(), 1);
         assert_eq!(pool.ids_for(base).await.unwrap(), vec![m1.id()]);
 
@@ -775,6 +870,20 @@ mod tests {
         tip_tx.send_replace(tip_on(&g, new_tip));
         assert_eq!(pool.get(m2.id()).await.unwrap(), None);
         assert!(pool.ids_for(base).await.unwrap().is_empty());
+
+        // The parked update's base arrives as the tip: it goes through admission again
+        // and becomes a candidate.
+        tip_tx.send_replace(tip_on(&g, early_base));
+        let mut admitted = false;
+        for _ in 0..100 {
+            if pool.ids_for(early_base).await.unwrap() == vec![unknown.id()] {
+                admitted = true;
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        }
+        assert!(admitted, "the parked update was not admitted on its base");
+        assert_eq!(pool.candidates(early_base).await.unwrap(), vec![unknown]);
     }
 
     #[tokio::test]

@@ -25,6 +25,7 @@ use swarm_chain::update::UpdateMsg;
 use tokio::sync::{Semaphore, mpsc, watch};
 use tracing::debug;
 
+use crate::chain_service::ChainHandle;
 use crate::compact::{self, CompactCtx};
 use crate::mempool::{Admission, MempoolHandle, Origin};
 use crate::metrics::Metrics;
@@ -60,14 +61,18 @@ pub fn update_verdict(a: &Admission) -> Validation {
         Admission::Duplicate
         | Admission::AlreadyMined
         | Admission::NotForTip
+        | Admission::Early
         | Admission::PseudonymTaken
         | Admission::Full => Validation::Ignore,
     }
 }
 
-/// Decodes and offers one gossiped update relayed by `source`; returns the verdict.
+/// Decodes and offers one gossiped update relayed by `source`; returns the verdict. One
+/// not for the tip whose base the chain does not hold yet is parked (it may be early:
+/// over a long link an update often arrives before its base block).
 pub async fn handle_update(
     mempool: &MempoolHandle,
+    chain: &ChainHandle,
     metrics: &Metrics,
     data: &[u8],
     source: libp2p::PeerId,
@@ -81,7 +86,14 @@ pub async fn handle_update(
             return Validation::Reject;
         }
     };
-    let v = match mempool.insert_from(msg, Origin::Peer(source)).await {
+    let parked = msg.clone();
+    let admission = match mempool.insert_from(msg, Origin::Peer(source)).await {
+        Ok(Admission::NotForTip) if !chain.contains(parked.base()).await.unwrap_or(true) => {
+            mempool.park(parked, Origin::Peer(source)).await
+        }
+        other => other,
+    };
+    let v = match admission {
         Ok(a) => {
             if let Admission::Invalid(e) = &a {
                 debug!(error = %e, "invalid update");
@@ -191,7 +203,14 @@ impl Router {
         let net: &NetworkClient = &self.ctx.net;
         let verdict = match topic {
             TopicKind::Updates => {
-                handle_update(&self.ctx.mempool, &self.ctx.metrics, &data, source).await
+                handle_update(
+                    &self.ctx.mempool,
+                    &self.ctx.chain,
+                    &self.ctx.metrics,
+                    &data,
+                    source,
+                )
+                .await
             }
             TopicKind::Blocks => {
                 let out = compact::process_gossip(&self.ctx, &data, source).await;
