@@ -381,9 +381,27 @@ impl Swarm {
         if let Some(parent) = self.ledger.header(&tip.parent) {
             work.push((parent, nonces));
         }
-        let msgs: Vec<UpdateMsg> = (0..copies)
+        let weighs_shares = self.genesis.genesis.limits().shares.is_some();
+        let mut msgs: Vec<UpdateMsg> = (0..copies)
             .map(|_| self.sign(&work, v.clone(), samples, stats).0)
             .collect();
+        // Under a share rule an update without a share is invalid: a miner with little
+        // hashing (f = 0.01 leaves each of 8 copies a nonce or two) keeps the copies that
+        // found one, or puts all its hashing into one copy, or builds nothing this time.
+        if weighs_shares {
+            msgs.retain(|m| !m.shares().is_empty());
+            if msgs.is_empty() {
+                let all: Vec<(SealedHeader, u64)> = work
+                    .iter()
+                    .map(|(h, n)| (*h, n.saturating_mul(copies as u64)))
+                    .collect();
+                let one = self.sign(&all, v, samples, stats).0;
+                if one.shares().is_empty() {
+                    return Ok(None);
+                }
+                msgs.push(one);
+            }
+        }
         let now_ms = tip.timestamp_ms.saturating_add(
             self.genesis
                 .genesis
