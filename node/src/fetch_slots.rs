@@ -44,16 +44,7 @@ impl FetchSlots {
     /// A slot for a fetch from `peer`, unless it already has [`MAX_FETCHES_PER_PEER`].
     #[must_use]
     pub fn try_take(&self, peer: PeerId) -> Option<FetchSlot> {
-        let mut map = self
-            .outstanding
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner);
-        let n = map.entry(peer).or_insert(0);
-        if *n >= MAX_FETCHES_PER_PEER {
-            return None;
-        }
-        *n += 1;
-        Some(FetchSlot {
+        acquire(&self.outstanding, peer, MAX_FETCHES_PER_PEER).then(|| FetchSlot {
             slots: self.clone(),
             peer,
         })
@@ -62,13 +53,7 @@ impl FetchSlots {
     /// A place among `peer`'s waiters, unless it already has [`MAX_WAITING_PER_PEER`].
     #[must_use]
     pub fn try_wait(&self, peer: PeerId) -> Option<Waiting> {
-        let mut map = self.waiting.lock().unwrap_or_else(PoisonError::into_inner);
-        let n = map.entry(peer).or_insert(0);
-        if *n >= MAX_WAITING_PER_PEER {
-            return None;
-        }
-        *n += 1;
-        Some(Waiting {
+        acquire(&self.waiting, peer, MAX_WAITING_PER_PEER).then(|| Waiting {
             slots: self.clone(),
             peer,
         })
@@ -84,6 +69,17 @@ impl FetchSlots {
             .copied()
             .unwrap_or(0)
     }
+}
+
+/// Counts one more for `peer` unless it already has `max`.
+fn acquire(map: &Mutex<HashMap<PeerId, usize>>, peer: PeerId, max: usize) -> bool {
+    let mut map = map.lock().unwrap_or_else(PoisonError::into_inner);
+    let n = map.entry(peer).or_insert(0);
+    if *n >= max {
+        return false;
+    }
+    *n += 1;
+    true
 }
 
 fn release(map: &Mutex<HashMap<PeerId, usize>>, peer: &PeerId) {

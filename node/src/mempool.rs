@@ -40,7 +40,7 @@ use tokio::sync::{mpsc, oneshot, watch};
 use tracing::debug;
 
 use crate::NodeError;
-use crate::chain_service::{ChainEvent, Tip};
+use crate::chain_service::{ChainEvent, ChainHandle, Tip};
 use crate::early_updates::EarlyUpdates;
 use crate::supervisor::Essential;
 
@@ -644,12 +644,44 @@ impl MempoolHandle {
         msg: UpdateMsg,
         origin: Origin,
     ) -> Result<Admission, NodeError> {
+        self.offer(msg, origin, None).await
+    }
+
+    /// As [`Self::insert_from`] for a gossiped update; one not for the tip whose base
+    /// `chain` does not hold is parked ([`Admission::Early`]): over a long link an update
+    /// often arrives before its base block.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn insert_gossiped(
+        &self,
+        msg: UpdateMsg,
+        origin: Origin,
+        chain: &ChainHandle,
+    ) -> Result<Admission, NodeError> {
+        self.offer(msg, origin, Some(chain)).await
+    }
+
+    async fn offer(
+        &self,
+        msg: UpdateMsg,
+        origin: Origin,
+        park_unknown_base: Option<&ChainHandle>,
+    ) -> Result<Admission, NodeError> {
         let (id, base, pseudonym) = (msg.id(), msg.base(), *msg.pseudonym());
         let (window, height) = match self
             .ask(|r| Request::Precheck(id, base, pseudonym, r))
             .await?
         {
             Ok(found) => found,
+            Err(Admission::NotForTip)
+                if match park_unknown_base {
+                    Some(chain) => !chain.contains(base).await.unwrap_or(true),
+                    None => false,
+                } =>
+            {
+                return self.park(msg, origin).await;
+            }
             Err(refused) => return Ok(refused),
         };
         let genesis = Arc::clone(&self.genesis);

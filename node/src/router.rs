@@ -86,14 +86,10 @@ pub async fn handle_update(
             return Validation::Reject;
         }
     };
-    let parked = msg.clone();
-    let admission = match mempool.insert_from(msg, Origin::Peer(source)).await {
-        Ok(Admission::NotForTip) if !chain.contains(parked.base()).await.unwrap_or(true) => {
-            mempool.park(parked, Origin::Peer(source)).await
-        }
-        other => other,
-    };
-    let v = match admission {
+    let v = match mempool
+        .insert_gossiped(msg, Origin::Peer(source), chain)
+        .await
+    {
         Ok(a) => {
             if let Admission::Invalid(e) = &a {
                 debug!(error = %e, "invalid update");

@@ -145,12 +145,8 @@ fn browser_missing() -> Option<String> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn dashboard_shows_the_live_chain_in_a_browser() {
-    if let Some(why) = browser_missing() {
-        assert!(
-            std::env::var_os("SWARM_REQUIRE_BROWSER").is_none(),
-            "SWARM_REQUIRE_BROWSER is set but {why}"
-        );
-        eprintln!("SKIPPED dashboard_shows_the_live_chain_in_a_browser: {why}");
+    let test = "dashboard_shows_the_live_chain_in_a_browser";
+    if support::skip(test, "SWARM_REQUIRE_BROWSER", browser_missing()) {
         return;
     }
     support::init_logs();

@@ -174,12 +174,8 @@ impl Drop for Down {
 
 #[test]
 fn three_hosts_converge_and_learn_over_slow_lossy_links() {
-    if let Some(why) = why_not() {
-        assert!(
-            std::env::var_os("SWARM_REQUIRE_NETNS").is_none(),
-            "SWARM_REQUIRE_NETNS is set but {why}"
-        );
-        eprintln!("SKIPPED three_hosts_converge_and_learn_over_slow_lossy_links: {why}");
+    let test = "three_hosts_converge_and_learn_over_slow_lossy_links";
+    if support::skip(test, "SWARM_REQUIRE_NETNS", why_not()) {
         return;
     }
     let dir = tempfile::tempdir().unwrap();

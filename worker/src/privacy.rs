@@ -73,11 +73,7 @@ impl DpConfig {
 /// Clips `update` to L2 norm `clip` and adds N(0, (noise_multiplier * clip)^2) to every
 /// value. Returns the norm before clipping.
 pub fn privatise(update: &mut [f32], clip: f64, noise_multiplier: f64, rng: &mut impl Rng) -> f64 {
-    let norm = update
-        .iter()
-        .map(|&x| f64::from(x) * f64::from(x))
-        .sum::<f64>()
-        .sqrt();
+    let norm = swarm_chain::validate::l2_norm(update);
     let scale = if norm > clip { clip / norm } else { 1.0 };
     let std = noise_multiplier * clip;
     for x in update.iter_mut() {

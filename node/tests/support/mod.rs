@@ -308,3 +308,16 @@ pub async fn block_step(chain: &ChainHandle, block: &Block<Checked>) -> f64 {
         .collect();
     swarm_chain::validate::l2_norm(&step)
 }
+
+/// Whether a test needing a tool the machine may lack should skip: with `why` (what is
+/// missing) it says so and skips, unless `require` is set in the environment (as
+/// scripts/test.sh sets it once it has installed the tool), where the lack is a failure.
+pub fn skip(test: &str, require: &str, why: Option<String>) -> bool {
+    let Some(why) = why else { return false };
+    assert!(
+        std::env::var_os(require).is_none(),
+        "{require} is set but {why}"
+    );
+    eprintln!("SKIPPED {test}: {why}");
+    true
+}
