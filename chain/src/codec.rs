@@ -18,13 +18,22 @@
 //!   +0.0. The worker keeps the `k` largest magnitudes; what it leaves out stays in its
 //!   local model and goes out with its next update (error feedback, `swarm-worker`'s
 //!   `LocalModel::sent`), the recipe of deep gradient compression.
+//! - `rand_k { k, chunk: L }`: the `k` values of the base block's mask, as int8
+//!   (`ceil(k / L)` scales, `k` bytes); every other value is +0.0. No indices travel:
+//!   with `o = u64_le(base[0..8]) mod n`, value `j` is kept iff `p = (j + o) mod n` has
+//!   `floor((p + 1) k / n) > floor(p k / n)`, exactly `k` values evenly spread and rotated
+//!   by the base. Every update on one base shares its mask, so a coordinate-wise rule
+//!   (median, trimmed mean) sees all of a block's updates on each kept value; top-k's
+//!   supports differ per worker, and a median of three vectors that are each zero where
+//!   the other two are not is zero. The random mask of structured updates (Konečný et
+//!   al. 2016) with error feedback (rand-k with memory, Stich et al. 2018).
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::encode::{f32s_from_le, put_f32_slice};
 use crate::error::ChainError;
-use crate::hash::PayloadHash;
+use crate::hash::{BlockHash, PayloadHash};
 
 /// Largest `int8` chunk genesis may choose (one scale per 2^20 values is already less than
 /// a byte per million).
@@ -33,7 +42,7 @@ pub const MAX_INT8_CHUNK: u32 = 1 << 20;
 /// The chain's update codec (genesis `codec`; absent means `f32`).
 ///
 /// JSON: `{"kind":"f32"}`, `{"kind":"int8","chunk":1024}`,
-/// `{"kind":"top_k","k":2816,"chunk":1024}`.
+/// `{"kind":"top_k","k":2816,"chunk":1024}`, `{"kind":"rand_k","k":14300,"chunk":1024}`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum UpdateCodec {
@@ -47,6 +56,14 @@ pub enum UpdateCodec {
     },
     /// The `k` largest values, by index, as int8 with one scale per `chunk` of them.
     TopK {
+        /// Values kept, `1..=param_count`.
+        k: u32,
+        /// Kept values per scale, `1..=MAX_INT8_CHUNK`.
+        chunk: u32,
+    },
+    /// The `k` values of the base's shared mask ([`rand_k_mask`]) as int8 with one scale
+    /// per `chunk` of them.
+    RandK {
         /// Values kept, `1..=param_count`.
         k: u32,
         /// Kept values per scale, `1..=MAX_INT8_CHUNK`.
@@ -73,14 +90,18 @@ impl UpdateCodec {
                 k.saturating_mul(5)
                     .saturating_add(scale_count(k, *chunk).saturating_mul(4))
             }
+            Self::RandK { k, chunk } => {
+                let k = *k as usize;
+                k.saturating_add(scale_count(k, *chunk).saturating_mul(4))
+            }
         }
     }
 
     /// Range check of the genesis field.
     ///
     /// # Errors
-    /// `GenesisField` for a chunk outside `1..=MAX_INT8_CHUNK` or a top-k `k` outside
-    /// `1..=param_count`.
+    /// `GenesisField` for a chunk outside `1..=MAX_INT8_CHUNK` or a top-k or rand-k `k`
+    /// outside `1..=param_count`.
     pub fn check(&self, param_count: u32) -> Result<(), ChainError> {
         let chunk_ok = |chunk: u32| {
             if (1..=MAX_INT8_CHUNK).contains(&chunk) {
@@ -96,7 +117,7 @@ impl UpdateCodec {
         match *self {
             Self::F32 => Ok(()),
             Self::Int8 { chunk } => chunk_ok(chunk),
-            Self::TopK { k, chunk } => {
+            Self::TopK { k, chunk } | Self::RandK { k, chunk } => {
                 if !(1..=param_count).contains(&k) {
                     return Err(ChainError::GenesisField {
                         field: "codec.k",
@@ -116,6 +137,7 @@ impl std::fmt::Display for UpdateCodec {
             Self::F32 => write!(f, "f32"),
             Self::Int8 { chunk } => write!(f, "int8/{chunk}"),
             Self::TopK { k, chunk } => write!(f, "top_k/{k}/int8/{chunk}"),
+            Self::RandK { k, chunk } => write!(f, "rand_k/{k}/int8/{chunk}"),
         }
     }
 }
@@ -155,6 +177,16 @@ pub enum Packed {
         /// One per kept value.
         q: Vec<i8>,
     },
+    /// The base mask's values: their scales and quantised values (the indices are the
+    /// mask's).
+    RandK {
+        /// Kept values per scale.
+        chunk: u32,
+        /// One per chunk of kept values.
+        scales: Vec<f32>,
+        /// One per kept value, in ascending index order.
+        q: Vec<i8>,
+    },
 }
 
 impl Packed {
@@ -168,6 +200,10 @@ impl Packed {
                 k: u32::try_from(idx.len()).unwrap_or(u32::MAX),
                 chunk: *chunk,
             },
+            Self::RandK { chunk, q, .. } => UpdateCodec::RandK {
+                k: u32::try_from(q.len()).unwrap_or(u32::MAX),
+                chunk: *chunk,
+            },
         }
     }
 
@@ -175,7 +211,9 @@ impl Packed {
     pub fn write(&self, values: &[f32], out: &mut Vec<u8>) {
         match self {
             Self::F32 => put_f32_slice(out, values),
-            Self::Int8 { scales, q, .. } => write_int8(scales, q, out),
+            Self::Int8 { scales, q, .. } | Self::RandK { scales, q, .. } => {
+                write_int8(scales, q, out);
+            }
             Self::TopK { idx, scales, q, .. } => {
                 for i in idx {
                     out.extend_from_slice(&i.to_le_bytes());
@@ -190,7 +228,7 @@ impl Packed {
     pub fn hash(&self, values: &[f32]) -> PayloadHash {
         match self {
             Self::F32 => crate::update::payload_hash(values),
-            Self::Int8 { .. } | Self::TopK { .. } => {
+            Self::Int8 { .. } | Self::TopK { .. } | Self::RandK { .. } => {
                 let mut bytes = Vec::new();
                 self.write(values, &mut bytes);
                 PayloadHash::from_bytes(Sha256::digest(&bytes).into())
@@ -199,10 +237,10 @@ impl Packed {
     }
 }
 
-/// Encodes `values` with `codec`: the wire form and the values a decoder reads back
-/// (for `f32` the values themselves).
+/// Encodes `values`, an update on `base`, with `codec`: the wire form and the values a
+/// decoder reads back (for `f32` the values themselves).
 #[must_use]
-pub fn pack(codec: UpdateCodec, values: Vec<f32>) -> (Packed, Vec<f32>) {
+pub fn pack(codec: UpdateCodec, base: &BlockHash, values: Vec<f32>) -> (Packed, Vec<f32>) {
     match codec {
         UpdateCodec::F32 => (Packed::F32, values),
         UpdateCodec::Int8 { chunk } => {
@@ -228,7 +266,53 @@ pub fn pack(codec: UpdateCodec, values: Vec<f32>) -> (Packed, Vec<f32>) {
                 decoded,
             )
         }
+        UpdateCodec::RandK { k, chunk } => {
+            let idx = rand_k_mask(base, values.len(), usize::try_from(k).unwrap_or(usize::MAX));
+            let kept: Vec<f32> = idx
+                .iter()
+                .map(|&i| values.get(i as usize).copied().unwrap_or(0.0))
+                .collect();
+            let (scales, q) = quantise_all(&kept, chunk);
+            let decoded = scatter(values.len(), &idx, &dequantise(chunk, &scales, &q));
+            (Packed::RandK { chunk, scales, q }, decoded)
+        }
     }
+}
+
+/// The ascending indices `rand_k` keeps of an `n`-value update on `base`: with
+/// `o = u64_le(base[0..8]) mod n`, `j` is kept iff `p = (j + o) mod n` has
+/// `floor((p + 1) k / n) > floor(p k / n)`. Exactly `min(k, n)` indices, about `n / k`
+/// apart, so every value is kept with the same chance `k / n` on a random base.
+#[must_use]
+pub fn rand_k_mask(base: &BlockHash, n: usize, k: usize) -> Vec<u32> {
+    let (Ok(n64), Ok(k64)) = (u64::try_from(n), u64::try_from(k.min(n))) else {
+        return Vec::new();
+    };
+    let Some(o) = base
+        .as_bytes()
+        .first_chunk::<8>()
+        .and_then(|b| u64::from_le_bytes(*b).checked_rem(n64))
+    else {
+        return Vec::new();
+    };
+    // The kept p are those with p k < m n <= (p + 1) k for an m in 1..=k, that is
+    // p = floor((m n - 1) / k), ascending in m; j = p - o for p >= o, p + n - o below o.
+    // n, k < 2^32 (`n` is a u32 on the wire), so m n < 2^64.
+    let kept: Vec<u64> = (1..=k64)
+        .map(|m| {
+            m.saturating_mul(n64)
+                .saturating_sub(1)
+                .checked_div(k64)
+                .unwrap_or(0)
+        })
+        .collect();
+    let split = kept.partition_point(|&p| p < o);
+    let (low, high) = kept.split_at(split);
+    high.iter()
+        .map(|&p| p.saturating_sub(o))
+        .chain(low.iter().map(|&p| p.saturating_add(n64).saturating_sub(o)))
+        .map(|j| u32::try_from(j).unwrap_or(u32::MAX))
+        .collect()
 }
 
 /// The indices of the `k` largest magnitudes, ascending (ties: the lower index).
@@ -299,8 +383,8 @@ fn scatter(n: usize, idx: &[u32], kept: &[f32]) -> Vec<f32> {
     out
 }
 
-/// Reads the payload of an `n`-value vector (`bytes` is exactly `codec.payload_len(n)`
-/// long: the caller took that many).
+/// Reads the payload of an `n`-value vector on `base` (`bytes` is exactly
+/// `codec.payload_len(n)` long: the caller took that many).
 ///
 /// # Errors
 /// `EncodedScale` for a scale that is negative (sign bit set), infinite or NaN;
@@ -309,6 +393,7 @@ fn scatter(n: usize, idx: &[u32], kept: &[f32]) -> Vec<f32> {
 pub fn unpack(
     codec: UpdateCodec,
     n: usize,
+    base: &BlockHash,
     bytes: &[u8],
 ) -> Result<(Packed, Vec<f32>), ChainError> {
     match codec {
@@ -344,6 +429,13 @@ pub fn unpack(
                 },
                 decoded,
             ))
+        }
+        UpdateCodec::RandK { k, chunk } => {
+            let k = usize::try_from(k).unwrap_or(usize::MAX);
+            let (scales, q) = read_int8(bytes, scale_count(k, chunk))?;
+            let idx = rand_k_mask(base, n, k);
+            let decoded = scatter(n, &idx, &dequantise(chunk, &scales, &q));
+            Ok((Packed::RandK { chunk, scales, q }, decoded))
         }
     }
 }
@@ -381,6 +473,9 @@ fn read_int8(bytes: &[u8], count: usize) -> Result<(Vec<f32>, Vec<i8>), ChainErr
 mod tests {
     use super::*;
 
+    /// A base for codecs that do not read it.
+    const Z: BlockHash = BlockHash::from_bytes([0; 32]);
+
     #[test]
     fn payload_len_counts_one_scale_per_started_chunk() {
         let c = UpdateCodec::Int8 { chunk: 4 };
@@ -397,7 +492,7 @@ mod tests {
     fn top_k_keeps_the_largest_and_reads_back_through_its_bytes() {
         let values = vec![0.1, -3.0, 0.0, 2.0, -0.5, 2.0, 0.2];
         let codec = UpdateCodec::TopK { k: 3, chunk: 2 };
-        let (packed, decoded) = pack(codec, values.clone());
+        let (packed, decoded) = pack(codec, &Z, values.clone());
         let Packed::TopK { idx, .. } = &packed else {
             panic!("top-k form expected");
         };
@@ -407,7 +502,7 @@ mod tests {
         let mut bytes = Vec::new();
         packed.write(&decoded, &mut bytes);
         assert_eq!(bytes.len(), codec.payload_len(values.len()));
-        let (again, read) = unpack(codec, values.len(), &bytes).unwrap();
+        let (again, read) = unpack(codec, values.len(), &Z, &bytes).unwrap();
         assert_eq!(again, packed);
         assert_eq!(read, decoded);
         assert_eq!(decoded[0].to_bits(), 0);
@@ -421,12 +516,108 @@ mod tests {
             }
             assert!(
                 matches!(
-                    unpack(codec, values.len(), &b),
+                    unpack(codec, values.len(), &Z, &b),
                     Err(ChainError::EncodedIndex { position: p, .. }) if p == position
                 ),
                 "{bad:?}"
             );
         }
+    }
+
+    /// The mask by its definition, one value at a time.
+    fn mask_by_definition(base: &BlockHash, n: u64, k: u64) -> Vec<u32> {
+        let o = u64::from_le_bytes(base.as_bytes()[..8].try_into().unwrap()) % n;
+        (0..n)
+            .filter(|j| {
+                let p = (j + o) % n;
+                (p + 1) * k / n > p * k / n
+            })
+            .map(|j| j as u32)
+            .collect()
+    }
+
+    #[test]
+    fn rand_k_mask_matches_its_definition_and_keeps_exactly_k() {
+        for (seed, n, k) in [
+            (1u8, 10u64, 3u64),
+            (2, 10, 10),
+            (3, 7, 1),
+            (4, 72_714, 14_300),
+            (5, 1000, 999),
+        ] {
+            for shift in 0..4u8 {
+                let base = BlockHash::from_bytes(Sha256::digest([seed, shift]).into());
+                let mask = rand_k_mask(&base, n as usize, k as usize);
+                assert_eq!(mask, mask_by_definition(&base, n, k), "n {n} k {k}");
+                assert_eq!(mask.len() as u64, k);
+                assert!(mask.windows(2).all(|w| w[0] < w[1]));
+            }
+        }
+        // Every value is kept over the rotations: the mask moves with the base.
+        let n = 100usize;
+        let mut seen = vec![false; n];
+        for b in 0..200u8 {
+            let base = BlockHash::from_bytes(Sha256::digest([b]).into());
+            for i in rand_k_mask(&base, n, 20) {
+                seen[i as usize] = true;
+            }
+        }
+        assert!(seen.iter().all(|&s| s));
+    }
+
+    #[test]
+    fn rand_k_shares_one_mask_per_base_and_reads_back_through_its_bytes() {
+        let n = 1000;
+        let values: Vec<f32> = (0..n)
+            .map(|i| ((i * 7919) % 211) as f32 * 0.01 - 1.0)
+            .collect();
+        let codec = UpdateCodec::RandK { k: 100, chunk: 32 };
+        let base = BlockHash::from_bytes([7; 32]);
+        let (packed, decoded) = pack(codec, &base, values.clone());
+        assert_eq!(packed.codec(), codec);
+        let mut bytes = Vec::new();
+        packed.write(&decoded, &mut bytes);
+        assert_eq!(bytes.len(), codec.payload_len(n));
+        let (again, read) = unpack(codec, n, &base, &bytes).unwrap();
+        assert_eq!(again, packed);
+        assert_eq!(
+            read.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            decoded.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        );
+        let mask = rand_k_mask(&base, n, 100);
+        for (j, (&x, &y)) in values.iter().zip(&decoded).enumerate() {
+            if mask.binary_search(&(j as u32)).is_ok() {
+                assert!((x - y).abs() <= 0.01, "value {j}: {x} vs {y}");
+            } else {
+                assert_eq!(y.to_bits(), 0, "value {j} is off the mask");
+            }
+        }
+        // Another worker's update on the same base is nonzero on the same values only.
+        let other: Vec<f32> = values.iter().map(|x| -x).collect();
+        let (_, theirs) = pack(codec, &base, other);
+        assert!(
+            decoded
+                .iter()
+                .zip(&theirs)
+                .all(|(a, b)| (*a == 0.0) == (*b == 0.0))
+        );
+        // The same bytes on another base decode elsewhere.
+        let (_, elsewhere) = unpack(codec, n, &BlockHash::from_bytes([8; 32]), &bytes).unwrap();
+        assert_ne!(elsewhere, read);
+        // Bad scale and -128 as for int8.
+        let mut b = bytes.clone();
+        b[0..4].copy_from_slice(&(-1.0f32).to_le_bytes());
+        assert!(matches!(
+            unpack(codec, n, &base, &b),
+            Err(ChainError::EncodedScale { chunk: 0, .. })
+        ));
+        let mut b = bytes.clone();
+        let last = b.len() - 1;
+        b[last] = 0x80;
+        assert!(matches!(
+            unpack(codec, n, &base, &b),
+            Err(ChainError::EncodedQuant { index: 99 })
+        ));
     }
 
     #[test]
@@ -435,11 +626,11 @@ mod tests {
             .map(|i| ((i * 7919) % 211) as f32 * 0.013 - 1.3)
             .collect();
         let codec = UpdateCodec::Int8 { chunk: 64 };
-        let (packed, decoded) = pack(codec, values.clone());
+        let (packed, decoded) = pack(codec, &Z, values.clone());
         let mut bytes = Vec::new();
         packed.write(&decoded, &mut bytes);
         assert_eq!(bytes.len(), codec.payload_len(values.len()));
-        let (again, read) = unpack(codec, values.len(), &bytes).unwrap();
+        let (again, read) = unpack(codec, values.len(), &Z, &bytes).unwrap();
         assert_eq!(again, packed);
         assert_eq!(
             read.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
@@ -456,7 +647,11 @@ mod tests {
 
     #[test]
     fn int8_zero_chunk_has_zero_scale_and_reads_back_as_positive_zeros() {
-        let (packed, decoded) = pack(UpdateCodec::Int8 { chunk: 2 }, vec![0.0, -0.0, 1.0, -2.0]);
+        let (packed, decoded) = pack(
+            UpdateCodec::Int8 { chunk: 2 },
+            &Z,
+            vec![0.0, -0.0, 1.0, -2.0],
+        );
         let Packed::Int8 { scales, q, .. } = &packed else {
             panic!("int8 form expected");
         };
@@ -475,18 +670,18 @@ mod tests {
             b.extend_from_slice(&q);
             b
         };
-        assert!(unpack(codec, 2, &good(0.5, [1, 0xff])).is_ok());
+        assert!(unpack(codec, 2, &Z, &good(0.5, [1, 0xff])).is_ok());
         for s in [-0.0f32, -1.0, f32::INFINITY, f32::NAN] {
             assert!(
                 matches!(
-                    unpack(codec, 2, &good(s, [1, 1])),
+                    unpack(codec, 2, &Z, &good(s, [1, 1])),
                     Err(ChainError::EncodedScale { chunk: 0, .. })
                 ),
                 "scale {s}"
             );
         }
         assert!(matches!(
-            unpack(codec, 2, &good(0.5, [1, 0x80])),
+            unpack(codec, 2, &Z, &good(0.5, [1, 0x80])),
             Err(ChainError::EncodedQuant { index: 1 })
         ));
     }

@@ -23,7 +23,7 @@
 //! |---|---|
 //! | [`hash`], [`encode`], [`header`], [`update`], [`block`], [`merkle`] | the values and their canonical encodings |
 //! | [`genesis`] | genesis.json: limits, rules, block 0, the initial state |
-//! | [`codec`] | update codecs (f32, int8 with per-chunk scales): the payload's wire form |
+//! | [`codec`] | update codecs (f32, int8 with per-chunk scales, top-k, rand-k): the payload's wire form |
 //! | [`share`] | proof-of-work shares: an update's aggregation weight |
 //! | [`aggregate`] | the aggregation rules (mean, trimmed mean, ...) over a block's updates |
 //! | [`state`] | the model state, its `model_root`, and the state transition (`apply_updates`) |

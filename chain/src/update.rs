@@ -165,7 +165,7 @@ impl UpdateMsg {
     #[must_use]
     pub fn sign_with(mut parts: UpdateParts, codec: UpdateCodec, key: &SigningKey) -> Self {
         parts.pseudonym = key.verifying_key().to_bytes();
-        let (packed, decoded) = pack(codec, std::mem::take(&mut parts.update));
+        let (packed, decoded) = pack(codec, &parts.base, std::mem::take(&mut parts.update));
         parts.update = decoded;
         let payload_hash = packed.hash(&parts.update);
         let digest = signing_digest(&parts, &payload_hash);
@@ -361,6 +361,7 @@ impl Decode for UpdateMsg {
         let (packed, update) = unpack(
             limits.codec,
             usize::try_from(n).unwrap_or(usize::MAX),
+            &base,
             payload_bytes,
         )?;
         let samples = r.u64()?;

@@ -1,4 +1,4 @@
-//! The int8 and top-k update codecs as consensus rules: messages round-trip through their
+//! The int8, top-k and rand-k update codecs as consensus rules: messages round-trip through their
 //! bytes, a block of them validates and its state is computed from the decoded values, and
 //! every way a payload can be wrong is refused with its own error (decoding: a scale that
 //! is negative, infinite or NaN, the byte -128, a top-k index out of order or past the
@@ -210,6 +210,7 @@ fn codec_fuzz_seeds_decode_canonically() {
     for (target, limits) in [
         ("decode_update_int8", LIMITS),
         ("decode_update_top_k", TOP_K_LIMITS),
+        ("decode_update_rand_k", RAND_K_LIMITS),
     ] {
         let mut accepted = 0;
         for e in std::fs::read_dir(swarm_chain::testkit::fuzz_corpus_dir(target)).unwrap() {
@@ -229,6 +230,7 @@ fn codec_fuzz_seeds_decode_canonically() {
 fn write_codec_fuzz_corpus() {
     let int8 = int8_genesis();
     let top_k = tiny_with(|c| c.codec = TOP_K);
+    let rand_k = tiny_with(|c| c.codec = RAND_K);
     let write = |target: &str, msgs: [UpdateMsg; 2]| {
         std::fs::create_dir_all(swarm_chain::testkit::fuzz_corpus_dir(target)).unwrap();
         for (i, m) in msgs.iter().enumerate() {
@@ -246,6 +248,10 @@ fn write_codec_fuzz_corpus() {
     write(
         "decode_update_top_k",
         [top_k_msg(&top_k, 1), top_k_msg(&top_k, 2)],
+    );
+    write(
+        "decode_update_rand_k",
+        [rand_k_msg(&rand_k, 1), rand_k_msg(&rand_k, 2)],
     );
 }
 
@@ -308,6 +314,90 @@ fn a_block_of_top_k_updates_validates_and_each_bad_index_is_refused() {
 fn genesis_refuses_a_top_k_beyond_the_model() {
     let mut c: GenesisConfig = swarm_chain::testkit::tiny_config();
     c.codec = UpdateCodec::TopK {
+        k: DIM as u32 + 1,
+        chunk: 4,
+    };
+    let e = c.check().unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            ChainError::GenesisField {
+                field: "codec.k",
+                ..
+            }
+        ),
+        "{e}"
+    );
+}
+
+const RAND_K: UpdateCodec = UpdateCodec::RandK { k: 8, chunk: 4 };
+
+/// The rand-k fuzz target's limits (the tiny genesis with [`RAND_K`]).
+const RAND_K_LIMITS: DecodeLimits = DecodeLimits {
+    codec: RAND_K,
+    ..LIMITS
+};
+
+/// `update_vec` moved off zero, so that every kept value decodes to a nonzero one.
+fn rand_k_msg(g: &Genesis, seed: u64) -> UpdateMsg {
+    let values = update_vec(seed).iter().map(|x| x + 1.0 / 128.0).collect();
+    UpdateMsg::sign_with(
+        parts(g, g.header().hash(), seed, values),
+        RAND_K,
+        &key(seed),
+    )
+}
+
+#[test]
+fn a_block_of_rand_k_updates_shares_the_base_mask_and_the_median_keeps_it() {
+    let g = tiny_with(|c| {
+        c.codec = RAND_K;
+        c.aggregation = swarm_chain::aggregate::AggregationRule::Median;
+    });
+    assert_eq!(g.decode_limits(), RAND_K_LIMITS);
+    let mut view = MemView::new(&g);
+    let msgs: Vec<_> = (1..=3).map(|s| rand_k_msg(&g, s)).collect();
+    let mask = swarm_chain::codec::rand_k_mask(&g.header().hash(), DIM, 8);
+    for m in &msgs {
+        // No indices on the wire: 2 scales + 8 bytes.
+        assert_eq!(m.encode().len(), MSG_FIXED_BYTES + 8 + 8);
+        for (j, x) in m.update().iter().enumerate() {
+            let on_mask = mask.binary_search(&(j as u32)).is_ok();
+            assert_eq!(on_mask, x.to_bits() != 0, "value {j}");
+        }
+    }
+    // The median of three updates on one mask moves every masked value (top-k's median
+    // of three different supports would be zero almost everywhere).
+    let before = view.state_of(&g.header().hash()).params().to_vec();
+    let block = block_on(&g, &view, g.header(), msgs);
+    let hash = block.header().hash();
+    accept(&g, &mut view, block);
+    let after = view.state_of(&hash).params().to_vec();
+    let moved: Vec<u32> = (0..DIM as u32)
+        .filter(|&j| before[j as usize].to_bits() != after[j as usize].to_bits())
+        .collect();
+    assert_eq!(moved, mask);
+
+    // A rand-k payload is the int8 one without indices: its checks are int8's.
+    let bytes = rand_k_msg(&g, 4).encode();
+    let mut b = bytes.clone();
+    b[PAYLOAD..PAYLOAD + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    assert!(matches!(
+        UpdateMsg::decode(&b, &RAND_K_LIMITS),
+        Err(ChainError::EncodedScale { chunk: 0, .. })
+    ));
+    let mut b = bytes.clone();
+    b[PAYLOAD + 8 + 3] = 0x80;
+    assert!(matches!(
+        UpdateMsg::decode(&b, &RAND_K_LIMITS),
+        Err(ChainError::EncodedQuant { index: 3 })
+    ));
+}
+
+#[test]
+fn genesis_refuses_a_rand_k_beyond_the_model() {
+    let mut c: GenesisConfig = swarm_chain::testkit::tiny_config();
+    c.codec = UpdateCodec::RandK {
         k: DIM as u32 + 1,
         chunk: 4,
     };

@@ -14,7 +14,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
 use serde::{Deserialize, Serialize};
 use swarm_api::view::PrivacyView;
-use swarm_worker::privacy::{DpConfig, RdpAccountant, privatise};
+use swarm_worker::privacy::{DpConfig, Privatised, RdpAccountant, privatise};
 
 use crate::NodeError;
 
@@ -34,10 +34,11 @@ struct Ledger {
 }
 
 /// What a release decided.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Release {
-    /// The update was clipped and noised and the release recorded: publish it.
-    Publish,
+    /// The update was clipped and noised and the release recorded: publish it (the noise
+    /// must stay out of the local model's error feedback).
+    Publish(Privatised),
     /// One more release would pass the budget: the update must not leave the node.
     BudgetSpent,
 }
@@ -125,8 +126,12 @@ impl Privacy {
         }
         self.write()?;
         self.accountant.compose_gaussian(sigma, 1);
-        privatise(update, self.cfg.clip, sigma, &mut self.rng);
-        Ok(Release::Publish)
+        Ok(Release::Publish(privatise(
+            update,
+            self.cfg.clip,
+            sigma,
+            &mut self.rng,
+        )))
     }
 
     /// Writes the ledger whole to a temporary file, syncs it and renames it over the old
@@ -188,7 +193,7 @@ mod tests {
         let mut p = Privacy::open(dir.path(), cfg(Some(3.0))).unwrap();
         let mut v = vec![0.1f32; 16];
         let mut published = 0;
-        while p.release(&mut v).unwrap() == Release::Publish {
+        while matches!(p.release(&mut v).unwrap(), Release::Publish(_)) {
             published += 1;
             assert!(published < 1000);
         }
@@ -202,7 +207,7 @@ mod tests {
         assert_eq!(again.release(&mut v).unwrap(), Release::BudgetSpent);
         // With no budget it goes on counting from there.
         let mut open = Privacy::open(dir.path(), cfg(None)).unwrap();
-        assert_eq!(open.release(&mut v).unwrap(), Release::Publish);
+        assert!(matches!(open.release(&mut v).unwrap(), Release::Publish(_)));
         assert_eq!(open.view().releases, published + 1);
         assert!(open.view().epsilon > spent.epsilon);
     }

@@ -37,6 +37,7 @@ use crate::privacy::{Privacy, Release};
 use crate::shares::ShareBook;
 use crate::supervisor::Essential;
 use swarm_worker::local_model::LocalModel;
+use swarm_worker::privacy::Privatised;
 
 /// What the worker trains and with which seed.
 #[derive(Debug, Clone)]
@@ -253,7 +254,7 @@ fn run(
                 Some(book) => book.take(&p.tip.header, max_shares)?,
             };
             if let Some((key, shares)) = signer
-                && release(&mut p, links, &mut update)?
+                && let Some(noise) = release(&mut p, links, &mut update)?
             {
                 let parts = UpdateParts {
                     chain_id,
@@ -264,7 +265,7 @@ fn run(
                     stats,
                     shares,
                 };
-                send_update(&mut p, links, rt, parts, &key)?;
+                send_update(&mut p, links, rt, parts, noise.as_ref(), &key)?;
             }
         }
         let times = RoundTimes {
@@ -277,11 +278,16 @@ fn run(
     Ok(())
 }
 
-/// Under differential privacy, clips and noises `update` and records it in the ledger;
-/// false when it must not leave the node (the budget is spent). Without DP, true.
-fn release(p: &mut Progress, links: &WorkerLinks, update: &mut [f32]) -> Result<bool, NodeError> {
+/// Under differential privacy, clips and noises `update` and records it in the ledger.
+/// `None` when it must not leave the node (the budget is spent); else the noise added, if
+/// any (without DP, `Some(None)`).
+fn release(
+    p: &mut Progress,
+    links: &WorkerLinks,
+    update: &mut [f32],
+) -> Result<Option<Option<Privatised>>, NodeError> {
     let Some(dp) = p.privacy.as_mut() else {
-        return Ok(true);
+        return Ok(Some(None));
     };
     let r = dp.release(update)?;
     let view = dp.view();
@@ -295,7 +301,10 @@ fn release(p: &mut Progress, links: &WorkerLinks, update: &mut [f32]) -> Result<
         );
     }
     links.metrics.set_privacy(view);
-    Ok(r == Release::Publish)
+    Ok(match r {
+        Release::Publish(noise) => Some(Some(noise)),
+        Release::BudgetSpent => None,
+    })
 }
 
 /// Blocks until the tip moves (true) or the node stops (false).
@@ -342,18 +351,22 @@ fn follow_tip(
 
 /// Signs `parts` with the round's key (dropped, hence zeroized, by the caller right
 /// after), admits it to our mempool and publishes it; the local model counts it as sent
-/// only once the pool took it.
+/// only once the pool took it, and without the DP `noise` (see swarm-worker's `privacy`).
 fn send_update(
     p: &mut Progress,
     links: &WorkerLinks,
     rt: &Handle,
     parts: UpdateParts,
+    noise: Option<&Privatised>,
     key: &SigningKey,
 ) -> Result<(), NodeError> {
     let msg = UpdateMsg::sign_with(parts, links.mempool.genesis().config().codec, key);
     let own_id = msg.id();
     let bytes = msg.encode();
-    let sent = msg.update().to_vec();
+    let sent = match noise {
+        Some(n) => n.without_noise(msg.update()),
+        None => msg.update().to_vec(),
+    };
     let admission = rt.block_on(links.mempool.insert(msg))?;
     if admission.is_added() {
         p.local.sent(&sent);

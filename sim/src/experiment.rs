@@ -16,7 +16,7 @@ use swarm_worker::genesis::NodeGenesis;
 
 use crate::error::SimError;
 use crate::run::{RunResult, StopRule, run_until};
-use crate::swarm::{NetworkConfig, Swarm};
+use crate::swarm::{DpNoise, NetworkConfig, Swarm};
 
 /// The grid and how each run stops.
 #[derive(Debug, Clone)]
@@ -33,6 +33,8 @@ pub struct ExperimentConfig {
     pub rounds_per_block: usize,
     /// Training threads.
     pub threads: usize,
+    /// Differential privacy at every worker (`NetworkConfig::dp`).
+    pub dp: Option<DpNoise>,
     /// Where the files go.
     pub out: PathBuf,
 }
@@ -103,6 +105,7 @@ pub fn run_experiment(
                 late_fraction: cfg.late_fraction,
                 rounds_per_block: cfg.rounds_per_block,
                 threads: cfg.threads,
+                dp: cfg.dp,
                 ..NetworkConfig::honest(n, seed)
             };
             let mut swarm = Swarm::new(genesis.clone(), &net)?;

@@ -70,6 +70,17 @@ struct ExperimentArgs {
     /// Output directory.
     #[arg(long, default_value = "results")]
     out: PathBuf,
+    /// Differential privacy: clip every update to this L2 norm and add Gaussian noise
+    /// (as the node's --dp-clip).
+    #[arg(long, value_name = "C")]
+    dp_clip: Option<f64>,
+    /// With --dp-clip: the noise that keeps a worker within this epsilon over every update
+    /// it can send before --max-steps (one a round).
+    #[arg(long, requires = "dp_clip", value_name = "EPSILON")]
+    dp_epsilon: Option<f64>,
+    /// The delta --dp-epsilon is at.
+    #[arg(long, default_value_t = 1e-5)]
+    dp_delta: f64,
     #[command(flatten)]
     genesis: GenesisArgs,
     #[command(flatten)]
@@ -437,6 +448,33 @@ fn run(args: &RunArgs) -> Result<(), SimError> {
     Ok(())
 }
 
+/// The DP mechanism for `--dp-clip` / `--dp-epsilon`: the noise multiplier that keeps
+/// every update a worker can send within the budget (one a round until `--max-steps`)
+/// within epsilon, printed with the horizon it assumes.
+fn dp_noise(
+    args: &ExperimentArgs,
+    g: &swarm_worker::genesis::NodeGenesis,
+) -> Result<Option<swarm_sim::swarm::DpNoise>, SimError> {
+    let Some(clip) = args.dp_clip else {
+        return Ok(None);
+    };
+    let per_round = (g.ppo.num_envs * g.ppo.rollout_steps) as u64;
+    let releases = args.stop.max_steps.div_ceil(per_round.max(1));
+    let noise_multiplier = match args.dp_epsilon {
+        None => 0.0,
+        Some(eps) => swarm_worker::privacy::noise_for_epsilon(eps, args.dp_delta, releases)
+            .ok_or_else(|| SimError::config("--dp-epsilon", format!("{eps} out of range")))?,
+    };
+    println!(
+        "dp clip {clip}, noise multiplier {noise_multiplier:.4} (epsilon {:?} at delta {} over {releases} updates)",
+        args.dp_epsilon, args.dp_delta
+    );
+    Ok(Some(swarm_sim::swarm::DpNoise {
+        clip,
+        noise_multiplier,
+    }))
+}
+
 fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
     use swarm_sim::experiment::{ExperimentConfig, markdown, run_experiment, summarise};
     let g = args.genesis.load()?;
@@ -449,6 +487,7 @@ fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
         late_fraction: args.late,
         rounds_per_block: args.rounds_per_block,
         threads: args.threads,
+        dp: dp_noise(args, &g)?,
         out: args.out.clone(),
     };
     let results = run_experiment(&g, &cfg, |r| {
@@ -470,6 +509,18 @@ fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
         )
     } else {
         note
+    };
+    let note = match (cfg.dp, args.dp_epsilon) {
+        (Some(dp), eps) => format!(
+            "{note}; DP at every worker: clip {}, noise multiplier {:.4}{}",
+            dp.clip,
+            dp.noise_multiplier,
+            eps.map_or(String::new(), |e| format!(
+                " (epsilon {e} at delta {} over the step budget's updates)",
+                args.dp_delta
+            ))
+        ),
+        (None, _) => note,
     };
     let md = markdown(&summaries, &note, &cfg.stop);
     write(&args.out.join("experiment.md"), &md)?;

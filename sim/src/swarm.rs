@@ -37,6 +37,7 @@ use swarm_rl::policy::Policy;
 use swarm_rl::round::{EvalStats, RoundOutput, Worker, evaluate};
 use swarm_worker::genesis::NodeGenesis;
 use swarm_worker::local_model::LocalModel;
+use swarm_worker::privacy::privatise;
 
 use crate::byzantine::Attack;
 use crate::error::SimError;
@@ -76,6 +77,20 @@ pub struct NetworkConfig {
     /// shares of both rounds' hashing (on the tip's parent and on the tip): the most of
     /// its hashing the consensus weight window lets an attacker put into one block.
     pub byzantine_burst: bool,
+    /// Differential privacy at every honest worker: each update clipped to `clip` and
+    /// noised with N(0, (noise_multiplier * clip)^2) per value before signing, the noise
+    /// kept out of error feedback (swarm-worker's `privacy`), as the node's `--dp-clip` /
+    /// `--dp-noise`.
+    pub dp: Option<DpNoise>,
+}
+
+/// The Gaussian mechanism's two settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DpNoise {
+    /// L2 norm every update is clipped to.
+    pub clip: f64,
+    /// Noise standard deviation over `clip`.
+    pub noise_multiplier: f64,
 }
 
 /// Nonces an honest simulated worker hashes per round (see [`NetworkConfig::share_nonces`]).
@@ -95,6 +110,7 @@ impl NetworkConfig {
             share_nonces: DEFAULT_SHARE_NONCES,
             byzantine_compute: None,
             byzantine_burst: false,
+            dp: None,
         }
     }
 }
@@ -162,6 +178,9 @@ pub struct Swarm {
     genesis_params: Vec<f32>,
     late_fraction: f64,
     threads: usize,
+    dp: Option<DpNoise>,
+    /// The DP noise (its own stream, so a run with DP keeps the rest's randomness).
+    dp_rng: ChaCha8Rng,
     /// Messages that missed the last block (late, or cut by `max_updates`).
     pending: Vec<UpdateMsg>,
     keys: ChaCha20Rng,
@@ -200,6 +219,9 @@ impl Swarm {
                 format!("{} not in [0, 1)", cfg.late_fraction),
             ));
         }
+        if let Some(dp) = cfg.dp {
+            check_dp(dp, &genesis)?;
+        }
         let ppo = &genesis.ppo;
         let workers = (0..cfg.workers)
             .map(|i| {
@@ -232,6 +254,8 @@ impl Swarm {
             genesis_params,
             late_fraction: cfg.late_fraction,
             threads: cfg.threads,
+            dp: cfg.dp,
+            dp_rng: ChaCha8Rng::seed_from_u64(stream(0x6e6f_6973)),
             pending: Vec::new(),
             keys: ChaCha20Rng::seed_from_u64(stream(0x6b65_7973)),
             chance: ChaCha8Rng::seed_from_u64(stream(0x6c61_7465)),
@@ -363,7 +387,7 @@ impl Swarm {
         );
         // What the chain reads is the codec's decoding: a lossy codec can round a vector
         // crafted at the norm bound just past it, and the template would drop every copy.
-        let v = fit_decoded_norm(cfg.codec, v, max_norm);
+        let v = fit_decoded_norm(cfg.codec, &tip.hash(), v, max_norm);
         let stats = on_time.first().map(|m| (m.samples(), m.stats()));
         self.pending.extend(on_time);
         self.pending.extend(late);
@@ -445,15 +469,22 @@ impl Swarm {
             let Some(local) = self.locals.get_mut(i) else {
                 continue;
             };
-            let Some(update) = local.pending_update(max_norm) else {
+            let Some(mut update) = local.pending_update(max_norm) else {
                 continue;
             };
+            let noise = self
+                .dp
+                .map(|dp| privatise(&mut update, dp.clip, dp.noise_multiplier, &mut self.dp_rng));
             let work = [(*tip, self.share_nonces)];
             let (msg, _) = self.sign(&work, update, out.env_steps, stats_of(out));
             // What the chain will read (a lossy codec's decoding): the rest of the
-            // progress stays local and goes out with the next update (error feedback).
+            // progress stays local and goes out with the next update (error feedback),
+            // the DP noise not.
             if let Some(local) = self.locals.get_mut(i) {
-                local.sent(msg.update());
+                match &noise {
+                    Some(n) => local.sent(&n.without_noise(msg.update())),
+                    None => local.sent(msg.update()),
+                }
             }
             sent.push(msg.update().to_vec());
             // 3. Some updates miss this block and reach the next.
@@ -753,16 +784,36 @@ fn train_all(
     })
 }
 
-/// `v` scaled down, if need be, until the values `codec` decodes it to are within
-/// `max_norm` (the per-update bound the chain checks on the decoded values).
+/// Refuses DP settings whose noise alone takes every update past genesis
+/// `max_update_norm` (the noise's norm is `sigma * clip * sqrt(n)` within a percent).
+fn check_dp(dp: DpNoise, genesis: &NodeGenesis) -> Result<(), SimError> {
+    let n = f64::from(genesis.genesis.config().model.param_count);
+    let noise = dp.noise_multiplier * dp.clip * n.sqrt();
+    let max = genesis.genesis.limits().max_update_norm;
+    if !(dp.clip > 0.0 && dp.noise_multiplier >= 0.0) || dp.clip + 1.01 * noise > max {
+        return Err(SimError::config(
+            "dp",
+            format!(
+                "clip {} with noise multiplier {}: noise norm ~{noise:.1} over {n} values \
+                 against max_update_norm {max}",
+                dp.clip, dp.noise_multiplier
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// `v`, an update on `base`, scaled down, if need be, until the values `codec` decodes it
+/// to are within `max_norm` (the per-update bound the chain checks on the decoded values).
 fn fit_decoded_norm(
     codec: swarm_chain::codec::UpdateCodec,
+    base: &swarm_chain::hash::BlockHash,
     v: Vec<f32>,
     max_norm: f64,
 ) -> Vec<f32> {
     let mut v = v;
     for _ in 0..8 {
-        let (_, decoded) = swarm_chain::codec::pack(codec, v.clone());
+        let (_, decoded) = swarm_chain::codec::pack(codec, base, v.clone());
         let norm = swarm_chain::validate::l2_norm(&decoded);
         if norm <= max_norm {
             return v;

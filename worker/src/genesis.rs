@@ -457,7 +457,13 @@ pub const DEVNET_SHARES: ShareRule = ShareRule {
 /// The devnet's update codec: int8 with one f32 scale per 1024 values, 0.25 of f32's
 /// payload bytes, and as fast to learn (sim, N = 3, 16 seeds, shares: median 2531 episodes
 /// per worker against f32's 2441, geometric means 2452 against 2594; results/codec.md).
-/// Top-k at a twentieth of the bytes learned 4-6x slower, so it is not the default.
+/// Top-k at a twentieth of the bytes learned 4-6x slower (each worker's support differs,
+/// and the share-weighted median of updates that are zero where the others are not is
+/// zero). Rand-k at a twentieth (14 300 values on the base's shared mask) learns as fast
+/// as f32 in that setting (median 2444), but under the devnet's step bound of 2 it needed
+/// +27 % episodes (2793 against int8's 2197, 16 seeds): error feedback piles about five
+/// rounds of progress onto each kept value, so its updates are ~1/sqrt(0.2) longer and
+/// the bound cuts more of their step.
 pub const DEVNET_CODEC: swarm_chain::codec::UpdateCodec =
     swarm_chain::codec::UpdateCodec::Int8 { chunk: 1024 };
 

@@ -17,6 +17,12 @@
 //!
 //! The noise is what makes this cost learning: its norm is `sigma * clip * sqrt(n)` for n
 //! parameters, against the clipped signal's `clip`.
+//!
+//! The noise stays out of error feedback: the local model counts a release as the clipped
+//! update plus only the codec's rounding of it ([`Privatised::without_noise`]). Counting
+//! the noise as sent would make the next update carry its negative back, spending that
+//! update's whole clip norm on cancelling noise (`sigma * clip * sqrt(n)` is far longer
+//! than `clip`) instead of on progress.
 
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -70,17 +76,50 @@ impl DpConfig {
     }
 }
 
+/// What [`privatise`] did to an update.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Privatised {
+    /// The update's norm before clipping.
+    pub norm: f64,
+    /// The noise added to each value (noised minus clipped, in f32).
+    pub noise: Vec<f32>,
+}
+
+impl Privatised {
+    /// What the local model should count as sent when the chain reads `decoded` (the
+    /// codec's decoding of the noised update): `decoded` minus the noise, i.e. the clipped
+    /// update and the codec's rounding.
+    #[must_use]
+    pub fn without_noise(&self, decoded: &[f32]) -> Vec<f32> {
+        decoded
+            .iter()
+            .zip(&self.noise)
+            .map(|(d, z)| d - z)
+            .collect()
+    }
+}
+
 /// Clips `update` to L2 norm `clip` and adds N(0, (noise_multiplier * clip)^2) to every
-/// value. Returns the norm before clipping.
-pub fn privatise(update: &mut [f32], clip: f64, noise_multiplier: f64, rng: &mut impl Rng) -> f64 {
+/// value.
+pub fn privatise(
+    update: &mut [f32],
+    clip: f64,
+    noise_multiplier: f64,
+    rng: &mut impl Rng,
+) -> Privatised {
     let norm = swarm_chain::validate::l2_norm(update);
     let scale = if norm > clip { clip / norm } else { 1.0 };
     let std = noise_multiplier * clip;
-    for x in update.iter_mut() {
-        let z: f64 = StandardNormal.sample(rng);
-        *x = (f64::from(*x) * scale + std * z) as f32;
-    }
-    norm
+    let noise = update
+        .iter_mut()
+        .map(|x| {
+            let z: f64 = StandardNormal.sample(rng);
+            let clipped = (f64::from(*x) * scale) as f32;
+            *x = (f64::from(*x) * scale + std * z) as f32;
+            *x - clipped
+        })
+        .collect();
+    Privatised { norm, noise }
 }
 
 /// The Renyi-DP ledger of a sequence of Gaussian releases.
@@ -131,6 +170,33 @@ impl RdpAccountant {
         next.compose_gaussian(noise_multiplier, count);
         next.epsilon(delta).0
     }
+}
+
+/// The smallest noise multiplier (to 0.1 %) at which `releases` Gaussian releases stay
+/// within `epsilon` at `delta`: what a node that will publish at most `releases` updates
+/// must use. `None` for a target out of range.
+#[must_use]
+pub fn noise_for_epsilon(epsilon: f64, delta: f64, releases: u64) -> Option<f64> {
+    if !(epsilon.is_finite() && epsilon > 0.0 && delta > 0.0 && delta < 1.0 && releases > 0) {
+        return None;
+    }
+    let eps_at = |sigma: f64| RdpAccountant::default().epsilon_after(sigma, releases, delta);
+    let (mut lo, mut hi) = (1e-3, 1.0);
+    while eps_at(hi) > epsilon {
+        hi *= 2.0;
+        if hi > 1e9 {
+            return None;
+        }
+    }
+    while hi - lo > 1e-3 * hi {
+        let mid = 0.5 * (lo + hi);
+        if eps_at(mid) > epsilon {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Some(hi)
 }
 
 /// `(epsilon, order)` from RDP values at [`RDP_ORDERS`] (`dp_accounting.rdp.
@@ -261,8 +327,12 @@ mod tests {
         let n = 100_000;
         let mut v = vec![0.0f32; n];
         v[0] = 50.0;
-        let before = privatise(&mut v, 1.0, 0.01, &mut rng);
-        assert!((before - 50.0).abs() < 1e-9);
+        let out = privatise(&mut v, 1.0, 0.01, &mut rng);
+        assert!((out.norm - 50.0).abs() < 1e-9);
+        // Without the noise, what is left is the clipped update.
+        let clean = out.without_noise(&v);
+        assert!((clean[0] - 1.0).abs() < 1e-6, "{}", clean[0]);
+        assert!(clean[1..].iter().all(|x| x.abs() < 1e-6));
         assert!(
             (f64::from(v[0]) - 1.0).abs() < 0.05,
             "clipped to 1: {}",
@@ -279,9 +349,23 @@ mod tests {
         );
         // Under the clip nothing is scaled.
         let mut w = vec![0.3f32, 0.4];
-        let norm = privatise(&mut w, 1.0, 0.0, &mut rng);
+        let norm = privatise(&mut w, 1.0, 0.0, &mut rng).norm;
         assert!((norm - 0.5).abs() < 1e-6);
         assert_eq!(w, vec![0.3, 0.4]);
+    }
+
+    #[test]
+    fn the_noise_for_an_epsilon_spends_just_that_epsilon() {
+        for (eps, t) in [(8.0, 195), (2.0, 195), (1.0, 1)] {
+            let sigma = noise_for_epsilon(eps, 1e-5, t).unwrap();
+            let at = RdpAccountant::default().epsilon_after(sigma, t, 1e-5);
+            assert!(
+                at <= eps && at > eps * 0.99,
+                "eps {eps}: sigma {sigma} gives {at}"
+            );
+        }
+        assert!(noise_for_epsilon(0.0, 1e-5, 10).is_none());
+        assert!(noise_for_epsilon(8.0, 1e-5, 0).is_none());
     }
 
     #[test]
