@@ -525,6 +525,7 @@ mod tests {
     }
 
     /// The mask by its definition, one value at a time.
+    #[allow(clippy::arithmetic_side_effects)]
     fn mask_by_definition(base: &BlockHash, n: u64, k: u64) -> Vec<u32> {
         let o = u64::from_le_bytes(base.as_bytes()[..8].try_into().unwrap()) % n;
         (0..n)

@@ -386,7 +386,7 @@ fn a_block_of_rand_k_updates_shares_the_base_mask_and_the_median_keeps_it() {
         UpdateMsg::decode(&b, &RAND_K_LIMITS),
         Err(ChainError::EncodedScale { chunk: 0, .. })
     ));
-    let mut b = bytes.clone();
+    let mut b = bytes;
     b[PAYLOAD + 8 + 3] = 0x80;
     assert!(matches!(
         UpdateMsg::decode(&b, &RAND_K_LIMITS),
