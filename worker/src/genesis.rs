@@ -463,7 +463,8 @@ pub const DEVNET_SHARES: ShareRule = ShareRule {
 /// as f32 in that setting (median 2444), but under the devnet's step bound of 2 it needed
 /// +27 % episodes (2793 against int8's 2197, 16 seeds): error feedback piles about five
 /// rounds of progress onto each kept value, so its updates are ~1/sqrt(0.2) longer and
-/// the bound cuts more of their step.
+/// the bound cuts more of their step (a bound of 4.5 recovered part of it, not all:
+/// results/codec.md).
 pub const DEVNET_CODEC: swarm_chain::codec::UpdateCodec =
     swarm_chain::codec::UpdateCodec::Int8 { chunk: 1024 };
 
