@@ -460,10 +460,10 @@ pub const DEVNET_SHARES: ShareRule = ShareRule {
 /// Top-k at a twentieth of the bytes learned 4-6x slower (each worker's support differs,
 /// and the share-weighted median of updates that are zero where the others are not is
 /// zero). Rand-k at a twentieth (14 300 values on the base's shared mask) learns as fast
-/// as f32 in that setting (median 2444), but under the devnet's step bound of 2 it needed
-/// +27 % episodes (2793 against int8's 2197, 16 seeds): error feedback piles about five
-/// rounds of progress onto each kept value, so its updates are ~1/sqrt(0.2) longer and
-/// the bound cuts more of their step (a bound of 4.5 recovered part of it, not all:
+/// as f32 in that setting (median 2444), but under the devnet's share-scaled step bound
+/// (`step_weight`) it needed +27 % episodes (2793 against int8's 2197, 16 seeds): error
+/// feedback piles about five rounds of progress onto each kept value, so its updates are
+/// ~1/sqrt(0.2) longer and the bound cuts more of their step (a bound of 4.5 recovered part of it, not all:
 /// results/codec.md).
 pub const DEVNET_CODEC: swarm_chain::codec::UpdateCodec =
     swarm_chain::codec::UpdateCodec::Int8 { chunk: 1024 };
