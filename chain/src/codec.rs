@@ -90,10 +90,8 @@ impl UpdateCodec {
                 k.saturating_mul(5)
                     .saturating_add(scale_count(k, *chunk).saturating_mul(4))
             }
-            Self::RandK { k, chunk } => {
-                let k = *k as usize;
-                k.saturating_add(scale_count(k, *chunk).saturating_mul(4))
-            }
+            // The int8 payload of the k kept values.
+            Self::RandK { k, chunk } => Self::Int8 { chunk: *chunk }.payload_len(*k as usize),
         }
     }
 
@@ -250,12 +248,7 @@ pub fn pack(codec: UpdateCodec, base: &BlockHash, values: Vec<f32>) -> (Packed, 
         }
         UpdateCodec::TopK { k, chunk } => {
             let idx = largest(&values, usize::try_from(k).unwrap_or(usize::MAX));
-            let kept: Vec<f32> = idx
-                .iter()
-                .map(|&i| values.get(i as usize).copied().unwrap_or(0.0))
-                .collect();
-            let (scales, q) = quantise_all(&kept, chunk);
-            let decoded = scatter(values.len(), &idx, &dequantise(chunk, &scales, &q));
+            let (scales, q, decoded) = quantise_kept(&values, &idx, chunk);
             (
                 Packed::TopK {
                     chunk,
@@ -268,15 +261,22 @@ pub fn pack(codec: UpdateCodec, base: &BlockHash, values: Vec<f32>) -> (Packed, 
         }
         UpdateCodec::RandK { k, chunk } => {
             let idx = rand_k_mask(base, values.len(), usize::try_from(k).unwrap_or(usize::MAX));
-            let kept: Vec<f32> = idx
-                .iter()
-                .map(|&i| values.get(i as usize).copied().unwrap_or(0.0))
-                .collect();
-            let (scales, q) = quantise_all(&kept, chunk);
-            let decoded = scatter(values.len(), &idx, &dequantise(chunk, &scales, &q));
+            let (scales, q, decoded) = quantise_kept(&values, &idx, chunk);
             (Packed::RandK { chunk, scales, q }, decoded)
         }
     }
+}
+
+/// The values at `idx` quantised as int8 (`chunk` at a time) and what they decode to,
+/// scattered back into an `n`-vector of +0.0 (the sparse codecs' wire form and reading).
+fn quantise_kept(values: &[f32], idx: &[u32], chunk: u32) -> (Vec<f32>, Vec<i8>, Vec<f32>) {
+    let kept: Vec<f32> = idx
+        .iter()
+        .map(|&i| values.get(i as usize).copied().unwrap_or(0.0))
+        .collect();
+    let (scales, q) = quantise_all(&kept, chunk);
+    let decoded = scatter(values.len(), idx, &dequantise(chunk, &scales, &q));
+    (scales, q, decoded)
 }
 
 /// The ascending indices `rand_k` keeps of an `n`-value update on `base`: with

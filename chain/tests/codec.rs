@@ -311,23 +311,26 @@ fn a_block_of_top_k_updates_validates_and_each_bad_index_is_refused() {
 }
 
 #[test]
-fn genesis_refuses_a_top_k_beyond_the_model() {
-    let mut c: GenesisConfig = swarm_chain::testkit::tiny_config();
-    c.codec = UpdateCodec::TopK {
-        k: DIM as u32 + 1,
-        chunk: 4,
-    };
-    let e = c.check().unwrap_err();
-    assert!(
-        matches!(
-            &e,
-            ChainError::GenesisField {
-                field: "codec.k",
-                ..
-            }
-        ),
-        "{e}"
-    );
+fn genesis_refuses_a_top_k_or_rand_k_beyond_the_model() {
+    let k = DIM as u32 + 1;
+    for codec in [
+        UpdateCodec::TopK { k, chunk: 4 },
+        UpdateCodec::RandK { k, chunk: 4 },
+    ] {
+        let mut c: GenesisConfig = swarm_chain::testkit::tiny_config();
+        c.codec = codec;
+        let e = c.check().unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                ChainError::GenesisField {
+                    field: "codec.k",
+                    ..
+                }
+            ),
+            "{codec}: {e}"
+        );
+    }
 }
 
 const RAND_K: UpdateCodec = UpdateCodec::RandK { k: 8, chunk: 4 };
@@ -392,24 +395,4 @@ fn a_block_of_rand_k_updates_shares_the_base_mask_and_the_median_keeps_it() {
         UpdateMsg::decode(&b, &RAND_K_LIMITS),
         Err(ChainError::EncodedQuant { index: 3 })
     ));
-}
-
-#[test]
-fn genesis_refuses_a_rand_k_beyond_the_model() {
-    let mut c: GenesisConfig = swarm_chain::testkit::tiny_config();
-    c.codec = UpdateCodec::RandK {
-        k: DIM as u32 + 1,
-        chunk: 4,
-    };
-    let e = c.check().unwrap_err();
-    assert!(
-        matches!(
-            &e,
-            ChainError::GenesisField {
-                field: "codec.k",
-                ..
-            }
-        ),
-        "{e}"
-    );
 }

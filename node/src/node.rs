@@ -302,10 +302,9 @@ fn check_dp_noise(
     genesis: &NodeGenesis,
 ) -> Result<(), NodeError> {
     let g = &genesis.genesis;
-    let n = f64::from(g.config().model.param_count);
-    let noise = dp.noise_multiplier * dp.clip * n.sqrt();
+    let n = g.config().model.param_count;
     let max = g.limits().max_update_norm;
-    if dp.clip + 1.01 * noise > max {
+    if let Err(noise) = swarm_worker::privacy::noise_fits(dp.clip, dp.noise_multiplier, n, max) {
         return Err(NodeError::Usage(format!(
             "--dp-clip {} with --dp-noise {}: the noise's norm is ~{noise:.1} over {n} parameters, \
              and genesis max_update_norm is {max}: every update would be invalid \

@@ -787,16 +787,18 @@ fn train_all(
 /// Refuses DP settings whose noise alone takes every update past genesis
 /// `max_update_norm` (the noise's norm is `sigma * clip * sqrt(n)` within a percent).
 fn check_dp(dp: DpNoise, genesis: &NodeGenesis) -> Result<(), SimError> {
-    let n = f64::from(genesis.genesis.config().model.param_count);
-    let noise = dp.noise_multiplier * dp.clip * n.sqrt();
+    let n = genesis.genesis.config().model.param_count;
     let max = genesis.genesis.limits().max_update_norm;
-    if !(dp.clip > 0.0 && dp.noise_multiplier >= 0.0) || dp.clip + 1.01 * noise > max {
+    let fits = swarm_worker::privacy::noise_fits(dp.clip, dp.noise_multiplier, n, max);
+    if !(dp.clip > 0.0 && dp.noise_multiplier >= 0.0) || fits.is_err() {
         return Err(SimError::config(
             "dp",
             format!(
-                "clip {} with noise multiplier {}: noise norm ~{noise:.1} over {n} values \
+                "clip {} with noise multiplier {}: noise norm ~{:.1} over {n} values \
                  against max_update_norm {max}",
-                dp.clip, dp.noise_multiplier
+                dp.clip,
+                dp.noise_multiplier,
+                fits.err().unwrap_or(0.0)
             ),
         ));
     }

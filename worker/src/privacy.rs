@@ -172,6 +172,27 @@ impl RdpAccountant {
     }
 }
 
+/// Whether updates clipped to `clip` and noised at `noise_multiplier` can stay within
+/// genesis `max_update_norm` over `param_count` values (the noise's norm is
+/// `noise_multiplier * clip * sqrt(n)` within a percent); `Err` carries that norm. With
+/// too much noise every update would be invalid and the node could never publish.
+///
+/// # Errors
+/// The noise's expected norm when `clip` plus it passes `max_update_norm`.
+pub fn noise_fits(
+    clip: f64,
+    noise_multiplier: f64,
+    param_count: u32,
+    max_update_norm: f64,
+) -> Result<(), f64> {
+    let noise = noise_multiplier * clip * f64::from(param_count).sqrt();
+    if clip + 1.01 * noise > max_update_norm {
+        Err(noise)
+    } else {
+        Ok(())
+    }
+}
+
 /// The smallest noise multiplier (to 0.1 %) at which `releases` Gaussian releases stay
 /// within `epsilon` at `delta`: what a node that will publish at most `releases` updates
 /// must use. `None` for a target out of range.
