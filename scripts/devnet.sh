@@ -32,6 +32,9 @@
 #                     (every node from node 0 only)
 #   SWARM_BIN_DIR     directory holding prebuilt swarm-node, swarm-genesis and swarm-cli:
 #                     skips the build
+#   DEVNET_OBSERVE    1: every node keeps an observation log, node-I.observe.jsonl, for
+#                     `swarm-cli linkage --observations "$DEVNET_DIR"/node-*.observe.jsonl`
+#   DEVNET_NODE_ARGS  extra swarm-node flags for every node, e.g. "--no-stem"
 set -euo pipefail
 
 root="$(cd "$(dirname "$0")/.." && pwd)"
@@ -77,8 +80,10 @@ up() {
   else
     "$bin_dir/swarm-genesis" "$genesis" || die "could not write $genesis"
   fi
-  local i j peers
+  local i j peers extra
   for ((i = 0; i < n; i++)); do
+    read -r -a extra <<<"${DEVNET_NODE_ARGS:-}"
+    [ "${DEVNET_OBSERVE:-0}" = 1 ] && extra+=(--observe-log "$dir/node-$i.observe.jsonl")
     peers=()
     for ((j = 0; j < n; j++)); do
       [ "$j" -eq "$i" ] && continue
@@ -87,7 +92,7 @@ up() {
     done
     RUST_LOG="${RUST_LOG:-info}" "$bin" --genesis "$genesis" \
       --data-dir "$dir/node-$i" --listen "/ip4/127.0.0.1/tcp/$((p2p_base + i))" \
-      --rpc "127.0.0.1:$((rpc_base + i))" --no-mdns --seed "$((i + 1))" "${peers[@]}" \
+      --rpc "127.0.0.1:$((rpc_base + i))" --no-mdns --seed "$((i + 1))" "${peers[@]}" ${extra[@]+"${extra[@]}"} \
       >"$dir/node-$i.log" 2>&1 &
     echo $! >"$dir/node-$i.pid"
     echo "node $i: pid $!, p2p 127.0.0.1:$((p2p_base + i)), rpc $(rpc_url "$i"), log $dir/node-$i.log"

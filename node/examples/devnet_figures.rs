@@ -37,6 +37,8 @@ fn options(genesis: &Path, dir: PathBuf, peers: Vec<libp2p::Multiaddr>, seed: u6
         seed: Some(seed),
         keep_blocks: Some(swarm_chain::blocktree::DEFAULT_KEEP_BLOCKS),
         dp: None,
+        stem: swarm_node::stem::StemConfig::default(),
+        observe_log: None,
     }
 }
 

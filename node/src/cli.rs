@@ -81,6 +81,19 @@ pub struct Cli {
     /// (obs_dim, param_count, actor_params, model_root) as JSON, and exit.
     #[arg(long)]
     pub print_genesis_values: bool,
+    /// Publish this node's own updates straight to gossip instead of along a Dandelion
+    /// stem of random peers first (faster by a hop or few; the first gossiper is then the
+    /// signer). Relaying other nodes' stems stays on.
+    #[arg(long)]
+    pub no_stem: bool,
+    /// Chance that a stem relay publishes rather than passing the update on (mean stem
+    /// length 1 / P relays).
+    #[arg(long, value_name = "P", default_value_t = crate::stem::DEFAULT_FLUFF, value_parser = parse_probability)]
+    pub stem_fluff: f64,
+    /// Log what this node sees of every update (first relayer, time) as JSON lines, for
+    /// `swarm-cli linkage`. Grows ~130 bytes an update: a measurement aid, not for days.
+    #[arg(long, value_name = "FILE")]
+    pub observe_log: Option<PathBuf>,
 }
 
 /// Parses a multiaddr, naming the flag's expected form on failure.
@@ -90,6 +103,18 @@ pub fn parse_multiaddr(s: &str) -> Result<Multiaddr, NodeError> {
         got: s.to_owned(),
         expected: "a multiaddr such as /ip4/127.0.0.1/tcp/4001",
     })
+}
+
+/// Parses a probability in (0, 1].
+pub fn parse_probability(s: &str) -> Result<f64, NodeError> {
+    match s.parse::<f64>() {
+        Ok(p) if p > 0.0 && p <= 1.0 => Ok(p),
+        _ => Err(NodeError::Arg {
+            flag: "probability",
+            got: s.to_owned(),
+            expected: "a number in (0, 1]",
+        }),
+    }
 }
 
 /// Parses `KEY=VALUE`: a non-empty key of letters, digits, `_`, `.` or `-`, and a
@@ -150,8 +175,16 @@ mod tests {
             "1.1",
             "--dp-epsilon-budget",
             "8",
+            "--no-stem",
+            "--stem-fluff",
+            "0.5",
+            "--observe-log",
+            "obs.jsonl",
         ])
         .unwrap();
+        assert!(cli.no_stem);
+        assert_eq!(cli.stem_fluff, 0.5);
+        assert_eq!(cli.observe_log, Some(PathBuf::from("obs.jsonl")));
         assert_eq!((cli.dp_clip, cli.dp_noise), (Some(0.5), Some(1.1)));
         assert_eq!((cli.dp_delta, cli.dp_epsilon_budget), (1e-5, Some(8.0)));
         assert_eq!(cli.keep_blocks, 500);
@@ -180,6 +213,12 @@ mod tests {
         );
         assert!(parse(&["--genesis", "g", "--dp-epsilon-budget", "8"]).is_err());
         assert!(parse(&["--genesis", "g", "--dp-clip", "x", "--dp-noise", "1"]).is_err());
+        for p in ["0", "1.5", "-0.1", "nan", "x"] {
+            assert!(
+                parse(&["--genesis", "g", "--stem-fluff", p]).is_err(),
+                "{p}"
+            );
+        }
         let msg = parse_multiaddr("nonsense").unwrap_err().to_string();
         assert!(msg.contains("nonsense") && msg.contains("/ip4/"), "{msg}");
     }

@@ -312,6 +312,7 @@ pub(crate) const fn response_kind(r: &Response) -> &'static str {
         Response::Updates(_) => "Updates",
         Response::Error(_) => "Error",
         Response::State(_) => "State",
+        Response::Taken => "Taken",
     }
 }
 

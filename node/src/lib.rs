@@ -10,7 +10,7 @@
 //!  router --updates--> mempool (task)        router --blocks--> compact --> chain_service
 //!  router --connect/requests/orphans--> sync --blocks--> chain_service (std thread, Chain)
 //!  chain_service --tip watch / ChainEvents--> mempool, miner, worker
-//!  worker (PPO std thread) --signed UpdateMsg--> mempool + updates topic
+//!  worker (PPO std thread) --signed UpdateMsg--> mempool + stem --> (peers' stems) --> updates topic
 //!  miner (task + hash thread) --template/block--> chain_service --compact--> blocks topic
 //!  hash thread --shares (genesis limits.shares)--> shares::ShareBook --key + shares--> worker
 //!  rpc (axum) --queries--> chain_service, mempool, network, metrics
@@ -32,10 +32,12 @@ pub mod mempool;
 pub mod miner;
 pub mod network;
 pub mod node;
+pub mod observe;
 pub mod privacy;
 pub mod round_log;
 pub mod router;
 pub mod shares;
+pub mod stem;
 pub mod supervisor;
 pub mod worker;
 // -- sync, compact blocks, RPC, metrics

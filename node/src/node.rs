@@ -29,8 +29,10 @@ use crate::compact::CompactCtx;
 use crate::mempool::{self, MempoolConfig, MempoolHandle};
 use crate::metrics::Metrics;
 use crate::network::{self, FrameLimits, GossipLimits, NetworkClient, NetworkConfig};
+use crate::observe::Observer;
 use crate::router::Router;
 use crate::shares::ShareBook;
+use crate::stem::{Stem, StemConfig};
 use crate::supervisor::{Exit, Supervisor};
 use crate::worker::{self, WorkerConfig, WorkerLinks};
 use crate::{identity, miner, sync};
@@ -67,6 +69,10 @@ pub struct NodeOptions {
     pub keep_blocks: Option<u64>,
     /// Differential privacy of the published updates (`None`: none).
     pub dp: Option<swarm_worker::privacy::DpConfig>,
+    /// The Dandelion stem (DESIGN.md §4).
+    pub stem: StemConfig,
+    /// Where to log what this node observes of every update (`None`: no log).
+    pub observe_log: Option<PathBuf>,
 }
 
 impl NodeOptions {
@@ -96,6 +102,12 @@ impl NodeOptions {
                     delta: cli.dp_delta,
                     epsilon_budget: cli.dp_epsilon_budget,
                 }),
+            stem: StemConfig {
+                own: !cli.no_stem,
+                fluff: cli.stem_fluff,
+                ..StemConfig::default()
+            },
+            observe_log: cli.observe_log.clone(),
         }
     }
 }
@@ -166,7 +178,12 @@ fn network_config(
     };
     let defaults = FrameLimits::default();
     cfg.frame_limits = FrameLimits {
-        max_request_bytes: defaults.max_request_bytes,
+        // A stem request carries one update message.
+        max_request_bytes: defaults.max_request_bytes.max(
+            usize::try_from(l.max_msg_bytes)
+                .unwrap_or(usize::MAX)
+                .saturating_add(1024),
+        ),
         // A page of blocks plus one block that overflows it, plus framing.
         max_response_bytes: defaults.max_response_bytes.max(
             crate::wire::BLOCK_PAGE_BYTES
@@ -183,6 +200,8 @@ struct Links {
     chain: ChainHandle,
     mempool: MempoolHandle,
     net: Option<NetworkClient>,
+    /// The stem own updates take (with the network).
+    stem: Option<Stem>,
     metrics: Arc<Metrics>,
     stop: watch::Receiver<bool>,
     /// The shares the hash thread finds for the worker's next update (genesis
@@ -219,19 +238,30 @@ async fn open_chain(
     ChainService::spawn_with_clock(chain, clock, supervisor.guard("chain"))
 }
 
-/// The network event loop (metered), sync and the router; returns the network client and
-/// the event loop's task.
+/// The network event loop (metered), the stem, sync and the router; returns the network
+/// client, the stem and the event loop's task.
 fn start_network(
     opts: &NodeOptions,
     genesis: &NodeGenesis,
     tuning: &NodeTuning,
     links: &Links,
     supervisor: &Supervisor,
-) -> Result<(NetworkClient, tokio::task::JoinHandle<()>), NodeError> {
+) -> Result<(NetworkClient, Stem, tokio::task::JoinHandle<()>), NodeError> {
     let cfg = network_config(opts, genesis, tuning)?;
     let (client, net_events, event_loop) = links
         .metrics
         .with_registry(|registry| network::new_metered(cfg, registry))?;
+    let observer = match &opts.observe_log {
+        Some(path) => Some(Arc::new(Observer::create(path, client.local_peer_id())?)),
+        None => None,
+    };
+    let stem = Stem::new(
+        client.clone(),
+        links.mempool.clone(),
+        links.chain.clone(),
+        opts.stem,
+        observer.clone(),
+    )?;
     let task = tokio::spawn(event_loop.run());
     let sync = sync::spawn(
         links.chain.clone(),
@@ -249,10 +279,12 @@ fn start_network(
             fetches: crate::fetch_slots::FetchSlots::default(),
         },
         sync,
+        stem: stem.clone(),
+        observer,
     };
     tokio::spawn(router.run(net_events, links.stop.clone(), supervisor.guard("router")));
     info!(peer_id = %client.local_peer_id(), "network started");
-    Ok((client, task))
+    Ok((client, stem, task))
 }
 
 /// The RPC server on `addr`; returns the bound address and its task.
@@ -346,6 +378,7 @@ fn start_worker(
             chain: links.chain.clone(),
             mempool: links.mempool.clone(),
             net: links.net.clone(),
+            stem: links.stem.clone(),
             metrics: Arc::clone(&links.metrics),
             stop: links.stop.clone(),
             shares: links.shares.clone(),
@@ -391,6 +424,7 @@ impl Node {
             chain: chain.clone(),
             mempool: mempool.clone(),
             net: None,
+            stem: None,
             metrics: Arc::clone(&metrics),
             stop: stop_rx,
             shares: match g.limits().shares {
@@ -398,13 +432,14 @@ impl Node {
                 None => None,
             },
         };
-        let (net, network_task) = if opts.solo {
-            (None, None)
+        let (net, stem, network_task) = if opts.solo {
+            (None, None, None)
         } else {
-            let (client, task) = start_network(&opts, &genesis, &tuning, &links, &supervisor)?;
-            (Some(client), Some(task))
+            let (client, stem, task) =
+                start_network(&opts, &genesis, &tuning, &links, &supervisor)?;
+            (Some(client), Some(stem), Some(task))
         };
-        let links = Links { net, ..links };
+        let links = Links { net, stem, ..links };
         let (rpc_addr, rpc_task) = match opts.rpc {
             Some(addr) => {
                 let (bound, task) = start_rpc(addr, &links).await?;

@@ -9,7 +9,9 @@
 //! - blocks topic: `compact::process_gossip` (rebuild from the mempool, fetch missing
 //!   updates, submit to the chain service) -> verdict; an orphan's missing parent goes to
 //!   sync;
-//! - peer connected / sync requests -> `sync::SyncHandle`.
+//! - stem requests (`wire::Request::Stem`) -> `stem::Stem::relay`, in the updates' slots;
+//!   a gossiped update this node passed along a stem is forwarded (`stem` module docs);
+//! - peer connected / other sync requests -> `sync::SyncHandle`.
 //!
 //! Each gossip message is handled in its own task. Updates and blocks have separate slots
 //! ([`MAX_IN_FLIGHT`] and [`MAX_BLOCKS_IN_FLIGHT`]): a compact block may wait on a
@@ -29,9 +31,14 @@ use crate::chain_service::ChainHandle;
 use crate::compact::{self, CompactCtx};
 use crate::mempool::{Admission, MempoolHandle, Origin};
 use crate::metrics::Metrics;
-use crate::network::{GossipMessage, NetworkClient, NetworkEvent, TopicKind, Validation};
+use crate::network::{
+    GossipMessage, InboundRequestId, NetworkClient, NetworkEvent, PeerId, TopicKind, Validation,
+};
+use crate::observe::Observer;
+use crate::stem::Stem;
 use crate::supervisor::Essential;
 use crate::sync::SyncHandle;
+use crate::wire::{ErrorCode, Request, Response};
 
 /// Updates processed concurrently; more wait (the network's event queue then fills, and
 /// it answers Ignore for what it cannot queue).
@@ -50,6 +57,10 @@ pub struct Router {
     pub ctx: CompactCtx,
     /// The sync manager.
     pub sync: SyncHandle,
+    /// The Dandelion stem.
+    pub stem: Stem,
+    /// The observation log (`--observe-log`), if kept.
+    pub observer: Option<Arc<Observer>>,
 }
 
 /// The verdict on a gossiped update.
@@ -155,6 +166,16 @@ impl Router {
                     self.sync.peer_connected(peer, outbound);
                 }
                 NetworkEvent::PeerDisconnected { peer } => self.sync.peer_disconnected(peer),
+                NetworkEvent::InboundRequest { peer, id, data } if crate::wire::is_stem(&data) => {
+                    let Ok(permit) = Arc::clone(&permits).acquire_owned().await else {
+                        break;
+                    };
+                    let this = self.clone();
+                    tokio::spawn(async move {
+                        this.stem_request(peer, id, &data).await;
+                        drop(permit);
+                    });
+                }
                 NetworkEvent::InboundRequest { peer, id, data } => {
                     self.sync.inbound_request(peer, id, data);
                 }
@@ -199,6 +220,14 @@ impl Router {
         let net: &NetworkClient = &self.ctx.net;
         let verdict = match topic {
             TopicKind::Updates => {
+                if let Some(o) = &self.observer {
+                    o.gossip(&id, source);
+                }
+                if self.stem.seen_on_gossip(&id) {
+                    self.ctx.metrics.updates_accepted.inc();
+                    let _ = net.report_validation(id, source, Validation::Accept).await;
+                    return;
+                }
                 handle_update(
                     &self.ctx.mempool,
                     &self.ctx.chain,
@@ -217,5 +246,21 @@ impl Router {
             }
         };
         let _ = net.report_validation(id, source, verdict).await;
+    }
+
+    /// Answers a peer's stem request (decoded under the genesis limits).
+    async fn stem_request(&self, peer: PeerId, id: InboundRequestId, data: &[u8]) {
+        let limits = mempool_limits(&self.ctx.mempool);
+        let response = match Request::decode(data, &limits) {
+            Ok(Request::Stem(msg)) => self.stem.relay(peer, *msg).await,
+            Ok(_) | Err(_) => {
+                debug!(%peer, "malformed stem request");
+                self.ctx.metrics.updates_rejected.inc();
+                Response::Error(ErrorCode::Malformed)
+            }
+        };
+        if let Err(e) = self.ctx.net.respond(id, response.encode()).await {
+            debug!(%peer, error = %e, "stem answer not delivered");
+        }
     }
 }

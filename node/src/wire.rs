@@ -14,10 +14,11 @@
 //! Layout: one tag byte, then the variant's fields.
 //! - `Request::Status(s)` = 0, status. `GetHeaders` = 1, `u32` n, n x 32 (locator), `u32` max.
 //!   `GetBlocks` = 2, `u32` n, n x 32. `GetUpdates` = 3, `u32` n, n x 32. `GetState` = 4,
-//!   32 (block hash).
+//!   32 (block hash). `Stem` = 5, one update message (DESIGN.md §4: the Dandelion stem).
 //! - `Response::Status` = 0, status. `Headers` = 1, `u32` n, n x 168. `Blocks` = 2, `u32` n,
 //!   n x (`u32` len, block). `Updates` = 3, `u32` n, n x update. `Error` = 4, `u16` code.
-//!   `State` = 5, `u32` len, the model state's canonical encoding.
+//!   `State` = 5, `u32` len, the model state's canonical encoding. `Taken` = 6 (a stem
+//!   update was valid and is on its way).
 //! - Status: genesis 32, tip 32, height `u64`, total work 32 (big-endian U256), anchor
 //!   `u64` (the lowest height whose state the peer can serve).
 
@@ -95,7 +96,7 @@ impl ErrorCode {
 }
 
 /// What one peer asks another.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Request {
     /// "Here is my status; what is yours?"
     Status(Status),
@@ -122,6 +123,9 @@ pub enum Request {
         /// The block.
         block: BlockHash,
     },
+    /// "Pass this update on along the stem, or fluff it" (the sender may be its signer or
+    /// a relay; the receiver cannot tell which).
+    Stem(Box<UpdateMsg>),
 }
 
 /// The answer to a [`Request`].
@@ -139,6 +143,8 @@ pub enum Response {
     State(ModelState),
     /// No data.
     Error(ErrorCode),
+    /// The stem update was valid; the receiver passes it on.
+    Taken,
 }
 
 // ------------------------------------------------------------------ encoding helpers
@@ -251,6 +257,11 @@ impl Request {
                 out.push(4);
                 out.extend_from_slice(block.as_bytes());
             }
+            Self::Stem(msg) => {
+                out.reserve(1 + msg.encoded_len());
+                out.push(STEM_TAG);
+                msg.encode_to(&mut out);
+            }
         }
         out
     }
@@ -287,6 +298,9 @@ impl Request {
             4 => Self::GetState {
                 block: BlockHash::from_bytes(r.array().map_err(chain_err(what))?),
             },
+            STEM_TAG => Self::Stem(Box::new(
+                UpdateMsg::decode_from(&mut r, limits).map_err(chain_err("update"))?,
+            )),
             other => {
                 return Err(NodeError::Wire {
                     what,
@@ -297,6 +311,16 @@ impl Request {
         finish(r, what)?;
         Ok(req)
     }
+}
+
+/// The tag of [`Request::Stem`].
+const STEM_TAG: u8 = 5;
+
+/// Whether request bytes are a stem request (the router hands those to the stem, the
+/// rest to sync); the full decode still checks them.
+#[must_use]
+pub fn is_stem(bytes: &[u8]) -> bool {
+    bytes.first() == Some(&STEM_TAG)
 }
 
 fn max_updates(limits: &DecodeLimits) -> usize {
@@ -354,6 +378,7 @@ impl Response {
                 put_u32_len(&mut out, bytes.len());
                 out.extend_from_slice(&bytes);
             }
+            Self::Taken => out.push(6),
         }
         out
     }
@@ -436,6 +461,7 @@ impl Response {
                 let bytes = r.take(len).map_err(chain_err("state"))?;
                 Self::State(ModelState::decode(bytes, n).map_err(chain_err("state"))?)
             }
+            6 => Self::Taken,
             other => {
                 return Err(NodeError::Wire {
                     what,

@@ -18,7 +18,6 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use ed25519_dalek::SigningKey;
-use swarm_chain::Encode;
 use swarm_chain::hash::{BlockHash, MsgId};
 use swarm_chain::update::{UpdateMsg, UpdateParts, UpdateStats};
 use swarm_rl::arm::{ArmConfig, ArmEnv};
@@ -32,7 +31,7 @@ use crate::NodeError;
 use crate::chain_service::{ChainHandle, Tip};
 use crate::mempool::MempoolHandle;
 use crate::metrics::Metrics;
-use crate::network::{NetworkClient, TopicKind};
+use crate::network::NetworkClient;
 use crate::privacy::{Privacy, Release};
 use crate::shares::ShareBook;
 use crate::supervisor::Essential;
@@ -61,6 +60,8 @@ pub struct WorkerLinks {
     pub mempool: MempoolHandle,
     /// Gossip (none in `--solo`).
     pub net: Option<NetworkClient>,
+    /// The stem own updates leave by (none in `--solo`).
+    pub stem: Option<crate::stem::Stem>,
     /// Counters and the round-time split.
     pub metrics: Arc<Metrics>,
     /// Becomes true at shutdown.
@@ -362,7 +363,7 @@ fn send_update(
 ) -> Result<(), NodeError> {
     let msg = UpdateMsg::sign_with(parts, links.mempool.genesis().config().codec, key);
     let own_id = msg.id();
-    let bytes = msg.encode();
+    let msg_copy = msg.clone();
     let sent = match noise {
         Some(n) => n.without_noise(msg.update()),
         None => msg.update().to_vec(),
@@ -371,11 +372,11 @@ fn send_update(
     if admission.is_added() {
         p.local.sent(&sent);
         p.pending.push(own_id, p.local.base());
-        if let Some(net) = &links.net
-            && let Err(e) = rt.block_on(net.publish(TopicKind::Updates, bytes))
-        {
-            // No peers yet (a lone node, every round): our miner still has it.
-            debug!(error = %e, "update not published");
+        if let Some(stem) = &links.stem {
+            // In the background: a slow stem hop must not hold up training. With no peers
+            // yet (a lone node, every round) nothing is sent; our miner still has it.
+            let stem = stem.clone();
+            rt.spawn(async move { stem.send_own(msg_copy).await });
         }
     } else {
         // A full pool, or the tip moved on again: the progress stays local and goes into

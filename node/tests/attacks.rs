@@ -22,14 +22,12 @@ mod support;
 use std::sync::Arc;
 use std::time::Duration;
 
-use ed25519_dalek::SigningKey;
 use support::raw::{RawPeer, connected, score_at};
 use swarm_chain::header::HEADER_VERSION;
 use swarm_chain::merkle::msgs_root;
 use swarm_chain::validate::next_target_for;
 use swarm_chain::{
-    BlockHash, CompactBlock, Encode, Genesis, Header, ModelRoot, MsgId, UpdateMsg, UpdateParts,
-    UpdateStats, apply_updates,
+    BlockHash, CompactBlock, Encode, Genesis, Header, ModelRoot, MsgId, UpdateMsg, apply_updates,
 };
 use swarm_consensus::CompactTarget;
 use swarm_node::chain_service::{Tip, now_ms};
@@ -120,34 +118,7 @@ struct Base {
     old_block: swarm_chain::Block<swarm_chain::Checked>,
 }
 
-fn key(seed: u64) -> SigningKey {
-    let mut sk = [7u8; 32];
-    sk[..8].copy_from_slice(&seed.to_le_bytes());
-    SigningKey::from_bytes(&sk)
-}
-
-/// A valid signed update on `base` (small values, well inside the norm bound).
-fn update(g: &Genesis, base: BlockHash, seed: u64, len: usize) -> UpdateMsg {
-    let values = (0..len)
-        .map(|j| ((seed as usize * 31 + j * 7) % 17) as f32 * 1e-4 - 8e-4)
-        .collect();
-    UpdateMsg::sign(
-        UpdateParts {
-            chain_id: g.chain_id(),
-            base,
-            pseudonym: [0; 32],
-            update: values,
-            samples: 64,
-            stats: UpdateStats {
-                episodes: 2,
-                mean_return: 0.5,
-                success_rate: 0.0,
-            },
-            shares: Vec::new(),
-        },
-        &key(seed),
-    )
-}
+use support::{key, signed_update as update};
 
 fn params(g: &Genesis) -> usize {
     usize::try_from(g.config().model.param_count).unwrap()

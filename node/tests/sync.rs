@@ -100,6 +100,7 @@ impl Remote {
             ),
             Request::GetUpdates { .. } => Response::Updates(vec![]),
             Request::GetState { .. } => Response::Error(ErrorCode::Unavailable),
+            Request::Stem(_) => Response::Error(ErrorCode::Unavailable),
         }
     }
 }

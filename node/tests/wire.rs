@@ -94,6 +94,7 @@ fn arb_request() -> impl Strategy<Value = Request> {
         arb_hash().prop_map(|b| Request::GetState {
             block: BlockHash::from_bytes(b),
         }),
+        (0u64..1000).prop_map(|seed| Request::Stem(Box::new(msgs(seed, 1).remove(0)))),
     ]
 }
 
@@ -126,6 +127,7 @@ fn arb_response() -> impl Strategy<Value = Response> {
             let state = ModelState::genesis(params, &genesis().config().server_optimizer).unwrap();
             Response::State(state)
         }),
+        Just(Response::Taken),
     ]
 }
 

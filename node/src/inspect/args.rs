@@ -103,6 +103,17 @@ pub enum Command {
         #[arg(long, value_name = "S", default_value_t = 0)]
         seed: u64,
     },
+    /// The pseudonym attacker: with every node's `--observe-log`, how often a coalition of
+    /// nodes tells which node signed each update on the chain, and links a node's
+    /// updates across blocks, against chance.
+    Linkage {
+        /// Every node's observation log (one file per node).
+        #[arg(long = "observations", value_name = "FILE", required = true, num_args = 1..)]
+        observations: Vec<PathBuf>,
+        /// Coalition sizes to evaluate (every subset of each size).
+        #[arg(long, value_name = "K", value_delimiter = ',', default_value = "1")]
+        coalition: Vec<usize>,
+    },
 }
 
 /// Accepts `http://HOST:PORT[/]` or a bare `HOST:PORT` (http is implied); the RPC is plain

@@ -20,6 +20,7 @@ pub mod args;
 pub mod curve;
 pub mod eval;
 pub mod export;
+pub mod linkage;
 pub mod render;
 pub mod source;
 pub mod verify;
@@ -108,6 +109,13 @@ pub fn run(args: &Args) -> Result<Output, NodeError> {
         Command::Eval { id, episodes, seed } => {
             let e = eval::eval(src, *id, *episodes, *seed)?;
             Output::new(&e, render::eval(&e))
+        }
+        Command::Linkage {
+            observations,
+            coalition,
+        } => {
+            let r = linkage::linkage(src, observations, coalition)?;
+            Output::new(&r, render::linkage(&r))
         }
     }
 }

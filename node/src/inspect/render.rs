@@ -338,6 +338,27 @@ pub fn eval(e: &EvalView) -> String {
     o
 }
 
+/// `linkage`: per coalition size, origin accuracy and linkage accuracy by feature, each
+/// beside chance.
+pub fn linkage(r: &super::linkage::LinkageReport) -> String {
+    let mut o = format!(
+        "{} nodes, {} updates with a known signer on the chain\n",
+        r.nodes, r.updates
+    );
+    for c in &r.coalitions {
+        o.push_str(&format!(
+            "coalition of {} ({} subsets)\n  origin   {:.3} (chance {:.3}, {} guesses; first spy {:.3}, stem-aware {:.3})\n  linkage  {} trials:",
+            c.size, c.coalitions, c.origin_accuracy, c.origin_chance, c.origin_trials,
+            c.origin_first_spy, c.origin_stem_aware, c.link_trials
+        ));
+        for (name, acc) in super::linkage::FEATURES.iter().zip(&c.link_accuracy) {
+            o.push_str(&format!(" {name} {acc:.3}"));
+        }
+        o.push('\n');
+    }
+    o
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

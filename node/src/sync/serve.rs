@@ -40,6 +40,8 @@ pub async fn answer(chain: &ChainHandle, mempool: &MempoolHandle, request: Reque
             Response::Blocks(page)
         }
         Request::GetUpdates { ids } => Response::Updates(updates(chain, mempool, ids).await),
+        // The router hands stem requests to the stem; one that reaches sync is not served.
+        Request::Stem(_) => Response::Error(ErrorCode::Unavailable),
         Request::GetState { block } => {
             let height = chain.header(block).await.ok().flatten().map(|h| h.height);
             let best = match height {

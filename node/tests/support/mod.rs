@@ -23,6 +23,42 @@ use swarm_node::chain_service::now_ms;
 use swarm_node::node::{Node, NodeOptions};
 use swarm_worker::genesis::{GenesisSpec, build_config, devnet_spec};
 
+/// A deterministic signing key per seed (the tests' pseudonyms).
+pub fn key(seed: u64) -> ed25519_dalek::SigningKey {
+    let mut sk = [7u8; 32];
+    sk[..8].copy_from_slice(&seed.to_le_bytes());
+    ed25519_dalek::SigningKey::from_bytes(&sk)
+}
+
+/// A valid signed update of `len` values on `base` (small values, well inside the norm
+/// bound), signed by [`key`]`(seed)`.
+pub fn signed_update(
+    g: &swarm_chain::Genesis,
+    base: swarm_chain::BlockHash,
+    seed: u64,
+    len: usize,
+) -> swarm_chain::UpdateMsg {
+    let values = (0..len)
+        .map(|j| ((seed as usize * 31 + j * 7) % 17) as f32 * 1e-4 - 8e-4)
+        .collect();
+    swarm_chain::UpdateMsg::sign(
+        swarm_chain::UpdateParts {
+            chain_id: g.chain_id(),
+            base,
+            pseudonym: [0; 32],
+            update: values,
+            samples: 64,
+            stats: swarm_chain::UpdateStats {
+                episodes: 2,
+                mean_return: 0.5,
+                success_rate: 0.0,
+            },
+            shares: Vec::new(),
+        },
+        &key(seed),
+    )
+}
+
 /// A genesis with a tiny model and short rounds; `pow_limit` sets the hashing per block.
 pub fn test_spec(pow_limit: u32) -> GenesisSpec {
     let mut spec = devnet_spec(now_ms().saturating_sub(1_000));
@@ -87,6 +123,8 @@ pub fn options(
         // own (snapshot_sync, and the devnet script's nodes run the default).
         keep_blocks: None,
         dp: None,
+        stem: swarm_node::stem::StemConfig::default(),
+        observe_log: None,
     }
 }
 

@@ -11,12 +11,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use swarm_chain::{DecodeLimits, Genesis, MsgId, UpdateMsg};
+use swarm_chain::{DecodeLimits, Encode, Genesis, MsgId, UpdateMsg};
 use swarm_consensus::work::Work;
 use swarm_node::NodeError;
 use swarm_node::network::{
     self, GossipLimits, Keypair, Multiaddr, NetworkClient, NetworkConfig, NetworkEvent, PeerId,
-    TopicKind,
+    TopicKind, message_id,
 };
 use swarm_node::wire::{ErrorCode, Request, Response, Status};
 use tokio::task::JoinHandle;
@@ -34,6 +34,9 @@ pub struct Seen {
     pub requests: u64,
     /// `GetUpdates` left unanswered (silent mode).
     pub withheld: u64,
+    /// Stem requests received (all answered `Taken` and swallowed): each update's id and
+    /// whether its gossip copy had already arrived.
+    pub stems: Vec<(MsgId, bool)>,
 }
 
 /// A bare peer (module docs).
@@ -112,6 +115,11 @@ impl RawPeer {
                             s.lock().unwrap().withheld += 1;
                             continue;
                         }
+                        if let Ok(Request::Stem(m)) = Request::decode(&data, &limits) {
+                            let mut seen = s.lock().unwrap();
+                            let before = seen.gossip.contains(&message_id(&m.encode()));
+                            seen.stems.push((m.id(), before));
+                        }
                         let answer = answer(&data, &limits, status, &u);
                         s.lock().unwrap().requests += 1;
                         let _ = net.respond(id, answer.encode()).await;
@@ -160,6 +168,11 @@ impl RawPeer {
 
     pub fn saw(&self, id: &[u8; 32]) -> bool {
         self.seen.lock().unwrap().gossip.contains(id)
+    }
+
+    /// Stem requests received so far (module docs of `Seen::stems`).
+    pub fn stems(&self) -> Vec<(MsgId, bool)> {
+        self.seen.lock().unwrap().stems.clone()
     }
 
     pub fn gossip_seen(&self) -> usize {
@@ -230,6 +243,8 @@ fn answer(
         Ok(Request::GetHeaders { .. }) => Response::Headers(Vec::new()),
         Ok(Request::GetBlocks { .. }) => Response::Blocks(Vec::new()),
         Ok(Request::GetState { .. }) => Response::Error(ErrorCode::Unavailable),
+        // A black hole: takes every stem update and passes none on.
+        Ok(Request::Stem(_)) => Response::Taken,
         Err(_) => Response::Error(ErrorCode::Malformed),
     }
 }

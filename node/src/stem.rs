@@ -1,0 +1,335 @@
+//! The Dandelion++ stem: a node's own update reaches gossip through a random walk of
+//! peers first, so the peer that first gossips it (what a spy sees) is not its signer.
+//!
+//! Where it sits: the worker hands its signed update to [`Stem::send_own`]; the router
+//! hands a peer's `Request::Stem` to [`Stem::relay`] and asks [`Stem::seen_on_gossip`]
+//! for every gossiped update. Each hop is one request-response on the sync protocol
+//! (`wire::Request::Stem`, answered `Taken` once the receiver validated it).
+//!
+//! Rules (DESIGN.md §4, "Stem"): the signer always passes its update to one random peer.
+//! A relay validates it exactly as a gossiped update (into its mempool; one whose base
+//! block has not arrived yet is parked, taken, and passed on once the block is in),
+//! answers `Taken`, and then, with probability `fluff`, publishes it on the updates topic; otherwise it
+//! passes it to a random peer other than the one it came from. A peer that refuses the
+//! hop or does not answer within 2 s is replaced by another, up to three; after that (or
+//! with no peer) the node publishes. Every node on the stem keeps
+//! an embargo timer: if the update has not come back on gossip when it fires, that node
+//! publishes it itself, so a peer that swallows stems delays an update, never loses it.
+//! The signer and the relays hold the update before gossip does; when its gossip copy
+//! arrives they forward it like any relay (the router answers `Accept`), so not
+//! forwarding does not single out the signer.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::{Duration, Instant};
+
+use libp2p::PeerId;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha20Rng;
+use swarm_chain::{Encode, UpdateMsg};
+use tracing::debug;
+
+use crate::NodeError;
+use crate::chain_service::ChainHandle;
+use crate::mempool::{Admission, MempoolHandle, Origin};
+use crate::network::{NetworkClient, TopicKind, message_id};
+use crate::observe::Observer;
+use crate::wire::{ErrorCode, Request, Response};
+
+/// Default chance that a relay publishes instead of passing the update on: stems of
+/// 1 / 0.25 = 4 relays on average (Dandelion++ uses 0.1-0.2 on Bitcoin's minutes-long
+/// blocks; an update has about a second, and each hop is one round trip).
+pub const DEFAULT_FLUFF: f64 = 0.25;
+
+/// Default embargo before a stem node publishes an update it has not seen on gossip; the
+/// timer is drawn uniformly from one to two times this.
+pub const DEFAULT_EMBARGO: Duration = Duration::from_secs(2);
+
+/// How long one hop may take before the sender tries another peer.
+const HOP_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// How often a relay looks whether a parked stem update was admitted.
+const EARLY_POLL: Duration = Duration::from_millis(50);
+
+/// Peers tried for one hop before publishing instead.
+const HOP_TRIES: usize = 3;
+
+/// Stem updates remembered until their gossip copy arrives; older entries are forgotten
+/// (their gossip copy is then treated as any duplicate).
+const PENDING_TTL: Duration = Duration::from_secs(60);
+
+/// Bound on the updates remembered (a few blocks' worth at any swarm size this runs at).
+const MAX_PENDING: usize = 4096;
+
+/// The stem's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StemConfig {
+    /// Whether this node's own updates take the stem (relaying others' is always on).
+    pub own: bool,
+    /// Chance that a relay publishes, in (0, 1].
+    pub fluff: f64,
+    /// The embargo's base.
+    pub embargo: Duration,
+}
+
+impl Default for StemConfig {
+    fn default() -> Self {
+        Self {
+            own: true,
+            fluff: DEFAULT_FLUFF,
+            embargo: DEFAULT_EMBARGO,
+        }
+    }
+}
+
+/// Updates this node passed along a stem and has not seen on gossip since, by gossip id
+/// (what the router knows a gossip copy by).
+#[derive(Debug, Default)]
+struct Pending(HashMap<[u8; 32], Instant>);
+
+impl Pending {
+    fn insert(&mut self, id: [u8; 32], now: Instant) {
+        self.0
+            .retain(|_, at| now.saturating_duration_since(*at) < PENDING_TTL);
+        if self.0.len() < MAX_PENDING {
+            self.0.insert(id, now);
+        }
+    }
+
+    fn take(&mut self, id: &[u8; 32]) -> bool {
+        self.0.remove(id).is_some()
+    }
+}
+
+/// The stem service; cheap to clone.
+#[derive(Debug, Clone)]
+pub struct Stem {
+    net: NetworkClient,
+    mempool: MempoolHandle,
+    chain: ChainHandle,
+    config: StemConfig,
+    observer: Option<Arc<Observer>>,
+    pending: Arc<Mutex<Pending>>,
+    rng: Arc<Mutex<ChaCha20Rng>>,
+}
+
+impl Stem {
+    /// A stem over `net`, validating into `mempool`.
+    ///
+    /// # Errors
+    /// `fluff` outside (0, 1], or the OS has no randomness.
+    pub fn new(
+        net: NetworkClient,
+        mempool: MempoolHandle,
+        chain: ChainHandle,
+        config: StemConfig,
+        observer: Option<Arc<Observer>>,
+    ) -> Result<Self, NodeError> {
+        if !(config.fluff > 0.0 && config.fluff <= 1.0) {
+            return Err(NodeError::Arg {
+                flag: "--stem-fluff",
+                got: config.fluff.to_string(),
+                expected: "a probability in (0, 1]",
+            });
+        }
+        let seed = crate::worker::random_seed()?;
+        Ok(Self {
+            net,
+            mempool,
+            chain,
+            config,
+            observer,
+            pending: Arc::default(),
+            rng: Arc::new(Mutex::new(ChaCha20Rng::seed_from_u64(seed))),
+        })
+    }
+
+    /// Sends this node's own update (already in its mempool) on its way: along a stem,
+    /// or straight to gossip when the stem is off for own updates.
+    pub async fn send_own(&self, msg: UpdateMsg) {
+        if let Some(o) = &self.observer {
+            o.own(msg.id());
+        }
+        if self.config.own {
+            self.pass_on(msg, None).await;
+        } else {
+            self.publish_bytes(msg.encode()).await;
+        }
+    }
+
+    /// True when `id` (a gossip id) is an update this node passed along a stem: its
+    /// gossip copy is then forwarded (`Accept`) rather than ignored as a duplicate
+    /// (module docs).
+    pub fn seen_on_gossip(&self, id: &[u8; 32]) -> bool {
+        self.lock_pending().take(id)
+    }
+
+    /// Answers a peer's `Request::Stem`: validates the update as a gossiped one, and if
+    /// it is new, answers `Taken` and passes it on in the background.
+    pub async fn relay(&self, peer: PeerId, msg: UpdateMsg) -> Response {
+        let id = msg.id();
+        if let Some(o) = &self.observer {
+            o.stem(id, peer);
+        }
+        let admission = self
+            .mempool
+            .insert_gossiped(msg.clone(), Origin::Peer(peer), &self.chain)
+            .await;
+        match admission {
+            Ok(Admission::Added) => {
+                let this = self.clone();
+                tokio::spawn(async move { this.pass_on(msg, Some(peer)).await });
+                Response::Taken
+            }
+            // Back on a stem that already passed here (a loop): publish it now.
+            Ok(Admission::Duplicate) => {
+                let bytes = msg.encode();
+                let key = message_id(&bytes);
+                if self.lock_pending().take(&key) {
+                    self.publish_bytes(bytes).await;
+                }
+                Response::Taken
+            }
+            // Its base block has not reached us yet (the stem outran the block): the pool
+            // parked it and admits it when the base arrives; pass it on then.
+            Ok(Admission::Early) => {
+                let this = self.clone();
+                tokio::spawn(async move { this.pass_on_when_admitted(msg, peer).await });
+                Response::Taken
+            }
+            Ok(Admission::Invalid(e)) => {
+                debug!(%peer, error = %e, "invalid stem update");
+                Response::Error(ErrorCode::Malformed)
+            }
+            other => {
+                debug!(%peer, admission = ?other, "stem update not taken");
+                Response::Error(ErrorCode::Unavailable)
+            }
+        }
+    }
+
+    /// One hop: the signer (`from` none) always passes the update on; a relay publishes it
+    /// with probability `fluff`. A peer that refuses it or does not answer is replaced by
+    /// another, up to [`HOP_TRIES`] peers; then the update is published.
+    async fn pass_on(&self, msg: UpdateMsg, from: Option<PeerId>) {
+        let bytes = msg.encode();
+        let key = message_id(&bytes);
+        self.lock_pending().insert(key, Instant::now());
+        if from.is_some() && self.draw() < self.config.fluff {
+            self.fluff(key, bytes).await;
+            return;
+        }
+        let mut choices: Vec<PeerId> = match self.net.peers().await {
+            Ok(peers) => peers
+                .into_iter()
+                .map(|p| p.peer)
+                .filter(|p| Some(*p) != from)
+                .collect(),
+            Err(_) => Vec::new(),
+        };
+        let request = Request::Stem(Box::new(msg)).encode();
+        let limits = self.mempool.genesis().decode_limits();
+        for _ in 0..HOP_TRIES {
+            let Some(next) = self.take_random(&mut choices) else {
+                break;
+            };
+            let answer =
+                tokio::time::timeout(HOP_TIMEOUT, self.net.request(next, request.clone())).await;
+            match answer.map(|r| r.and_then(|b| Response::decode(&b, &limits))) {
+                Ok(Ok(Response::Taken)) => {
+                    self.embargo(key, bytes);
+                    return;
+                }
+                other => {
+                    debug!(peer = %next, answer = ?other.map(|r| r.map(|r| crate::compact::response_kind(&r))), "stem hop refused");
+                }
+            }
+        }
+        self.fluff(key, bytes).await;
+    }
+
+    /// Waits (up to the embargo) for a parked update's base to arrive and the pool to admit
+    /// it, then passes it on; one never admitted is dropped (the sender's embargo covers it).
+    async fn pass_on_when_admitted(&self, msg: UpdateMsg, from: PeerId) {
+        let deadline = Instant::now() + self.config.embargo;
+        while Instant::now() < deadline {
+            tokio::time::sleep(EARLY_POLL).await;
+            if matches!(self.mempool.get(msg.id()).await, Ok(Some(_))) {
+                self.pass_on(msg, Some(from)).await;
+                return;
+            }
+        }
+        debug!(peer = %from, "parked stem update never admitted");
+    }
+
+    /// Publishes `bytes` unless their gossip copy arrives within the embargo.
+    fn embargo(&self, key: [u8; 32], bytes: Vec<u8>) {
+        let wait = self.config.embargo.mul_f64(1.0 + self.draw());
+        let this = self.clone();
+        tokio::spawn(async move {
+            tokio::time::sleep(wait).await;
+            if this.lock_pending().take(&key) {
+                debug!("stem embargo fired; publishing");
+                this.publish_bytes(bytes).await;
+            }
+        });
+    }
+
+    async fn fluff(&self, key: [u8; 32], bytes: Vec<u8>) {
+        self.lock_pending().take(&key);
+        self.publish_bytes(bytes).await;
+    }
+
+    async fn publish_bytes(&self, bytes: Vec<u8>) {
+        if let Err(e) = self.net.publish(TopicKind::Updates, bytes).await {
+            // No peers yet, or gossip already has it.
+            debug!(error = %e, "update not published");
+        }
+    }
+
+    fn draw(&self) -> f64 {
+        self.rng
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .random::<f64>()
+    }
+
+    /// Removes and returns a random element of `choices`.
+    fn take_random(&self, choices: &mut Vec<PeerId>) -> Option<PeerId> {
+        if choices.is_empty() {
+            return None;
+        }
+        let i = self
+            .rng
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .random_range(0..choices.len());
+        Some(choices.swap_remove(i))
+    }
+
+    fn lock_pending(&self) -> std::sync::MutexGuard<'_, Pending> {
+        self.pending.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pending_forgets_old_entries_and_is_bounded() {
+        let mut p = Pending::default();
+        let t0 = Instant::now();
+        p.insert([1; 32], t0);
+        p.insert([2; 32], t0 + PENDING_TTL + Duration::from_secs(1));
+        assert!(!p.take(&[1; 32]), "expired");
+        assert!(p.take(&[2; 32]));
+        assert!(!p.take(&[2; 32]), "taken once");
+        for i in 0..MAX_PENDING + 10 {
+            let mut id = [0u8; 32];
+            id[..8].copy_from_slice(&(i as u64).to_le_bytes());
+            p.insert(id, t0);
+        }
+        assert_eq!(p.0.len(), MAX_PENDING);
+    }
+}
