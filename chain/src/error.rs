@@ -549,7 +549,7 @@ pub enum ChainError {
     /// Applying the aggregate produced a NaN or infinite value (the block is invalid).
     #[error("model state is not finite after the update: {what}[{index}] = {value}")]
     NonFiniteState {
-        /// Which vector (`params`, `adam.m`, `adam.v`, `adam.beta_pow`).
+        /// Which vector (`params`, `adam.m`, `adam.v`, `adam.beta_pow`, `momentum.u`).
         what: &'static str,
         /// Index of the first bad value.
         index: usize,

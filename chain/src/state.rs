@@ -13,7 +13,10 @@
 //! FedAvg). `adam` is Kingma & Ba's Adam with bias correction, where `beta1^t` and `beta2^t`
 //! are carried in the state and advanced by one f32 multiplication per block, never by
 //! `powf` (libm is not guaranteed bit-identical across platforms). Its exact per-element
-//! expressions are on [`ServerOptimizer::Adam`]. The determinism argument of aggregate.rs
+//! expressions are on [`ServerOptimizer::Adam`]. `momentum` is heavy-ball server momentum
+//! (FedAvgM, Hsu et al. 2019): the buffer `u = beta * u + g_bar` is chain state, so a block's
+//! step carries the swarm's recent direction, `1 / (1 - beta)` times the per-block mean once
+//! the direction is steady. The determinism argument of aggregate.rs
 //! applies here too; the one extra operation is `f32::sqrt`, which IEEE 754 requires to be
 //! correctly rounded (LLVM's `sqrt` intrinsic, `sqrtss` / `fsqrt`).
 //!
@@ -34,6 +37,7 @@
 //! optimizer_state_bytes = u8 0                                           (sgd: no state)
 //!                       | u8 1 || u64 LE step || f32 beta1^t || f32 beta2^t
 //!                              || u32 LE n || n x f32 m || u32 LE n || n x f32 v   (adam)
+//!                       | u8 2 || u32 LE n || n x f32 u                  (momentum)
 //! ```
 
 use serde::{Deserialize, Serialize};
@@ -50,7 +54,8 @@ use crate::validate::l2_norm;
 /// The server optimizer chosen by genesis (`server_optimizer`). A consensus rule.
 ///
 /// JSON: `{"kind":"sgd","lr":1.0}` or
-/// `{"kind":"adam","lr":0.01,"beta1":0.9,"beta2":0.999,"eps":1e-8}`.
+/// `{"kind":"adam","lr":0.01,"beta1":0.9,"beta2":0.999,"eps":1e-8}` or
+/// `{"kind":"momentum","lr":0.5,"beta":0.5}`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ServerOptimizer {
@@ -75,6 +80,18 @@ pub enum ServerOptimizer {
         beta2: f32,
         /// Denominator guard, `> 0`.
         eps: f32,
+    },
+    /// Heavy-ball momentum (FedAvgM). Per element, in f32, in index order,
+    /// ```text
+    /// u = beta * u + g
+    /// w = w - lr * u
+    /// ```
+    /// each product and each sum rounded once. `beta = 0` is `sgd(lr)`.
+    Momentum {
+        /// Step size.
+        lr: f32,
+        /// Momentum decay, in `[0, 1)`: at 1 the buffer would never forget a step.
+        beta: f32,
     },
 }
 
@@ -119,6 +136,10 @@ impl ServerOptimizer {
                 unit("server_optimizer.beta2", beta2)?;
                 positive("server_optimizer.eps", eps)
             }
+            Self::Momentum { lr, beta } => {
+                positive("server_optimizer.lr", lr)?;
+                unit("server_optimizer.beta", beta)
+            }
         }
     }
 
@@ -126,6 +147,7 @@ impl ServerOptimizer {
         match self {
             Self::Sgd { .. } => "none",
             Self::Adam { .. } => "adam",
+            Self::Momentum { .. } => "momentum",
         }
     }
 }
@@ -152,6 +174,8 @@ pub enum OptimizerState {
     None,
     /// Adam's moments.
     Adam(AdamState),
+    /// The momentum buffer `u`, one per parameter.
+    Momentum(Vec<f32>),
 }
 
 impl OptimizerState {
@@ -159,6 +183,7 @@ impl OptimizerState {
         match self {
             Self::None => "none",
             Self::Adam(_) => "adam",
+            Self::Momentum(_) => "momentum",
         }
     }
 }
@@ -173,7 +198,7 @@ pub struct ModelState {
 
 impl ModelState {
     /// The state at genesis: `params` with a fresh optimizer state (Adam moments zero,
-    /// powers 1.0, step 0).
+    /// powers 1.0, step 0; the momentum buffer zero).
     ///
     /// # Errors
     /// A non-finite parameter, or optimizer parameters out of range.
@@ -189,6 +214,7 @@ impl ModelState {
                 beta1_pow: 1.0,
                 beta2_pow: 1.0,
             }),
+            ServerOptimizer::Momentum { .. } => OptimizerState::Momentum(vec![0.0; params.len()]),
         };
         Ok(Self { params, optimizer })
     }
@@ -244,6 +270,7 @@ impl ModelState {
             OptimizerState::Adam(a) => (1 + 8 + 4 + 4usize)
                 .saturating_add(vec_len(a.m.len()))
                 .saturating_add(vec_len(a.v.len())),
+            OptimizerState::Momentum(u) => 1usize.saturating_add(vec_len(u.len())),
         };
         vec_len(self.params.len()).saturating_add(opt)
     }
@@ -259,6 +286,10 @@ impl ModelState {
                 sink(&a.beta2_pow.to_bits().to_le_bytes());
                 write_f32s(sink, &a.m);
                 write_f32s(sink, &a.v);
+            }
+            OptimizerState::Momentum(u) => {
+                sink(&[2]);
+                write_f32s(sink, u);
             }
         }
     }
@@ -295,6 +326,7 @@ impl ModelState {
                     beta2_pow,
                 })
             }
+            [2] => OptimizerState::Momentum(read_f32s(&mut r, n_params, "momentum.u")?),
             [t] => {
                 return Err(ChainError::StateEncoding(format!(
                     "unknown optimizer tag {t}"
@@ -345,6 +377,9 @@ impl ModelState {
                     },
                 )?;
             }
+            (&ServerOptimizer::Momentum { lr, beta }, OptimizerState::Momentum(u)) => {
+                momentum_step(&mut self.params, u, aggregate, lr, beta);
+            }
             (opt, st) => {
                 return Err(ChainError::OptimizerMismatch {
                     got: st.kind(),
@@ -356,6 +391,9 @@ impl ModelState {
         if let OptimizerState::Adam(st) = &self.optimizer {
             check_finite("adam.m", &st.m)?;
             check_finite("adam.v", &st.v)?;
+        }
+        if let OptimizerState::Momentum(u) = &self.optimizer {
+            check_finite("momentum.u", u)?;
         }
         Ok(self)
     }
@@ -445,6 +483,14 @@ fn bound_step(old: &[f32], new: &mut [f32], bound: f64) -> Result<(), ChainError
 fn sgd_step(w: &mut [f32], g: &[f32], lr: f32) {
     for (w, &g) in w.iter_mut().zip(g) {
         *w -= lr * g;
+    }
+}
+
+#[allow(clippy::arithmetic_side_effects)] // f32 only
+fn momentum_step(w: &mut [f32], u: &mut [f32], g: &[f32], lr: f32, beta: f32) {
+    for ((w, u), &g) in w.iter_mut().zip(u.iter_mut()).zip(g) {
+        *u = beta * *u + g;
+        *w -= lr * *u;
     }
 }
 
@@ -674,6 +720,125 @@ mod tests {
         assert_eq!(sgd.encode(), [1, 0, 0, 0, 0, 0, 0, 64, 0]);
     }
 
+    const MOMENTUM: ServerOptimizer = ServerOptimizer::Momentum { lr: 0.5, beta: 0.5 };
+
+    #[test]
+    fn momentum_matches_a_hand_computation() {
+        // Powers of two throughout, so every f32 operation is exact and the expected values
+        // are the textbook heavy-ball recurrence.
+        let s0 = ModelState::genesis(vec![0.5, 0.5, -1.0], &MOMENTUM).unwrap();
+        let s1 = apply(&s0, &[1.0, -2.0, 0.0], &MOMENTUM).unwrap();
+        assert_eq!(s1.params(), &[0.0, 1.5, -1.0]);
+        assert_eq!(
+            s1.optimizer(),
+            &OptimizerState::Momentum(vec![1.0, -2.0, 0.0])
+        );
+        // u = 0.5 * u + g: the second step keeps half the first one's direction.
+        let s2 = apply(&s1, &[0.5, 1.0, 3.0], &MOMENTUM).unwrap();
+        assert_eq!(
+            s2.optimizer(),
+            &OptimizerState::Momentum(vec![1.0, 0.0, 3.0])
+        );
+        assert_eq!(s2.params(), &[-0.5, 1.5, -2.5]);
+        // A zero aggregate still moves the model along the buffer.
+        let s3 = apply(&s2, &[0.0; 3], &MOMENTUM).unwrap();
+        assert_eq!(s3.params(), &[-0.75, 1.5, -3.25]);
+    }
+
+    #[test]
+    fn momentum_without_decay_is_sgd() {
+        let opt = ServerOptimizer::Momentum { lr: 0.7, beta: 0.0 };
+        let sgd = ServerOptimizer::Sgd { lr: 0.7 };
+        let (mut m, mut s) = (
+            ModelState::genesis(vec![0.3, -1.1], &opt).unwrap(),
+            ModelState::genesis(vec![0.3, -1.1], &sgd).unwrap(),
+        );
+        for g in [[0.25f32, -0.1], [1.5, 0.2], [-0.3, 0.9]] {
+            m = apply(&m, &g, &opt).unwrap();
+            s = apply(&s, &g, &sgd).unwrap();
+            assert_eq!(m.params(), s.params());
+        }
+    }
+
+    #[test]
+    fn momentum_state_roundtrips_and_model_root_covers_the_buffer() {
+        let s = ModelState::genesis(vec![1.0, -0.0, 3.5], &MOMENTUM).unwrap();
+        let s = apply(&s, &[0.1, 0.2, -0.3], &MOMENTUM).unwrap();
+        let bytes = s.encode();
+        assert_eq!(bytes.len(), s.encoded_len());
+        assert_eq!(bytes.len(), 4 + 12 + 1 + 4 + 12);
+        assert_eq!(bytes[16], 2, "momentum tag");
+        assert!(bytes.len() < ModelState::max_encoded_len(3));
+        let back = ModelState::decode(&bytes, 3).unwrap();
+        assert_eq!(back, s);
+        assert_eq!(back.encode(), bytes);
+        // Same parameters, another buffer: another state, another root.
+        let mut other = bytes.clone();
+        other[21..25].copy_from_slice(&7.0f32.to_bits().to_le_bytes());
+        let other = ModelState::decode(&other, 3).unwrap();
+        assert_eq!(other.params(), s.params());
+        assert_ne!(other.model_root(), s.model_root());
+        // A buffer of the wrong length, a non-finite buffer value and a truncated buffer are
+        // refused.
+        assert!(ModelState::decode(&bytes, 2).is_err());
+        let mut nan = bytes.clone();
+        nan[29..33].copy_from_slice(&f32::INFINITY.to_bits().to_le_bytes());
+        assert!(matches!(
+            ModelState::decode(&nan, 3),
+            Err(ChainError::StateEncoding(_))
+        ));
+        assert!(ModelState::decode(&bytes[..bytes.len() - 1], 3).is_err());
+        // The sgd state of the same params is a different root: the tag is committed.
+        let sgd =
+            ModelState::genesis(vec![1.0, -0.0, 3.5], &ServerOptimizer::Sgd { lr: 0.5 }).unwrap();
+        let fresh = ModelState::genesis(vec![1.0, -0.0, 3.5], &MOMENTUM).unwrap();
+        assert_ne!(sgd.model_root(), fresh.model_root());
+    }
+
+    #[test]
+    fn momentum_errors_name_their_parameter() {
+        let bad = |lr: f32, beta: f32| match ModelState::genesis(
+            vec![0.0],
+            &ServerOptimizer::Momentum { lr, beta },
+        ) {
+            Err(ChainError::BadParameter { field, .. }) => field,
+            other => panic!("expected BadParameter, got {other:?}"),
+        };
+        assert_eq!(bad(0.0, 0.9), "server_optimizer.lr");
+        assert_eq!(bad(f32::INFINITY, 0.9), "server_optimizer.lr");
+        assert_eq!(bad(1.0, 1.0), "server_optimizer.beta");
+        assert_eq!(bad(1.0, -0.1), "server_optimizer.beta");
+        assert_eq!(bad(1.0, f32::NAN), "server_optimizer.beta");
+        // A momentum chain cannot apply a state of another optimizer, nor the reverse.
+        let sgd = ModelState::genesis(vec![0.0], &ServerOptimizer::Sgd { lr: 1.0 }).unwrap();
+        assert!(matches!(
+            apply(&sgd, &[1.0], &MOMENTUM),
+            Err(ChainError::OptimizerMismatch {
+                got: "none",
+                expected: "momentum"
+            })
+        ));
+        let mom = ModelState::genesis(vec![0.0], &MOMENTUM).unwrap();
+        assert!(matches!(
+            apply(&mom, &[1.0], &ADAM),
+            Err(ChainError::OptimizerMismatch {
+                got: "momentum",
+                expected: "adam"
+            })
+        ));
+        // A buffer that overflows is an invalid block, not a silent infinity.
+        let opt = ServerOptimizer::Momentum {
+            lr: 1e-30,
+            beta: 0.9,
+        };
+        let s = ModelState::genesis(vec![0.0], &opt).unwrap();
+        let s = apply(&s, &[f32::MAX], &opt).unwrap();
+        assert!(matches!(
+            apply(&s, &[f32::MAX], &opt),
+            Err(ChainError::NonFiniteState { .. })
+        ));
+    }
+
     #[test]
     fn serde_forms() {
         let sgd: ServerOptimizer = serde_json::from_str(r#"{"kind":"sgd","lr":1.0}"#).unwrap();
@@ -683,6 +848,12 @@ mod tests {
         )
         .unwrap();
         assert_eq!(adam, ADAM);
+        let mom: ServerOptimizer =
+            serde_json::from_str(r#"{"kind":"momentum","lr":0.5,"beta":0.5}"#).unwrap();
+        assert_eq!(mom, MOMENTUM);
+        assert!(
+            serde_json::from_str::<ServerOptimizer>(r#"{"kind":"momentum","lr":0.5}"#).is_err()
+        );
         assert!(serde_json::from_str::<ServerOptimizer>(r#"{"kind":"sgd","lr":1,"x":2}"#).is_err());
     }
 }

@@ -67,6 +67,7 @@ fn cases() -> Vec<(AggregationRule, ServerOptimizer)> {
             beta2: 0.999,
             eps: 1e-8,
         },
+        ServerOptimizer::Momentum { lr: 0.7, beta: 0.9 },
     ];
     rules
         .iter()

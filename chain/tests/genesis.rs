@@ -192,3 +192,61 @@ fn chain_id_commits_to_every_field_and_not_to_key_order() {
     .unwrap();
     assert_eq!(g.chain_id(), base);
 }
+
+#[test]
+fn momentum_genesis_loads_and_its_buffer_starts_at_zero() {
+    let opt = ServerOptimizer::Momentum { lr: 0.5, beta: 0.9 };
+    let momentum = serde_json::json!({"kind": "momentum", "lr": 0.5, "beta": 0.9});
+    // The model_root check value covers the (zero) buffer: the sgd file's root is refused.
+    let text = edited(|v| v["server_optimizer"] = momentum.clone());
+    assert!(matches!(
+        Genesis::new(
+            GenesisConfig::from_json(&text).unwrap(),
+            initial_params(DIM)
+        ),
+        Err(ChainError::GenesisModelRoot { .. })
+    ));
+    let root = ModelState::genesis(initial_params(DIM), &opt)
+        .unwrap()
+        .model_root();
+    let text = edited(|v| {
+        v["server_optimizer"] = momentum;
+        v["model"]["model_root"] = root.to_hex().into();
+    });
+    let config = GenesisConfig::from_json(&text).unwrap();
+    assert_eq!(config.server_optimizer, opt);
+    // Canonical JSON hashes the f32 fields widened to f64, keys sorted.
+    let mut canon = String::new();
+    swarm_chain::genesis::canonical_json(&serde_json::to_value(&config).unwrap(), &mut canon);
+    assert!(
+        canon.contains(
+            r#""server_optimizer":{"beta":0.8999999761581421,"kind":"momentum","lr":0.5}"#
+        ),
+        "{canon}"
+    );
+    let g = Genesis::new(config, initial_params(DIM)).unwrap();
+    assert_ne!(g.chain_id(), tiny().chain_id());
+    assert_eq!(
+        g.state().optimizer(),
+        &swarm_chain::state::OptimizerState::Momentum(vec![0.0; DIM])
+    );
+    assert_eq!(g.header().model_root, root);
+    assert_ne!(root, tiny().header().model_root);
+    // Out-of-range parameters are refused, each by its name.
+    for (opt, name) in [
+        (
+            serde_json::json!({"kind": "momentum", "lr": 0.5, "beta": 1.0}),
+            "server_optimizer.beta",
+        ),
+        (
+            serde_json::json!({"kind": "momentum", "lr": 0.0, "beta": 0.9}),
+            "server_optimizer.lr",
+        ),
+    ] {
+        let text = edited(|v| v["server_optimizer"] = opt);
+        match GenesisConfig::from_json(&text) {
+            Err(ChainError::BadParameter { field, .. }) => assert_eq!(field, name),
+            other => panic!("expected BadParameter for {name}, got {other:?}"),
+        }
+    }
+}
