@@ -39,13 +39,14 @@ pub struct ExperimentConfig {
     pub out: PathBuf,
 }
 
-/// One row of `experiment.csv`.
-pub const CSV_HEADER: &str = "workers,seed,reached,episodes_per_worker,env_steps,blocks,wall_s,train_s,chain_s,eval_s,chain_share,train_s_per_round,updates_per_block,stale_share,final_success";
+/// One row of `experiment.csv`. The block step's median and 90th percentile norms show
+/// whether `limits.max_step_norm` cut the steps of a run.
+pub const CSV_HEADER: &str = "workers,seed,reached,episodes_per_worker,env_steps,blocks,wall_s,train_s,chain_s,eval_s,chain_share,train_s_per_round,updates_per_block,stale_share,final_success,step_p50,step_p90";
 
 /// `r` as a CSV row (no newline).
 pub fn csv_row(r: &RunResult) -> String {
     format!(
-        "{},{},{},{:.1},{},{},{:.2},{:.2},{:.3},{:.2},{:.4},{:.4},{:.2},{:.3},{:.2}",
+        "{},{},{},{:.1},{},{},{:.2},{:.2},{:.3},{:.2},{:.4},{:.4},{:.2},{:.3},{:.2},{:.3},{:.3}",
         r.workers,
         r.seed,
         r.reached,
@@ -60,7 +61,9 @@ pub fn csv_row(r: &RunResult) -> String {
         r.train_s_per_round(),
         r.mean_updates,
         r.stale_share,
-        r.final_success_rate
+        r.final_success_rate,
+        r.step_norm_p50,
+        r.step_norm_p90
     )
 }
 
