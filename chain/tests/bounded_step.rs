@@ -117,6 +117,57 @@ fn adam_moments_see_the_bounded_aggregate() {
 }
 
 #[test]
+fn momentum_buffer_holds_the_bounded_aggregate_not_the_cut_step() {
+    let opt = swarm_chain::state::ServerOptimizer::Momentum { lr: 2.0, beta: 0.5 };
+    let base = genesis_with(
+        "bounded-momentum",
+        swarm_chain::aggregate::AggregationRule::Mean,
+        opt,
+    );
+    let g = tiny_with(|c| {
+        *c = base.config().clone();
+        c.limits.max_step_norm = Some(STEP);
+    });
+    let mut view = MemView::new(&g);
+    let old = view.state_of(&g.header().hash()).params().to_vec();
+    let big: Vec<f32> = update_vec(9).iter().map(|x| x * 4.0).collect();
+    let m = UpdateMsg::sign(parts(&g, g.chain_id().into(), 9, big.clone()), &key(9));
+    let b = block_on(&g, &view, g.header(), vec![m]);
+    let h1 = accept(&g, &mut view, b);
+    let s1 = view.state_of(&h1.hash());
+    let OptimizerState::Momentum(u) = s1.optimizer().clone() else {
+        panic!("momentum state expected");
+    };
+    // The buffer is the aggregate cut to the bound before the optimizer, bit for bit...
+    let mut g_bar = big;
+    spec_scale(&mut g_bar, STEP);
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&u), bits(&g_bar));
+    // ...while lr 2 doubles the step, which the second cut brings back to the bound.
+    let moved: Vec<f32> = s1.params().iter().zip(&old).map(|(&n, &o)| n - o).collect();
+    assert!(
+        (l2_norm(&moved) - STEP).abs() < STEP * 1e-5,
+        "{}",
+        l2_norm(&moved)
+    );
+    assert!((l2_norm(&u) - STEP).abs() < STEP * 1e-5, "{}", l2_norm(&u));
+    // The next block, with no new direction of its own, still moves along the buffer.
+    let tiny_update: Vec<f32> = update_vec(3).iter().map(|x| x * 1e-6).collect();
+    let m = UpdateMsg::sign(parts(&g, h1.hash(), 3, tiny_update), &key(3));
+    let b = block_on(&g, &view, &h1, vec![m]);
+    let h2 = accept(&g, &mut view, b);
+    let s2 = view.state_of(&h2.hash());
+    let moved: Vec<f32> = s2
+        .params()
+        .iter()
+        .zip(s1.params())
+        .map(|(&n, &o)| n - o)
+        .collect();
+    // lr * beta * |u| = 2 * 0.5 * STEP, just under the bound.
+    assert!(l2_norm(&moved) > 0.9 * STEP, "{}", l2_norm(&moved));
+}
+
+#[test]
 fn a_sample_claim_over_max_samples_is_rejected_and_never_templated() {
     let g = tiny_with(|c| c.limits.max_samples = Some(1000));
     let view = MemView::new(&g);
