@@ -8,7 +8,9 @@
 //!
 //! Rules (DESIGN.md §4, "Stem"): the signer always passes its update to one random peer.
 //! A relay validates it exactly as a gossiped update (into its mempool; one whose base
-//! block has not arrived yet is parked, taken, and passed on once the block is in),
+//! block has not arrived yet is parked, taken, and passed on once the block is in; one
+//! whose base is a recent block off the relay's best chain is checked by the
+//! per-message rules and passed on without entering the pool),
 //! answers `Taken`, and then, with probability `fluff`, publishes it on the updates topic; otherwise it
 //! passes it to a random peer other than the one it came from. A peer that refuses the
 //! hop or does not answer within 2 s is replaced by another, up to three; after that (or
@@ -26,6 +28,7 @@ use std::time::{Duration, Instant};
 use libp2p::PeerId;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
+use swarm_chain::validate::check_msg;
 use swarm_chain::{Encode, UpdateMsg};
 use tracing::debug;
 
@@ -190,6 +193,15 @@ impl Stem {
                 }
                 Response::Taken
             }
+            // Its base is off our best chain (a competing branch, or a block our tip just
+            // left): our miner cannot use it, but the branch that holds the base may win.
+            // Refusing would make the signer try another peer, a second first-hand
+            // witness; a recent base and the per-message rules are enough to pass it on.
+            Ok(Admission::NotForTip) if self.passable(&msg).await => {
+                let this = self.clone();
+                tokio::spawn(async move { this.pass_on(msg, Some(peer)).await });
+                Response::Taken
+            }
             // Its base block has not reached us yet (the stem outran the block): the pool
             // parked it and admits it when the base arrives; pass it on then.
             Ok(Admission::Early) => {
@@ -246,6 +258,25 @@ impl Stem {
             }
         }
         self.fluff(key, bytes).await;
+    }
+
+    /// Whether an update the pool refused as not for its tip may still travel the stem:
+    /// its base is a stored block at most `staleness_blocks + 1` below our tip (on any
+    /// branch) and it passes the per-message rules (signature included). Bounds what a
+    /// relay passes on to what gossip could carry to it anyway.
+    async fn passable(&self, msg: &UpdateMsg) -> bool {
+        let Ok(Some(base)) = self.chain.header(msg.base()).await else {
+            return false;
+        };
+        let genesis = std::sync::Arc::clone(self.mempool.genesis());
+        let window = u64::from(genesis.limits().staleness_blocks).saturating_add(1);
+        if base.height.saturating_add(window) < self.chain.tip().height {
+            return false;
+        }
+        let msg = msg.clone();
+        tokio::task::spawn_blocking(move || check_msg(&genesis, &msg, 0).is_ok())
+            .await
+            .unwrap_or(false)
     }
 
     /// Waits (up to the embargo) for a parked update's base to arrive and the pool to admit
