@@ -363,7 +363,8 @@ fn send_update(
 ) -> Result<(), NodeError> {
     let msg = UpdateMsg::sign_with(parts, links.mempool.genesis().config().codec, key);
     let own_id = msg.id();
-    let msg_copy = msg.clone();
+    // A copy only for the stem (none in `--solo`): the pool takes the message itself.
+    let for_stem = links.stem.as_ref().map(|stem| (stem.clone(), msg.clone()));
     let sent = match noise {
         Some(n) => n.without_noise(msg.update()),
         None => msg.update().to_vec(),
@@ -372,11 +373,10 @@ fn send_update(
     if admission.is_added() {
         p.local.sent(&sent);
         p.pending.push(own_id, p.local.base());
-        if let Some(stem) = &links.stem {
+        if let Some((stem, msg)) = for_stem {
             // In the background: a slow stem hop must not hold up training. With no peers
             // yet (a lone node, every round) nothing is sent; our miner still has it.
-            let stem = stem.clone();
-            rt.spawn(async move { stem.send_own(msg_copy).await });
+            rt.spawn(async move { stem.send_own(msg).await });
         }
     } else {
         // A full pool, or the tip moved on again: the progress stays local and goes into

@@ -497,28 +497,28 @@ mod tests {
     #[test]
     fn first_spy_guesses_the_earliest_relayer_outside_the_coalition() {
         let id = MsgId::from_bytes([1; 32]);
-        let log = |peer: &str, first: &[(u64, &str)]| NodeLog {
+        let log = |peer: &str, first: &[(u64, &str, bool)]| NodeLog {
             peer: peer.to_owned(),
             own: HashSet::new(),
             first: first
                 .iter()
-                .map(|(t, f)| {
+                .map(|(t, f, stem)| {
                     let s = Sighting {
                         t: *t,
                         from: (*f).to_owned(),
-                        stem: *t == 3,
+                        stem: *stem,
                     };
                     (id.to_bytes(), s)
                 })
                 .collect(),
         };
-        // Node 0 saw it from node 1 at t = 5, node 2 from node 0 (a member) at t = 3 and
-        // node 3 at t = 9.
+        // Node 0 saw it from node 1 at t = 5, node 2 from node 0 (a member) on its stem at
+        // t = 3 and node 3 at t = 9.
         let logs = vec![
-            log("a", &[(5, "b")]),
+            log("a", &[(5, "b", false)]),
             log("b", &[]),
-            log("c", &[(3, "a")]),
-            log("d", &[(9, "c")]),
+            log("c", &[(3, "a", true)]),
+            log("d", &[(9, "c", false)]),
         ];
         let index: HashMap<&str, usize> = logs
             .iter()
