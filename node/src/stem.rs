@@ -10,13 +10,15 @@
 //! A relay validates it exactly as a gossiped update (into its mempool; one whose base
 //! block has not arrived yet is parked, taken, and passed on once the block is in; one
 //! whose base is a recent block off the relay's best chain is checked by the
-//! per-message rules and passed on without entering the pool),
-//! answers `Taken`, and then, with probability `fluff`, publishes it on the updates topic; otherwise it
-//! passes it to a random peer other than the one it came from. A peer that refuses the
-//! hop or does not answer within 2 s is replaced by another, up to three; after that (or
-//! with no peer) the node publishes. Every node on the stem keeps
-//! an embargo timer: if the update has not come back on gossip when it fires, that node
-//! publishes it itself, so a peer that swallows stems delays an update, never loses it.
+//! per-message rules and passed on without entering the pool; one already mined or
+//! based too far back is taken and dropped), answers `Taken`, and then, with
+//! probability `fluff`, publishes it on the updates topic; otherwise it passes it to a
+//! random peer other than the one it came from. A peer that refuses the hop or does not
+//! answer within 5 s is replaced by another, up to three; after that (or with no peer)
+//! the node publishes. Every node on the stem keeps an embargo timer: if the update has
+//! not come back on gossip when it fires, that node publishes it itself, so a peer that
+//! swallows stems delays an update, never loses it. Neither publishes an update it no
+//! longer wants (mined, or gone stale): that would only show who still held it.
 //! The signer and the relays hold the update before gossip does; when its gossip copy
 //! arrives they forward it like any relay (the router answers `Accept`), so not
 //! forwarding does not single out the signer.
@@ -49,7 +51,9 @@ pub const DEFAULT_FLUFF: f64 = 0.25;
 pub const DEFAULT_EMBARGO: Duration = Duration::from_secs(2);
 
 /// How long one hop may take before the sender tries another peer.
-const HOP_TIMEOUT: Duration = Duration::from_secs(2);
+/// Generous: a hop that times out makes the sender try another peer, a second first-hand
+/// witness of the update, while a slow answer on a loaded laptop costs only latency.
+const HOP_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// How often a relay looks whether a parked stem update was admitted.
 const EARLY_POLL: Duration = Duration::from_millis(50);
@@ -83,6 +87,16 @@ impl Default for StemConfig {
             embargo: DEFAULT_EMBARGO,
         }
     }
+}
+
+/// Where a stem node keeps an update it passes on, which says how it learns that the
+/// update is no longer wanted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Held {
+    /// In its mempool (its own, or admitted from the stem).
+    Pool,
+    /// Nowhere: passed on for a recent base off its best chain.
+    No,
 }
 
 /// Updates this node passed along a stem and has not seen on gossip since, by gossip id
@@ -154,7 +168,7 @@ impl Stem {
             o.own(msg.id());
         }
         if self.config.own {
-            self.pass_on(msg, None).await;
+            self.pass_on(msg, None, Held::Pool).await;
         } else {
             self.publish_bytes(msg.encode()).await;
         }
@@ -181,7 +195,7 @@ impl Stem {
         match admission {
             Ok(Admission::Added) => {
                 let this = self.clone();
-                tokio::spawn(async move { this.pass_on(msg, Some(peer)).await });
+                tokio::spawn(async move { this.pass_on(msg, Some(peer), Held::Pool).await });
                 Response::Taken
             }
             // Back on a stem that already passed here (a loop): publish it now.
@@ -199,7 +213,15 @@ impl Stem {
             // witness; a recent base and the per-message rules are enough to pass it on.
             Ok(Admission::NotForTip) if self.passable(&msg).await => {
                 let this = self.clone();
-                tokio::spawn(async move { this.pass_on(msg, Some(peer)).await });
+                tokio::spawn(async move { this.pass_on(msg, Some(peer), Held::No).await });
+                Response::Taken
+            }
+            // Already in our best chain, or based too far below our tip for any chain we
+            // know to carry it: nobody needs it any more, and a refusal would only make
+            // the signer show it to another peer. Taken, and dropped; the signer's
+            // embargo publishes it if it still wants it (its own pool says so).
+            Ok(Admission::AlreadyMined | Admission::NotForTip) => {
+                debug!(%peer, admission = ?admission, "stem update taken and dropped");
                 Response::Taken
             }
             // Its base block has not reached us yet (the stem outran the block): the pool
@@ -223,7 +245,7 @@ impl Stem {
     /// One hop: the signer (`from` none) always passes the update on; a relay publishes it
     /// with probability `fluff`. A peer that refuses it or does not answer is replaced by
     /// another, up to [`HOP_TRIES`] peers; then the update is published.
-    async fn pass_on(&self, msg: UpdateMsg, from: Option<PeerId>) {
+    async fn pass_on(&self, msg: UpdateMsg, from: Option<PeerId>, held: Held) {
         let bytes = msg.encode();
         let key = message_id(&bytes);
         self.lock_pending().insert(key, Instant::now());
@@ -239,7 +261,7 @@ impl Stem {
                 .collect(),
             Err(_) => Vec::new(),
         };
-        let request = Request::Stem(Box::new(msg)).encode();
+        let request = Request::Stem(Box::new(msg.clone())).encode();
         let limits = self.mempool.genesis().decode_limits();
         for _ in 0..HOP_TRIES {
             let Some(next) = self.take_random(&mut choices) else {
@@ -249,7 +271,7 @@ impl Stem {
                 tokio::time::timeout(HOP_TIMEOUT, self.net.request(next, request.clone())).await;
             match answer.map(|r| r.and_then(|b| Response::decode(&b, &limits))) {
                 Ok(Ok(Response::Taken)) => {
-                    self.embargo(key, bytes);
+                    self.embargo(key, msg, bytes, held);
                     return;
                 }
                 other => {
@@ -257,7 +279,23 @@ impl Stem {
                 }
             }
         }
-        self.fluff(key, bytes).await;
+        // No peer took it: publish, unless it was mined (or went stale) meanwhile, when
+        // publishing would only show who still held it.
+        if self.still_wanted(&msg, held).await {
+            self.fluff(key, bytes).await;
+        } else {
+            self.lock_pending().take(&key);
+        }
+    }
+
+    /// Whether an update is still worth publishing: one this node admitted is while its
+    /// pool holds it (mined or stale ones leave the pool); one it only passed on while
+    /// [`Self::passable`] holds.
+    async fn still_wanted(&self, msg: &UpdateMsg, held: Held) -> bool {
+        match held {
+            Held::Pool => matches!(self.mempool.get(msg.id()).await, Ok(Some(_))),
+            Held::No => self.passable(msg).await,
+        }
     }
 
     /// Whether an update the pool refused as not for its tip may still travel the stem:
@@ -286,22 +324,27 @@ impl Stem {
         while Instant::now() < deadline {
             tokio::time::sleep(EARLY_POLL).await;
             if matches!(self.mempool.get(msg.id()).await, Ok(Some(_))) {
-                self.pass_on(msg, Some(from)).await;
+                self.pass_on(msg, Some(from), Held::Pool).await;
                 return;
             }
         }
         debug!(peer = %from, "parked stem update never admitted");
     }
 
-    /// Publishes `bytes` unless their gossip copy arrives within the embargo.
-    fn embargo(&self, key: [u8; 32], bytes: Vec<u8>) {
+    /// Publishes `bytes` unless their gossip copy arrives within the embargo, or the
+    /// update is no longer wanted by then (mined without gossip: a relay's miner took it).
+    fn embargo(&self, key: [u8; 32], msg: UpdateMsg, bytes: Vec<u8>, held: Held) {
         let wait = self.config.embargo.mul_f64(1.0 + self.draw());
         let this = self.clone();
         tokio::spawn(async move {
             tokio::time::sleep(wait).await;
             if this.lock_pending().take(&key) {
-                debug!("stem embargo fired; publishing");
-                this.publish_bytes(bytes).await;
+                if this.still_wanted(&msg, held).await {
+                    debug!("stem embargo fired; publishing");
+                    this.publish_bytes(bytes).await;
+                } else {
+                    debug!("stem embargo fired for an update no longer wanted");
+                }
             }
         });
     }

@@ -1,10 +1,10 @@
 //! The Dandelion stem over the real wire (DESIGN.md §4, "Stem").
 //!
 //! 1. A node's own update leaves on a stem request, not on gossip: a raw peer, the node's
-//!    only peer, receives each of the node's updates as a stem request before any gossip
-//!    copy exists. The raw peer swallows them (answers `Taken`, passes nothing on); the
-//!    node's embargo timer then publishes them itself, so a black hole delays an update
-//!    and never loses it.
+//!    only peer, receives the node's update as a stem request before any gossip copy
+//!    exists. The raw peer swallows it (answers `Taken`, passes nothing on); the node's
+//!    embargo timer then publishes it itself, so a black hole delays an update and never
+//!    loses it; but not one the node mined meanwhile, which nobody needs.
 //! 2. A relay validates before it passes anything on: a valid stem update is taken, lands
 //!    in the relay's mempool and (the relay having no other peer) is published; a
 //!    tampered signature and undecodable bytes are refused as malformed and change
@@ -17,8 +17,9 @@ mod support;
 use std::time::Duration;
 
 use support::raw::RawPeer;
-use swarm_chain::{Encode, Genesis, UpdateMsg};
-use swarm_node::network::message_id;
+use swarm_chain::{CompactBlock, Encode, Genesis, UpdateMsg};
+use swarm_node::chain_service::now_ms;
+use swarm_node::network::{TopicKind, message_id};
 use swarm_node::node::Node;
 use swarm_node::wire::{ErrorCode, Request, Response};
 
@@ -33,7 +34,85 @@ async fn own_updates_leave_on_the_stem_and_the_embargo_publishes_what_a_black_ho
         .expect("test exceeded its budget");
 }
 
+/// A node that does not mine: the update its worker signs on a block the raw peer feeds it
+/// stays in its pool (the tip stands still), so the embargo publishes it when the black
+/// hole keeps it.
 async fn own_updates() {
+    let dir = tempfile::tempdir().unwrap();
+    let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
+    let mut opts = support::options(&genesis, &dir.path().join("a"), Vec::new(), 1);
+    opts.mine = false;
+    let node = Node::start(opts).await.unwrap();
+    let addr = support::listen_addr(&node).await;
+    let hole = RawPeer::attach(&node, &addr).await;
+    hole.wait_connected(node.net().unwrap().local_peer_id()).await;
+    // The worker signed its genesis update before the raw peer connected; a new tip
+    // makes it sign one more, which the raw peer is there to see.
+    let g = node.chain().genesis().clone();
+    let tip = node.chain().tip().hash;
+    let msgs = vec![signed(&g, tip, 7)];
+    let template = node
+        .chain()
+        .template(tip, msgs.clone(), now_ms())
+        .await
+        .unwrap()
+        .unwrap();
+    let ids: Vec<_> = template.msgs.iter().map(UpdateMsg::id).collect();
+    let header =
+        tokio::task::spawn_blocking(move || swarm_chain::testkit::seal_with_pow(template.header))
+            .await
+            .unwrap();
+    hole.serve(msgs);
+    hole.publish(TopicKind::Blocks, CompactBlock { header, ids }.encode())
+        .await;
+    // (Its genesis update may have reached the raw peer too: the one on the fed block
+    // is the one that counts.)
+    let on_fed = || {
+        hole.stems()
+            .into_iter()
+            .find(|s| s.msg.base() == header.hash())
+    };
+    support::eventually(
+        Duration::from_secs(60),
+        "the node's update on the fed block reaches the raw peer on its stem",
+        || {
+            let found = on_fed().is_some();
+            async move { found }
+        },
+    )
+    .await;
+    let stem = on_fed().unwrap();
+    assert!(
+        !stem.gossiped_before,
+        "an own update was gossiped before its stem hop"
+    );
+    assert!(node.mempool().get(stem.msg.id()).await.unwrap().is_some());
+    let gossip_id = message_id(&stem.msg.encode());
+    // The embargo fires 2-4 s after the hop.
+    support::eventually(
+        Duration::from_secs(20),
+        "the embargo publishes a swallowed update",
+        || {
+            let saw = hole.saw(&gossip_id);
+            async move { saw }
+        },
+    )
+    .await;
+    hole.stop();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_embargo_does_not_publish_an_update_mined_before_it_fires() {
+    support::init_logs();
+    let _serial = support::serial().await;
+    tokio::time::timeout(BUDGET, mined_updates())
+        .await
+        .expect("test exceeded its budget");
+}
+
+/// A mining node takes its own updates into its blocks, most well inside the embargo's
+/// 2 s minimum: gossiping one of those would only tell a spy who signed it.
+async fn mined_updates() {
     let dir = tempfile::tempdir().unwrap();
     let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
     let node = Node::start(support::options(
@@ -46,41 +125,33 @@ async fn own_updates() {
     .unwrap();
     let addr = support::listen_addr(&node).await;
     let hole = RawPeer::attach(&node, &addr).await;
-    support::eventually(
-        Duration::from_secs(60),
-        "three of the node's updates reach the raw peer on its stem",
-        || {
-            let n = hole.stems().len();
-            async move { n >= 3 }
-        },
-    )
-    .await;
-    let stems = hole.stems();
-    assert!(
-        stems.iter().all(|(_, gossiped_before)| !gossiped_before),
-        "an own update was gossiped before its stem hop: {stems:?}"
-    );
-    // Each swallowed update comes back on gossip once the node's embargo fires
-    // (2-4 s after the hop).
-    let first = stems.iter().take(3).map(|(id, _)| *id).collect::<Vec<_>>();
-    for id in first {
-        let m = node
-            .mempool()
-            .get(id)
-            .await
-            .unwrap()
-            .or(node_block_msg(&node, id).await)
-            .expect("the node keeps its own update until it is mined");
-        let gossip_id = message_id(&m.encode());
-        support::eventually(
-            Duration::from_secs(20),
-            "the embargo publishes a swallowed update",
-            || {
-                let saw = hole.saw(&gossip_id);
-                async move { saw }
-            },
-        )
-        .await;
+    // Updates seen in the best chain less than 1.5 s after their hop: mined before the
+    // embargo (2-4 s) could fire.
+    let mut early = Vec::new();
+    let started = std::time::Instant::now();
+    while early.len() < 3 {
+        assert!(
+            started.elapsed() < Duration::from_secs(80),
+            "fewer than three updates mined within 1.5 s of their hop: {}",
+            early.len()
+        );
+        for stem in hole.stems() {
+            if stem.at.elapsed() < Duration::from_millis(1500)
+                && !early.iter().any(|m: &UpdateMsg| m.id() == stem.msg.id())
+                && node_block_msg(&node, stem.msg.id()).await.is_some()
+            {
+                early.push(stem.msg.clone());
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    // Past every one's embargo.
+    tokio::time::sleep(Duration::from_secs(6)).await;
+    for m in &early {
+        assert!(
+            !hole.saw(&message_id(&m.encode())),
+            "an update mined before its embargo was gossiped"
+        );
     }
     hole.stop();
 }

@@ -34,9 +34,17 @@ pub struct Seen {
     pub requests: u64,
     /// `GetUpdates` left unanswered (silent mode).
     pub withheld: u64,
-    /// Stem requests received (all answered `Taken` and swallowed): each update's id and
-    /// whether its gossip copy had already arrived.
-    pub stems: Vec<(MsgId, bool)>,
+    /// Stem requests received (all answered `Taken` and swallowed).
+    pub stems: Vec<Stemmed>,
+}
+
+/// One stem request the raw peer swallowed.
+#[derive(Debug, Clone)]
+pub struct Stemmed {
+    pub msg: UpdateMsg,
+    /// Whether its gossip copy had already arrived.
+    pub gossiped_before: bool,
+    pub at: std::time::Instant,
 }
 
 /// A bare peer (module docs).
@@ -117,8 +125,12 @@ impl RawPeer {
                         }
                         if let Ok(Request::Stem(m)) = Request::decode(&data, &limits) {
                             let mut seen = s.lock().unwrap();
-                            let before = seen.gossip.contains(&message_id(&m.encode()));
-                            seen.stems.push((m.id(), before));
+                            let gossiped_before = seen.gossip.contains(&message_id(&m.encode()));
+                            seen.stems.push(Stemmed {
+                                msg: *m,
+                                gossiped_before,
+                                at: std::time::Instant::now(),
+                            });
                         }
                         let answer = answer(&data, &limits, status, &u);
                         s.lock().unwrap().requests += 1;
@@ -171,7 +183,7 @@ impl RawPeer {
     }
 
     /// Stem requests received so far (module docs of `Seen::stems`).
-    pub fn stems(&self) -> Vec<(MsgId, bool)> {
+    pub fn stems(&self) -> Vec<Stemmed> {
         self.seen.lock().unwrap().stems.clone()
     }
 
