@@ -17,8 +17,10 @@
 //! answer within 5 s is replaced by another, up to three; after that (or with no peer)
 //! the node publishes. Every node on the stem keeps an embargo timer: if the update has
 //! not come back on gossip when it fires, that node publishes it itself, so a peer that
-//! swallows stems delays an update, never loses it. Neither publishes an update it no
-//! longer wants (mined, or gone stale): that would only show who still held it.
+//! swallows stems delays an update, never loses it; the signer's timer is twice the
+//! relays', and a stem that loops back to its signer stops there. Neither fallback
+//! publishes an update the node no longer wants (mined, or gone stale): that would only
+//! show who still held it.
 //! The signer and the relays hold the update before gossip does; when its gossip copy
 //! arrives they forward it like any relay (the router answers `Accept`), so not
 //! forwarding does not single out the signer.
@@ -100,21 +102,27 @@ enum Held {
 }
 
 /// Updates this node passed along a stem and has not seen on gossip since, by gossip id
-/// (what the router knows a gossip copy by).
+/// (what the router knows a gossip copy by): when, and whether this node signed it.
 #[derive(Debug, Default)]
-struct Pending(HashMap<[u8; 32], Instant>);
+struct Pending(HashMap<[u8; 32], (Instant, bool)>);
 
 impl Pending {
-    fn insert(&mut self, id: [u8; 32], now: Instant) {
+    fn insert(&mut self, id: [u8; 32], now: Instant, own: bool) {
         self.0
-            .retain(|_, at| now.saturating_duration_since(*at) < PENDING_TTL);
+            .retain(|_, (at, _)| now.saturating_duration_since(*at) < PENDING_TTL);
         if self.0.len() < MAX_PENDING {
-            self.0.insert(id, now);
+            let own = own || self.0.get(&id).is_some_and(|(_, o)| *o);
+            self.0.insert(id, (now, own));
         }
     }
 
     fn take(&mut self, id: &[u8; 32]) -> bool {
         self.0.remove(id).is_some()
+    }
+
+    /// `Some(own)` while `id` is pending.
+    fn get(&self, id: &[u8; 32]) -> Option<bool> {
+        self.0.get(id).map(|(_, own)| *own)
     }
 }
 
@@ -198,12 +206,18 @@ impl Stem {
                 tokio::spawn(async move { this.pass_on(msg, Some(peer), Held::Pool).await });
                 Response::Taken
             }
-            // Back on a stem that already passed here (a loop): publish it now.
+            // Back on a stem that already passed here (a loop; with few peers, one in
+            // two or three stems comes back to its signer): this visit is a relay's like
+            // any other. Publishing at once here would make the signer the fluffing node
+            // of every stem that loops back to it. One already on gossip needs nothing.
+            // Back at its signer, it stops: passing it on would show the next peer the
+            // update first-hand once more; the relays' embargoes publish it.
             Ok(Admission::Duplicate) => {
-                let bytes = msg.encode();
-                let key = message_id(&bytes);
-                if self.lock_pending().take(&key) {
-                    self.publish_bytes(bytes).await;
+                let key = message_id(&msg.encode());
+                let pending = self.lock_pending().get(&key);
+                if pending == Some(false) {
+                    let this = self.clone();
+                    tokio::spawn(async move { this.pass_on(msg, Some(peer), Held::Pool).await });
                 }
                 Response::Taken
             }
@@ -248,7 +262,8 @@ impl Stem {
     async fn pass_on(&self, msg: UpdateMsg, from: Option<PeerId>, held: Held) {
         let bytes = msg.encode();
         let key = message_id(&bytes);
-        self.lock_pending().insert(key, Instant::now());
+        self.lock_pending()
+            .insert(key, Instant::now(), from.is_none());
         if from.is_some() && self.draw() < self.config.fluff {
             self.fluff(key, bytes).await;
             return;
@@ -271,7 +286,7 @@ impl Stem {
                 tokio::time::timeout(HOP_TIMEOUT, self.net.request(next, request.clone())).await;
             match answer.map(|r| r.and_then(|b| Response::decode(&b, &limits))) {
                 Ok(Ok(Response::Taken)) => {
-                    self.embargo(key, msg, bytes, held);
+                    self.embargo(key, msg, bytes, held, from.is_none());
                     return;
                 }
                 other => {
@@ -333,8 +348,15 @@ impl Stem {
 
     /// Publishes `bytes` unless their gossip copy arrives within the embargo, or the
     /// update is no longer wanted by then (mined without gossip: a relay's miner took it).
-    fn embargo(&self, key: [u8; 32], msg: UpdateMsg, bytes: Vec<u8>, held: Held) {
-        let wait = self.config.embargo.mul_f64(1.0 + self.draw());
+    /// The signer waits twice as long as its relays: it is the last resort, and a signer
+    /// that publishes its own update names itself to whoever it reaches first.
+    fn embargo(&self, key: [u8; 32], msg: UpdateMsg, bytes: Vec<u8>, held: Held, own: bool) {
+        let base = if own {
+            self.config.embargo.saturating_mul(2)
+        } else {
+            self.config.embargo
+        };
+        let wait = base.mul_f64(1.0 + self.draw());
         let this = self.clone();
         tokio::spawn(async move {
             tokio::time::sleep(wait).await;
@@ -394,15 +416,18 @@ mod tests {
     fn pending_forgets_old_entries_and_is_bounded() {
         let mut p = Pending::default();
         let t0 = Instant::now();
-        p.insert([1; 32], t0);
-        p.insert([2; 32], t0 + PENDING_TTL + Duration::from_secs(1));
+        p.insert([1; 32], t0, true);
+        p.insert([2; 32], t0 + PENDING_TTL + Duration::from_secs(1), false);
         assert!(!p.take(&[1; 32]), "expired");
+        assert_eq!(p.get(&[2; 32]), Some(false));
+        p.insert([2; 32], t0 + PENDING_TTL + Duration::from_secs(1), true);
+        assert_eq!(p.get(&[2; 32]), Some(true), "once own, own");
         assert!(p.take(&[2; 32]));
         assert!(!p.take(&[2; 32]), "taken once");
         for i in 0..MAX_PENDING + 10 {
             let mut id = [0u8; 32];
             id[..8].copy_from_slice(&(i as u64).to_le_bytes());
-            p.insert(id, t0);
+            p.insert(id, t0, false);
         }
         assert_eq!(p.0.len(), MAX_PENDING);
     }

@@ -45,7 +45,8 @@ async fn own_updates() {
     let node = Node::start(opts).await.unwrap();
     let addr = support::listen_addr(&node).await;
     let hole = RawPeer::attach(&node, &addr).await;
-    hole.wait_connected(node.net().unwrap().local_peer_id()).await;
+    hole.wait_connected(node.net().unwrap().local_peer_id())
+        .await;
     // The worker signed its genesis update before the raw peer connected; a new tip
     // makes it sign one more, which the raw peer is there to see.
     let g = node.chain().genesis().clone();

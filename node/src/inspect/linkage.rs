@@ -89,6 +89,13 @@ pub struct CoalitionScore {
     pub origin_first_spy: f64,
     /// Of the stem-aware estimator.
     pub origin_stem_aware: f64,
+    /// Share of the guesses whose earliest sighting came on a stem (the rest on gossip).
+    pub origin_stem_share: f64,
+    /// First-spy accuracy on those (where the leak is: the first relay naming its
+    /// predecessor) ...
+    pub origin_stem_hit: f64,
+    /// ... and on the gossip sightings (a signer publishing itself).
+    pub origin_gossip_hit: f64,
     /// 1 / honest nodes.
     pub origin_chance: f64,
     /// Linkage trials (consecutive update pairs of honest nodes), summed over coalitions.
@@ -303,7 +310,7 @@ fn score_coalition(
     updates: &[Carried],
     spreads: &[f64; 4],
     index: &HashMap<&str, usize>,
-) -> (usize, [f64; 2], usize, Vec<f64>) {
+) -> (usize, [f64; 4], usize, Vec<f64>) {
     let honest = logs.len() - coalition.len();
     let visible: Vec<&Carried> = updates
         .iter()
@@ -323,10 +330,15 @@ fn score_coalition(
         .map(|(id, s)| (*id, s.map(|(g, _)| g)))
         .collect();
     let (mut first_spy, mut stem_aware) = (0.0, 0.0);
+    let (mut stem_seen, mut stem_hit) = (0.0, 0.0);
     for u in &visible {
         let (a, b) = match sightings.get(&u.id).copied().flatten() {
             Some((g, stem)) => {
                 let hit = f64::from(u8::from(g == u.origin));
+                if stem {
+                    stem_seen += 1.0;
+                    stem_hit += hit;
+                }
                 let others = if g == u.origin || honest < 2 {
                     0.0
                 } else {
@@ -402,7 +414,12 @@ fn score_coalition(
             trials += 1;
         }
     }
-    (visible.len(), [first_spy, stem_aware], trials, link)
+    (
+        visible.len(),
+        [first_spy, stem_aware, stem_seen, stem_hit],
+        trials,
+        link,
+    )
 }
 
 /// Runs the attack for coalitions of each size in `sizes` (module docs).
@@ -445,13 +462,14 @@ pub fn linkage(
             });
         }
         let sets = subsets(logs.len(), k);
-        let (mut trials, mut hits, mut link_trials) = (0usize, [0.0f64; 2], 0usize);
+        let (mut trials, mut hits, mut link_trials) = (0usize, [0.0f64; 4], 0usize);
         let mut link = vec![0.0; FEATURES.len()];
         for c in &sets {
             let (t, h, lt, l) = score_coalition(c, &logs, &updates, &spreads, &index);
             trials += t;
-            hits[0] += h[0];
-            hits[1] += h[1];
+            for (a, b) in hits.iter_mut().zip(h) {
+                *a += b;
+            }
             link_trials += lt;
             for (a, b) in link.iter_mut().zip(l) {
                 *a += b;
@@ -464,6 +482,11 @@ pub fn linkage(
             origin_accuracy: hits[0].max(hits[1]) / trials.max(1) as f64,
             origin_first_spy: hits[0] / trials.max(1) as f64,
             origin_stem_aware: hits[1] / trials.max(1) as f64,
+            origin_stem_share: hits[2] / trials.max(1) as f64,
+            origin_stem_hit: hits[3] / hits[2].max(1.0),
+            // Guesses without any sighting scored chance in `first_spy`; close enough
+            // for a breakdown (the logs see every on-chain update).
+            origin_gossip_hit: (hits[0] - hits[3]) / (trials as f64 - hits[2]).max(1.0),
             origin_chance: 1.0 / (logs.len() - k) as f64,
             link_trials,
             link_accuracy: link
