@@ -135,7 +135,13 @@ pub struct ModelConfig {
     pub activation: Activation,
     /// Seed of rl's deterministic init.
     pub init_seed: u64,
-    /// Length of the flat parameter vector (actor then critic).
+    /// The layers the chain carries, as indices into each MLP's linear layers (0 the
+    /// input layer, `hidden.len()` the output layer), strictly ascending: a proper subset,
+    /// the rest stay private to each robot. Absent: every layer is shared.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shared_layers: Option<Vec<u32>>,
+    /// Length of the flat parameter vector the chain carries (actor then critic; of the
+    /// shared layers only, when `shared_layers` is set).
     pub param_count: u32,
     /// How many of those are the actor's (the first ones).
     pub actor_params: u32,
@@ -316,6 +322,23 @@ impl GenesisConfig {
                 &format!("{:?}", m.hidden),
                 "a non-empty list of widths >= 1",
             ));
+        }
+        if let Some(shared) = &m.shared_layers {
+            let layers = m.hidden.len().saturating_add(1);
+            let ascending = shared.windows(2).all(|w| w.first() < w.last());
+            let in_range = shared
+                .iter()
+                .all(|&l| usize::try_from(l).is_ok_and(|l| l < layers));
+            if shared.is_empty() || shared.len() >= layers || !ascending || !in_range {
+                return Err(field(
+                    "model.shared_layers",
+                    &format!("{shared:?}"),
+                    format!(
+                        "strictly ascending layer indices below {layers}, not all of them \
+                         (absent shares every layer)"
+                    ),
+                ));
+            }
         }
         if m.param_count == 0 {
             return Err(field("model.param_count", &0, ">= 1"));

@@ -83,7 +83,7 @@ fn wrong_type_is_named() {
 
 #[test]
 fn out_of_range_is_named() {
-    let cases: [(&str, fn(&mut Value)); 14] = [
+    let cases: [(&str, fn(&mut Value)); 18] = [
         ("limits.min_updates", |v| {
             v["limits"]["min_updates"] = 0.into();
         }),
@@ -121,6 +121,19 @@ fn out_of_range_is_named() {
         }),
         ("model.actor_params", |v| {
             v["model"]["actor_params"] = 64.into();
+        }),
+        // hidden [4]: layers 0 and 1; a proper, ascending subset of them.
+        ("model.shared_layers", |v| {
+            v["model"]["shared_layers"] = serde_json::json!([]);
+        }),
+        ("model.shared_layers", |v| {
+            v["model"]["shared_layers"] = serde_json::json!([0, 1]);
+        }),
+        ("model.shared_layers", |v| {
+            v["model"]["shared_layers"] = serde_json::json!([2]);
+        }),
+        ("model.shared_layers", |v| {
+            v["model"]["shared_layers"] = serde_json::json!([1, 1]);
         }),
         ("chain_name", |v| v["chain_name"] = "".into()),
         ("difficulty.initial_target", |v| {

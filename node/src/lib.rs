@@ -22,6 +22,7 @@
 //! RPC's JSON views and the one client of the RPC, which `swarm-cli` uses). Arrows:
 //! node -> worker, api, chain, consensus, rl.
 
+mod atomic_file;
 pub mod chain_service;
 pub mod cli;
 pub mod early_updates;
@@ -33,6 +34,7 @@ pub mod miner;
 pub mod network;
 pub mod node;
 pub mod observe;
+pub mod own_layers;
 pub mod privacy;
 pub mod round_log;
 pub mod router;

@@ -359,11 +359,14 @@ fn start_worker(
         Some(s) => s,
         None => worker::random_seed()?,
     };
+    let (own, private_store) = crate::own_layers::PrivateLayers::open(&opts.data_dir, genesis)?;
     let cfg = WorkerConfig {
         arm,
         ppo: genesis.ppo.clone(),
         model: genesis.model.clone(),
         seed,
+        own,
+        private_store,
     };
     let privacy = match opts.dp {
         Some(dp) => {

@@ -137,19 +137,11 @@ impl Privacy {
     /// Writes the ledger whole to a temporary file, syncs it and renames it over the old
     /// one: a crash leaves either ledger, never half of one.
     fn write(&self) -> Result<(), NodeError> {
-        let io = |e: std::io::Error| NodeError::Io {
+        let bytes = serde_json::to_vec(&self.ledger).map_err(|e| NodeError::Io {
             context: format!("writing {}", self.path.display()),
-            source: e,
-        };
-        let tmp = self.path.with_extension("json.tmp");
-        let bytes = serde_json::to_vec(&self.ledger).map_err(|e| io(std::io::Error::other(e)))?;
-        {
-            use std::io::Write as _;
-            let mut f = std::fs::File::create(&tmp).map_err(io)?;
-            f.write_all(&bytes).map_err(io)?;
-            f.sync_all().map_err(io)?;
-        }
-        std::fs::rename(&tmp, &self.path).map_err(io)
+            source: std::io::Error::other(e),
+        })?;
+        crate::atomic_file::write(&self.path, "json.tmp", &bytes)
     }
 
     /// Where the budget stands (for `/status`, the progress line and `swarm-cli status`).

@@ -32,9 +32,11 @@ use crate::chain_service::{ChainHandle, Tip};
 use crate::mempool::MempoolHandle;
 use crate::metrics::Metrics;
 use crate::network::NetworkClient;
+use crate::own_layers::{PrivateLayers, SAVE_EVERY};
 use crate::privacy::{Privacy, Release};
 use crate::shares::ShareBook;
 use crate::supervisor::Essential;
+use swarm_worker::layers::OwnModel;
 use swarm_worker::local_model::LocalModel;
 use swarm_worker::privacy::Privatised;
 
@@ -49,6 +51,10 @@ pub struct WorkerConfig {
     pub model: ModelConfig,
     /// Seed of the local envs and action sampling.
     pub seed: u64,
+    /// The robot's full model (its private layers, when genesis keeps some local).
+    pub own: OwnModel,
+    /// Where the private layers are kept (none when every layer is shared).
+    pub private_store: Option<PrivateLayers>,
 }
 
 /// What the worker needs from the rest of the node.
@@ -156,11 +162,15 @@ pub fn spawn(
         .map(|_| ArmEnv::new(cfg.arm.clone()))
         .collect::<Result<Vec<_>, _>>()?;
     let worker = Worker::new(envs, &cfg.model, &cfg.ppo, cfg.seed)?;
+    let own = Own {
+        model: cfg.own.clone(),
+        store: cfg.private_store.clone(),
+    };
     std::thread::Builder::new()
         .name("ppo".to_owned())
         .spawn(move || {
             let _essential = essential;
-            if let Err(e) = run(worker, &links, privacy, &rt)
+            if let Err(e) = run(worker, own, &links, privacy, &rt)
                 && !*links.stop.borrow()
             {
                 warn!(error = %e, "worker stopped");
@@ -190,6 +200,18 @@ struct Progress {
     budget_logged: bool,
 }
 
+/// The robot's full model and where its private layers are kept.
+struct Own {
+    model: OwnModel,
+    store: Option<PrivateLayers>,
+}
+
+impl Own {
+    fn save(&self) -> Result<(), NodeError> {
+        self.store.as_ref().map_or(Ok(()), |s| s.save(&self.model))
+    }
+}
+
 /// One round's wall-clock split.
 struct RoundTimes {
     train: Duration,
@@ -199,6 +221,7 @@ struct RoundTimes {
 
 fn run(
     mut worker: Worker<ArmEnv>,
+    mut own: Own,
     links: &WorkerLinks,
     privacy: Option<Privacy>,
     rt: &Handle,
@@ -225,10 +248,13 @@ fn run(
     while !*stop.borrow() {
         let validated_before = links.metrics.validate_seconds.get();
         let started = Instant::now();
-        let out = worker.run_round(p.local.params())?;
+        let out = worker.run_round(own.model.with_shared(p.local.params()))?;
         let train = started.elapsed();
         p.round = p.round.saturating_add(1);
-        p.local.trained(out.params);
+        p.local.trained(own.model.trained(out.params));
+        if p.round.is_multiple_of(SAVE_EVERY) {
+            own.save()?;
+        }
         let stats = UpdateStats {
             episodes: u32::try_from(out.episodes.episodes).unwrap_or(u32::MAX),
             mean_return: out.episodes.mean_return,
@@ -276,7 +302,7 @@ fn run(
         };
         record_round(&p, &worker, links, &times, stats, validated_before);
     }
-    Ok(())
+    own.save()
 }
 
 /// Under differential privacy, clips and noises `update` and records it in the ledger.

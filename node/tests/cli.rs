@@ -650,8 +650,14 @@ fn malformed_arguments_fail_at_parse_time() {
     let a = parse(&["--rpc", "127.0.0.1:47200", "eval", "12"]).unwrap();
     assert_eq!(a.source.rpc.as_deref(), Some("http://127.0.0.1:47200"));
     match a.command {
-        Command::Eval { id, episodes, seed } => {
+        Command::Eval {
+            id,
+            episodes,
+            seed,
+            private_layers,
+        } => {
             assert_eq!((id, episodes, seed), (BlockId::Height(12), 100, 0));
+            assert_eq!(private_layers, None);
         }
         other => panic!("{other:?}"),
     }

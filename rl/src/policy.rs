@@ -261,6 +261,43 @@ impl Policy {
         (actor, log_std, critic)
     }
 
+    /// The ranges of the flat vector that layers `shared` occupy (each an index into the
+    /// MLPs' linear layers: 0 the input layer, `hidden.len()` the output layer), in layout
+    /// order: the actor's chosen layers (weight, then bias), `log_std` with the actor's
+    /// output layer, then the critic's chosen layers. A robot keeps the other layers to
+    /// itself: they never leave it (the chain carries the shared ranges, concatenated).
+    ///
+    /// # Errors
+    /// `shared` empty, not strictly ascending, or naming a layer the MLPs lack.
+    pub fn layer_ranges(&self, shared: &[usize]) -> Result<Vec<std::ops::Range<usize>>, RlError> {
+        let layers = self.actor.layers();
+        let ascending = shared.windows(2).all(|w| w[0] < w[1]);
+        if shared.is_empty() || !ascending || shared.iter().any(|&l| l >= layers) {
+            return Err(RlError::Config {
+                field: "model.shared_layers".into(),
+                problem: format!(
+                    "{shared:?} must be non-empty, strictly ascending layer indices below {layers}"
+                ),
+            });
+        }
+        let mut ranges: Vec<std::ops::Range<usize>> = Vec::new();
+        let mut push = |r: std::ops::Range<usize>| match ranges.last_mut() {
+            Some(last) if last.end == r.start => last.end = r.end,
+            _ => ranges.push(r),
+        };
+        let actor_mlp = self.actor.param_count();
+        for (mlp, at) in [(&self.actor, 0), (&self.critic, self.actor_len())] {
+            for &l in shared {
+                let (_, n_out, w, b) = mlp.layer(l);
+                push(at + w..at + b + n_out);
+                if at == 0 && l + 1 == layers && self.log_std_len > 0 {
+                    push(actor_mlp..actor_mlp + self.log_std_len);
+                }
+            }
+        }
+        Ok(ranges)
+    }
+
     /// The deterministic initial parameters (see the module docs).
     pub fn init(&self, seed: u64) -> Vec<f32> {
         let mut key = [0u8; 32];
@@ -439,6 +476,39 @@ fn orthogonal(rng: &mut ChaCha20Rng, out: usize, inp: usize, gain: f64, w: &mut 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn layer_ranges_pick_each_mlps_layers_with_log_std_beside_the_actor_head() {
+        let cfg = ModelConfig {
+            hidden: vec![4],
+            ..ModelConfig::default()
+        };
+        let discrete = EnvSpec {
+            obs_dim: 2,
+            action: ActionSpace::Discrete(vec![2]),
+        };
+        let p = Policy::new(&discrete, &cfg).unwrap();
+        // Actor: [0, 12) layer 0 (2x4 + 4), [12, 22) layer 1 (4x2 + 2); critic from 22:
+        // [22, 34) layer 0, [34, 39) layer 1 (4x1 + 1).
+        assert_eq!(p.param_count(), 39);
+        assert_eq!(p.layer_ranges(&[1]).unwrap(), vec![12..22, 34..39]);
+        assert_eq!(p.layer_ranges(&[0]).unwrap(), vec![0..12, 22..34]);
+        assert_eq!(p.layer_ranges(&[0, 1]).unwrap(), vec![0..39], "merged");
+        let continuous = EnvSpec {
+            obs_dim: 2,
+            action: ActionSpace::Continuous(2),
+        };
+        let p = Policy::new(&continuous, &cfg).unwrap();
+        // Actor MLP 22, log_std [22, 24), critic from 24.
+        assert_eq!(p.layer_ranges(&[1]).unwrap(), vec![12..24, 36..41]);
+        assert_eq!(p.layer_ranges(&[0]).unwrap(), vec![0..12, 24..36]);
+        for bad in [&[][..], &[2], &[1, 0], &[1, 1]] {
+            assert!(
+                matches!(p.layer_ranges(bad), Err(RlError::Config { .. })),
+                "{bad:?}"
+            );
+        }
+    }
 
     fn spec_discrete() -> EnvSpec {
         EnvSpec {

@@ -16,7 +16,7 @@ use swarm_worker::genesis::NodeGenesis;
 
 use crate::error::SimError;
 use crate::run::{RunResult, StopRule, run_until};
-use crate::swarm::{DpNoise, NetworkConfig, Swarm};
+use crate::swarm::{ArmSpread, DpNoise, NetworkConfig, Swarm};
 
 /// The grid and how each run stops.
 #[derive(Debug, Clone)]
@@ -35,6 +35,8 @@ pub struct ExperimentConfig {
     pub threads: usize,
     /// Differential privacy at every worker (`NetworkConfig::dp`).
     pub dp: Option<DpNoise>,
+    /// Robots that differ (`NetworkConfig::arm_spread`).
+    pub arm_spread: Option<ArmSpread>,
     /// Where the files go.
     pub out: PathBuf,
 }
@@ -109,6 +111,7 @@ pub fn run_experiment(
                 rounds_per_block: cfg.rounds_per_block,
                 threads: cfg.threads,
                 dp: cfg.dp,
+                arm_spread: cfg.arm_spread,
                 ..NetworkConfig::honest(n, seed)
             };
             let mut swarm = Swarm::new(genesis.clone(), &net)?;

@@ -32,6 +32,8 @@ pub struct Overrides {
     pub ppo: Option<serde_json::Map<String, Value>>,
     /// `model.hidden`.
     pub hidden: Option<Vec<u32>>,
+    /// `model.shared_layers` (the rest stay private to each worker).
+    pub shared_layers: Option<Vec<u32>>,
     /// `limits.min_updates`.
     pub min_updates: Option<u32>,
     /// `limits.max_updates`.
@@ -74,6 +76,9 @@ impl Overrides {
         }
         if let Some(h) = &self.hidden {
             spec.hidden.clone_from(h);
+        }
+        if let Some(l) = &self.shared_layers {
+            spec.shared_layers = Some(l.clone());
         }
         if let Some(n) = self.min_updates {
             spec.min_updates = n;

@@ -27,19 +27,22 @@
 //! experiment (N x seeds -> csv, svg, md) | byzantine (rules x attacks) | trust (a
 //! Byzantine miner) | sybil (compute x pseudonyms) | nodes (real
 //! swarm-node processes, the same evaluation)                         report, plot
+//! leakage: shadow workers -> a probe of what one update tells of a robot's build
 //! ```
 //!
 //! Modules: [`genesis`] (which chain), [`ledger`] (an in-memory `ChainView`), [`swarm`]
 //! (the round), [`byzantine`] (harmful-but-valid updates), [`miner`] (a Byzantine miner's
 //! blocks), [`run`] (stop rule, curve),
 //! [`experiment`], [`attacks`], [`trust`] and [`sybil`] (the grids and their files), [`plot`] (SVG),
-//! [`nodes`] (the same measurement against real node processes).
+//! [`nodes`] (the same measurement against real node processes), [`leakage`] (the
+//! attribute-inference attack on updates, with and without DP).
 
 pub mod attacks;
 pub mod byzantine;
 pub mod error;
 pub mod experiment;
 pub mod genesis;
+pub mod leakage;
 pub mod ledger;
 pub mod miner;
 pub mod nodes;

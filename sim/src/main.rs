@@ -17,6 +17,7 @@ use clap::{Args, Parser, Subcommand};
 use swarm_sim::byzantine::Attack;
 use swarm_sim::genesis::{self, Overrides};
 use swarm_sim::miner::MinerAttack;
+use swarm_sim::swarm::ArmSpread;
 use swarm_sim::{NetworkConfig, SimError, StopRule, Swarm, run_until};
 
 #[derive(Debug, Parser)]
@@ -43,6 +44,70 @@ enum Cmd {
     Sybil(SybilArgs),
     /// Confirms a simulated figure with real swarm-node processes on 127.0.0.1.
     Nodes(NodesArgs),
+    /// What one update reveals: an attacker's shadow workers learn to tell a robot's
+    /// build (links shorter or longer) from its update; accuracy with and without DP.
+    Leakage(LeakageArgs),
+}
+
+#[derive(Debug, Args)]
+struct LeakageArgs {
+    /// Shadow workers the attacker trains.
+    #[arg(long, default_value_t = 40)]
+    shadows: usize,
+    /// Victims whose build is guessed.
+    #[arg(long, default_value_t = 60)]
+    victims: usize,
+    /// The two builds' links are x(1 - SPREAD) and x(1 + SPREAD) of genesis's.
+    #[arg(long, default_value_t = 0.3)]
+    spread: f32,
+    /// Run seeds (one attack each).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+    seeds: Vec<u64>,
+    /// DP: clip every update to this L2 norm (both sides), with --dp-noise.
+    #[arg(long, value_name = "C", requires = "dp_noise")]
+    dp_clip: Option<f64>,
+    /// DP: noise multiplier (standard deviation over the clip).
+    #[arg(long, value_name = "SIGMA", requires = "dp_clip")]
+    dp_noise: Option<f64>,
+    /// The delta the DP bound is stated at.
+    #[arg(long, default_value_t = 1e-5)]
+    dp_delta: f64,
+    #[command(flatten)]
+    genesis: GenesisArgs,
+}
+
+fn leakage(args: &LeakageArgs) -> Result<(), SimError> {
+    use swarm_sim::leakage::{LeakageConfig, run_leakage};
+    let g = args.genesis.load()?;
+    println!("genesis {}", genesis_note(&g));
+    let dp = args
+        .dp_clip
+        .zip(args.dp_noise)
+        .map(|(clip, noise_multiplier)| swarm_sim::swarm::DpNoise {
+            clip,
+            noise_multiplier,
+        });
+    println!("seed,victims,accuracy,epsilon_one_release,accuracy_bound");
+    for &seed in &args.seeds {
+        let r = run_leakage(
+            &g,
+            &LeakageConfig {
+                shadows: args.shadows,
+                victims: args.victims,
+                spread: args.spread,
+                dp,
+                delta: args.dp_delta,
+                seed,
+            },
+        )?;
+        let (eps, bound) = r
+            .dp_bound
+            .map_or((String::from("inf"), String::from("1")), |(e, b)| {
+                (format!("{e:.3}"), format!("{b:.3}"))
+            });
+        println!("{seed},{},{:.3},{eps},{bound}", r.victims, r.accuracy);
+    }
+    Ok(())
 }
 
 #[derive(Debug, Args)]
@@ -81,10 +146,28 @@ struct ExperimentArgs {
     /// The delta --dp-epsilon is at.
     #[arg(long, default_value_t = 1e-5)]
     dp_delta: f64,
+    /// Robots that differ: LENGTH,MASS draws each worker's link lengths from x(1 +- LENGTH)
+    /// and masses from x[1/MASS, MASS] of genesis's arm (e.g. 0.3,2), and measures success
+    /// on each worker's own arm.
+    #[arg(long, value_name = "LENGTH,MASS", value_parser = parse_spread)]
+    arm_spread: Option<[f32; 2]>,
     #[command(flatten)]
     genesis: GenesisArgs,
     #[command(flatten)]
     stop: StopArgs,
+}
+
+fn parse_spread(s: &str) -> Result<[f32; 2], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let [l, m] = parts.as_slice() else {
+        return Err(format!("`{s}`: expected LENGTH,MASS, e.g. 0.3,2"));
+    };
+    let l: f32 = l.trim().parse().map_err(|e| format!("LENGTH `{l}`: {e}"))?;
+    let m: f32 = m.trim().parse().map_err(|e| format!("MASS `{m}`: {e}"))?;
+    if !((0.0..1.0).contains(&l) && m >= 1.0 && m.is_finite()) {
+        return Err(format!("`{s}`: LENGTH must be in [0, 1) and MASS >= 1"));
+    }
+    Ok([l, m])
 }
 
 #[derive(Debug, Args)]
@@ -247,6 +330,10 @@ struct GenesisArgs {
     /// `model.hidden`, e.g. 64,64.
     #[arg(long, value_delimiter = ',')]
     hidden: Option<Vec<u32>>,
+    /// `model.shared_layers`: the layers the chain carries, e.g. 1,2 (of 0..=3 with three
+    /// hidden layers); the rest stay private to each worker.
+    #[arg(long, value_delimiter = ',')]
+    shared_layers: Option<Vec<u32>>,
     /// `limits.max_updates`.
     #[arg(long)]
     max_updates: Option<u32>,
@@ -285,6 +372,7 @@ impl GenesisArgs {
             codec: json("--codec", self.codec.as_ref())?,
             ppo: json("--ppo", self.ppo.as_ref())?,
             hidden: self.hidden.clone(),
+            shared_layers: self.shared_layers.clone(),
             max_updates: self.max_updates,
             staleness_blocks: self.staleness_blocks,
             max_norm_to_median: self.max_norm_to_median,
@@ -488,6 +576,9 @@ fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
         rounds_per_block: args.rounds_per_block,
         threads: args.threads,
         dp: dp_noise(args, &g)?,
+        arm_spread: args
+            .arm_spread
+            .map(|[length, mass]| ArmSpread { length, mass }),
         out: args.out.clone(),
     };
     let results = run_experiment(&g, &cfg, |r| {
@@ -904,6 +995,7 @@ fn main() -> ExitCode {
         Cmd::Trust(a) => trust(a),
         Cmd::Sybil(a) => sybil(a),
         Cmd::Nodes(a) => nodes(a),
+        Cmd::Leakage(a) => leakage(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

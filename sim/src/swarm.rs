@@ -32,10 +32,11 @@ use rand_chacha::{ChaCha8Rng, ChaCha20Rng};
 use swarm_chain::update::{Pseudonym, UpdateMsg, UpdateParts, UpdateStats};
 use swarm_chain::validate::ChainView;
 use swarm_chain::{BlockHash, ChainId, SealedHeader, build_template};
-use swarm_rl::arm::ArmEnv;
+use swarm_rl::arm::{ArmConfig, ArmEnv};
 use swarm_rl::policy::Policy;
 use swarm_rl::round::{EvalStats, RoundOutput, Worker, evaluate};
 use swarm_worker::genesis::NodeGenesis;
+use swarm_worker::layers::OwnModel;
 use swarm_worker::local_model::LocalModel;
 use swarm_worker::privacy::privatise;
 
@@ -82,6 +83,35 @@ pub struct NetworkConfig {
     /// kept out of error feedback (swarm-worker's `privacy`), as the node's `--dp-clip` /
     /// `--dp-noise`.
     pub dp: Option<DpNoise>,
+    /// Robots that differ: each honest worker's arm is genesis's with its link lengths and
+    /// masses drawn from these bands (from a stream of the run seed), and success is
+    /// measured on every worker's own arm.
+    pub arm_spread: Option<ArmSpread>,
+}
+
+/// How far simulated robots differ, per link: length `x U(1 - length, 1 + length)`, mass
+/// `x mass^U(-1, 1)` (log-uniform in `[1 / mass, mass]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmSpread {
+    /// Relative half-width of the link-length band (0.3: +-30 %).
+    pub length: f32,
+    /// Largest mass factor (2: masses x0.5-2).
+    pub mass: f32,
+}
+
+impl ArmSpread {
+    /// Worker `i`'s arm in a run with seed `seed`.
+    pub fn arm(&self, base: &ArmConfig, seed: u64, i: usize) -> ArmConfig {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed.rotate_left(29) ^ (0x6172_6d00 + i as u64));
+        let mut arm = base.clone();
+        for l in &mut arm.link_lengths {
+            *l *= 1.0 + self.length * rng.random_range(-1.0f32..=1.0);
+        }
+        for m in &mut arm.link_masses {
+            *m *= self.mass.powf(rng.random_range(-1.0f32..=1.0));
+        }
+        arm
+    }
 }
 
 /// The Gaussian mechanism's two settings.
@@ -111,6 +141,7 @@ impl NetworkConfig {
             byzantine_compute: None,
             byzantine_burst: false,
             dp: None,
+            arm_spread: None,
         }
     }
 }
@@ -162,6 +193,8 @@ pub struct Swarm {
     ledger: Ledger,
     workers: Vec<Worker<ArmEnv>>,
     locals: Vec<LocalModel>,
+    /// Each worker's full model: its private layers (genesis `model.shared_layers`).
+    own: Vec<OwnModel>,
     rounds_per_block: usize,
     byzantine: Option<(usize, Attack)>,
     byzantine_miner: Option<(f64, MinerAttack)>,
@@ -187,6 +220,9 @@ pub struct Swarm {
     chance: ChaCha8Rng,
     policy: Policy,
     eval_env: ArmEnv,
+    /// Each worker's own arm, when success is measured on them (robots that differ, or
+    /// private layers): evaluation then pools the workers' own models on their own arms.
+    own_eval: Option<Vec<ArmEnv>>,
 }
 
 impl Swarm {
@@ -223,14 +259,34 @@ impl Swarm {
             check_dp(dp, &genesis)?;
         }
         let ppo = &genesis.ppo;
-        let workers = (0..cfg.workers)
-            .map(|i| {
+        let arms: Vec<ArmConfig> = (0..cfg.workers)
+            .map(|i| match cfg.arm_spread {
+                Some(spread) => spread.arm(&genesis.arm, cfg.seed, i),
+                None => genesis.arm.clone(),
+            })
+            .collect();
+        let workers = arms
+            .iter()
+            .enumerate()
+            .map(|(i, arm)| {
                 let envs = (0..ppo.num_envs)
-                    .map(|_| ArmEnv::new(genesis.arm.clone()))
+                    .map(|_| ArmEnv::new(arm.clone()))
                     .collect::<Result<Vec<_>, _>>()?;
                 Worker::new(envs, &genesis.model, ppo, worker_seed(cfg.seed, i))
             })
             .collect::<Result<Vec<_>, _>>()?;
+        let own_model = genesis
+            .own_model()
+            .map_err(|e| SimError::config("genesis", e.to_string()))?;
+        let own_eval = if cfg.arm_spread.is_some() || !genesis.layers.is_all() {
+            Some(
+                arms.into_iter()
+                    .map(ArmEnv::new)
+                    .collect::<Result<Vec<_>, _>>()?,
+            )
+        } else {
+            None
+        };
         let policy = Policy::new(&genesis.spec, &genesis.model)?;
         let eval_env = ArmEnv::new(genesis.arm.clone())?;
         let stream = |tag: u64| cfg.seed.rotate_left(17) ^ tag;
@@ -240,6 +296,7 @@ impl Swarm {
         Ok(Self {
             chain_id: genesis.genesis.chain_id(),
             locals: vec![start; workers.len()],
+            own: vec![own_model; workers.len()],
             rounds_per_block: cfg.rounds_per_block,
             ledger,
             workers,
@@ -261,6 +318,7 @@ impl Swarm {
             chance: ChaCha8Rng::seed_from_u64(stream(0x6c61_7465)),
             policy,
             eval_env,
+            own_eval,
             genesis,
         })
     }
@@ -280,6 +338,12 @@ impl Swarm {
         self.ledger.tip_state().params()
     }
 
+    /// Honest worker `i`'s full model (its private layers with the shared ones it last
+    /// trained), if there is such a worker.
+    pub fn own_model(&self, i: usize) -> Option<&OwnModel> {
+        self.own.get(i)
+    }
+
     /// Honest workers.
     pub fn honest_workers(&self) -> usize {
         self.workers.len()
@@ -291,6 +355,9 @@ impl Swarm {
     /// rl errors (a parameter count mismatch cannot happen on a genesis-built network).
     pub fn evaluate(&mut self, episodes: usize, seed: u64) -> Result<EvalStats, SimError> {
         let params = self.ledger.tip_state().params();
+        if let Some(envs) = &mut self.own_eval {
+            return evaluate_own(&self.policy, params, &mut self.own, envs, episodes, seed);
+        }
         Ok(evaluate(
             &self.policy,
             params,
@@ -314,7 +381,12 @@ impl Swarm {
         for local in &mut self.locals {
             local.rebase(base, global);
         }
-        let mut outputs = train_all(&mut self.workers, &mut self.locals, self.threads)?;
+        let mut outputs = train_all(
+            &mut self.workers,
+            &mut self.locals,
+            &mut self.own,
+            self.threads,
+        )?;
         let mut train_s = started.elapsed().as_secs_f64();
 
         // 2.-3. Sign, and let some updates miss this block.
@@ -328,6 +400,7 @@ impl Swarm {
             outputs.extend(train_all(
                 &mut self.workers,
                 &mut self.locals,
+                &mut self.own,
                 self.threads,
             )?);
         }
@@ -756,6 +829,7 @@ fn report(
 fn train_all(
     workers: &mut [Worker<ArmEnv>],
     locals: &mut [LocalModel],
+    own: &mut [OwnModel],
     threads: usize,
 ) -> Result<Vec<RoundOutput>, SimError> {
     let chunk = workers.len().div_ceil(threads).max(1);
@@ -763,13 +837,15 @@ fn train_all(
         let handles: Vec<_> = workers
             .chunks_mut(chunk)
             .zip(locals.chunks_mut(chunk))
-            .map(|(ws, ls)| {
+            .zip(own.chunks_mut(chunk))
+            .map(|((ws, ls), os)| {
                 s.spawn(move || {
                     ws.iter_mut()
                         .zip(ls.iter_mut())
-                        .map(|(w, l)| {
-                            let out = w.run_round(l.params())?;
-                            l.trained(out.params.clone());
+                        .zip(os.iter_mut())
+                        .map(|((w, l), o)| {
+                            let out = w.run_round(o.with_shared(l.params()))?;
+                            l.trained(o.trained(out.params.clone()));
                             Ok(out)
                         })
                         .collect::<Result<Vec<_>, swarm_rl::RlError>>()
@@ -781,6 +857,38 @@ fn train_all(
             outputs.extend(h.join().map_err(|_| SimError::WorkerPanicked)??);
         }
         Ok(outputs)
+    })
+}
+
+/// Every worker's own model (the tip's shared layers with its private ones) on its own
+/// arm, `ceil(episodes / workers)` episodes each (seed `seed + i` for worker `i`), pooled:
+/// about as many episodes as one evaluation of the global model, spread over the robots.
+fn evaluate_own(
+    policy: &Policy,
+    shared: &[f32],
+    own: &mut [OwnModel],
+    envs: &mut [ArmEnv],
+    episodes: usize,
+    seed: u64,
+) -> Result<EvalStats, SimError> {
+    let each = episodes.div_ceil(envs.len().max(1)).max(1);
+    let (mut n, mut success, mut ret, mut len) = (0usize, 0.0f64, 0.0f64, 0.0f64);
+    for (i, (o, env)) in own.iter_mut().zip(envs.iter_mut()).enumerate() {
+        let full = o.with_shared(shared).to_vec();
+        let s = evaluate(policy, &full, env, each, seed.wrapping_add(i as u64))?;
+        let k = s.episodes as f64;
+        n += s.episodes;
+        success += f64::from(s.success_rate) * k;
+        ret += f64::from(s.mean_return) * k;
+        len += f64::from(s.mean_length) * k;
+    }
+    let k = (n as f64).max(1.0);
+    #[allow(clippy::cast_possible_truncation)] // means of f32 values
+    Ok(EvalStats {
+        episodes: n,
+        success_rate: (success / k) as f32,
+        mean_return: (ret / k) as f32,
+        mean_length: (len / k) as f32,
     })
 }
 

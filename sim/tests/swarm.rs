@@ -63,6 +63,48 @@ fn one_worker_is_a_solo_node() {
 }
 
 #[test]
+fn with_private_layers_the_chain_carries_the_shared_ones_and_a_lone_worker_trains_all() {
+    // Two hidden layers: layers 0, 1, 2; the chain carries the middle one.
+    let ppo = json!({"num_envs": 2, "rollout_steps": 16, "minibatch_size": 32, "epochs": 1});
+    let g = genesis::devnet(&Overrides {
+        aggregation: Some(AggregationRule::SqrtScaledMean),
+        ppo: Some(ppo.as_object().unwrap().clone()),
+        hidden: Some(vec![16, 16]),
+        shared_layers: Some(vec![1]),
+        ..Overrides::default()
+    })
+    .unwrap();
+    let layers = g.layers.clone();
+    // Actor [20, 16, 16, 9] and critic [20, 16, 16, 1]: the middle layers are 272 each.
+    assert_eq!(layers.shared_len(), 2 * (16 * 16 + 16));
+    assert_eq!(g.genesis.state().params().len(), layers.shared_len());
+    let mut swarm = Swarm::new(g.clone(), &NetworkConfig::honest(1, 7)).unwrap();
+    let mut solo = solo_worker(&g, worker_seed(7, 0));
+    let mut full = g.initial_full().unwrap();
+    let init_private = layers.private_part(&full);
+    for _ in 0..3 {
+        layers.scatter(swarm.global_params(), &mut full);
+        let out = solo.run_round(&full).unwrap();
+        let r = swarm.round().unwrap();
+        assert_eq!(r.updates, 1);
+        // The chain took the shared part of the round's progress ...
+        let far = max_abs_diff(&layers.gather(&out.params), swarm.global_params());
+        assert!(far < 1e-6, "{far}");
+        // ... and the worker kept the private part, bit for bit the solo worker's.
+        let own = swarm.own_model(0).unwrap();
+        assert_eq!(
+            layers.private_part(own.full()),
+            layers.private_part(&out.params)
+        );
+        full = out.params;
+    }
+    assert!(
+        max_abs_diff(&layers.private_part(&full), &init_private) > 1e-4,
+        "the private layers were trained"
+    );
+}
+
+#[test]
 fn a_pipelined_lone_worker_is_plain_ppo_one_round_behind() {
     // Two rounds per block (the node's pipelining): each block applies the rounds the
     // chain lacks, so after k blocks the global model is the solo worker's after 2k - 1

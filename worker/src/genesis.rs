@@ -12,6 +12,7 @@
 //! copy of the arm (never to genesis).
 
 use std::path::Path;
+use std::sync::Arc;
 
 use serde::Serialize;
 use swarm_chain::genesis::{ActionSpace as ChainAction, Activation as ChainActivation};
@@ -26,6 +27,7 @@ use swarm_rl::nn::Activation;
 use swarm_rl::policy::Policy;
 
 use crate::GenesisError;
+use crate::layers::{OwnModel, SharedLayers};
 
 /// Genesis as the node (and the simulation) uses it.
 #[derive(Debug, Clone)]
@@ -40,6 +42,8 @@ pub struct NodeGenesis {
     pub model: ModelConfig,
     /// The environment's observation and action spaces.
     pub spec: EnvSpec,
+    /// Which layers the chain carries (all, unless `model.shared_layers` says otherwise).
+    pub layers: Arc<SharedLayers>,
 }
 
 /// The values of `model` that genesis.json must carry and that follow from the rest of
@@ -177,19 +181,20 @@ fn rl_parts(
 /// A section that does not parse, or a model rl cannot build.
 pub fn compute_values(config: &GenesisConfig) -> Result<GenesisValues, GenesisError> {
     let (_, _, _, spec, policy) = rl_parts(config)?;
-    let params = policy.init(config.model.init_seed);
+    let layers = SharedLayers::new(&policy, config.model.shared_layers.as_deref())?;
+    let params = layers.gather(&policy.init(config.model.init_seed));
     let state = ModelState::genesis(params, &config.server_optimizer)?;
     let u32_of = |n: usize, f: &'static str| {
         u32::try_from(n).map_err(|_| bad(f, format!("{n} does not fit u32")))
     };
     Ok(GenesisValues {
         obs_dim: u32_of(spec.obs_dim, "model.obs_dim")?,
-        param_count: u32_of(policy.param_count(), "model.param_count")?,
-        actor_params: u32_of(policy.actor_len(), "model.actor_params")?,
+        param_count: u32_of(layers.shared_len(), "model.param_count")?,
+        actor_params: u32_of(layers.shared_actor_len(), "model.actor_params")?,
         model_root: state.model_root().to_hex(),
         min_msg_bytes: swarm_chain::update::msg_encoded_len(
             &config.codec,
-            policy.param_count(),
+            layers.shared_len(),
             usize::try_from(config.limits.max_shares()).unwrap_or(usize::MAX),
         ) as u64,
     })
@@ -230,27 +235,33 @@ impl NodeGenesis {
         let (arm, ppo, model, spec, policy) = rl_parts(&config)?;
         spec_matches(&config, &spec)?;
         let m = &config.model;
-        if usize::try_from(m.param_count).ok() != Some(policy.param_count()) {
+        let layers = SharedLayers::new(&policy, m.shared_layers.as_deref())?;
+        if usize::try_from(m.param_count).ok() != Some(layers.shared_len()) {
             return Err(bad(
                 "model.param_count",
                 format!(
-                    "got {}, expected {} (rl's layout for this arm and model)",
+                    "got {}, expected {} (rl's layout for this arm and model{})",
                     m.param_count,
-                    policy.param_count()
+                    layers.shared_len(),
+                    if layers.is_all() {
+                        ""
+                    } else {
+                        ", shared layers only"
+                    }
                 ),
             ));
         }
-        if usize::try_from(m.actor_params).ok() != Some(policy.actor_len()) {
+        if usize::try_from(m.actor_params).ok() != Some(layers.shared_actor_len()) {
             return Err(bad(
                 "model.actor_params",
                 format!(
                     "got {}, expected {} (rl's actor/critic split)",
                     m.actor_params,
-                    policy.actor_len()
+                    layers.shared_actor_len()
                 ),
             ));
         }
-        let params = policy.init(m.init_seed);
+        let params = layers.gather(&policy.init(m.init_seed));
         let genesis = Genesis::new(config, params)?;
         Ok(Self {
             genesis,
@@ -258,7 +269,29 @@ impl NodeGenesis {
             ppo,
             model,
             spec,
+            layers: Arc::new(layers),
         })
+    }
+
+    /// rl's full initial vector (shared and private layers): where every robot's own
+    /// model starts.
+    ///
+    /// # Errors
+    /// rl cannot build the model (it did when this genesis loaded).
+    pub fn initial_full(&self) -> Result<Vec<f32>, GenesisError> {
+        let policy = Policy::new(&self.spec, &self.model).map_err(GenesisError::Rl)?;
+        Ok(policy.init(self.genesis.config().model.init_seed))
+    }
+
+    /// A robot's own model at its start: rl's initial vector under this genesis's split.
+    ///
+    /// # Errors
+    /// As [`Self::initial_full`].
+    pub fn own_model(&self) -> Result<OwnModel, GenesisError> {
+        Ok(OwnModel::new(
+            Arc::clone(&self.layers),
+            self.initial_full()?,
+        ))
     }
 
     /// The local arm: genesis's with the node's `--env KEY=VALUE` overrides (only the
@@ -314,6 +347,8 @@ pub struct GenesisSpec {
     pub activation: ChainActivation,
     /// `model.init_seed`.
     pub init_seed: u64,
+    /// `model.shared_layers` (none: every layer shared).
+    pub shared_layers: Option<Vec<u32>>,
     /// `aggregation`.
     pub aggregation: swarm_chain::aggregate::AggregationRule,
     /// `codec` (how updates travel).
@@ -354,6 +389,7 @@ pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, GenesisError> {
         hidden: spec.hidden.clone(),
         activation: spec.activation,
         init_seed: spec.init_seed,
+        shared_layers: spec.shared_layers.clone(),
         param_count: 2,
         actor_params: 1,
         model_root: swarm_chain::hash::ModelRoot::ZERO,
@@ -507,6 +543,7 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
             Activation::Relu => ChainActivation::Relu,
         },
         init_seed: 1,
+        shared_layers: None,
         aggregation: swarm_chain::aggregate::AggregationRule::SqrtScaledMedian,
         codec: DEVNET_CODEC,
         server_optimizer: swarm_chain::state::ServerOptimizer::Sgd { lr: 1.0 },

@@ -8,19 +8,23 @@
 //!  genesis.json --chain's GenesisConfig--> genesis::NodeGenesis (rl's arm, PPO, model
 //!     checked against the chain's model section; initial params from rl's init)
 //!  tip's global params --> local_model::LocalModel (+ own progress not yet on chain)
-//!     --> Worker::run_round (rl) --> LocalModel::trained --> pending_update (norm-bounded)
+//!     --> layers::OwnModel::with_shared (+ the robot's private layers, if genesis keeps
+//!     some layers local) --> Worker::run_round (rl) --> OwnModel::trained (the shared
+//!     part) --> LocalModel::trained --> pending_update (norm-bounded)
 //!     --> privacy::privatise (clip + Gaussian noise, when the node asks for DP)
 //!     --> UpdateMsg::sign (the node's worker, the simulation's swarm)
 //!  new tip --> LocalModel::rebase (carry the unsent progress onto it)
 //! ```
 //!
 //! Modules: [`genesis`] (genesis.json into the chain's `Genesis` plus rl's configs, and
-//! building consistent genesis files), [`local_model`] (the pipelining bookkeeping,
+//! building consistent genesis files), [`layers`] (which layers the chain carries and the
+//! robot's own full model), [`local_model`] (the pipelining bookkeeping,
 //! DESIGN.md §5), [`privacy`] (the Gaussian mechanism on an update before it is signed,
 //! and the accountant of what the node's updates have spent), [`error`].
 
 pub mod error;
 pub mod genesis;
+pub mod layers;
 pub mod local_model;
 pub mod privacy;
 

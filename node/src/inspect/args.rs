@@ -102,6 +102,11 @@ pub enum Command {
         /// Seed of the episodes' start states.
         #[arg(long, value_name = "S", default_value_t = 0)]
         seed: u64,
+        /// Under a genesis with private layers: a node's own (its data dir's
+        /// private_layers.bin) to evaluate with the chain's shared layers; without it,
+        /// genesis's untrained initial ones.
+        #[arg(long, value_name = "FILE")]
+        private_layers: Option<PathBuf>,
     },
     /// The pseudonym attacker: with every node's `--observe-log`, how often a coalition of
     /// nodes tells which node signed each update on the chain, and links a node's

@@ -34,6 +34,10 @@ pub struct ModelLayout {
     pub action: ActionSpace,
     /// Hidden layer widths (actor and critic alike).
     pub hidden: Vec<u32>,
+    /// The layers the file holds when genesis keeps the others private (DESIGN.md §3.9:
+    /// the listed layers of the actor, then of the critic, concatenated); absent: all.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shared_layers: Option<Vec<u32>>,
     /// Hidden activation.
     pub activation: Activation,
     /// The chain.
@@ -83,6 +87,7 @@ pub fn export(src: &dyn Source, id: BlockId, out: &Path) -> Result<ModelLayout, 
         obs_dim: model.obs_dim,
         action: model.action.clone(),
         hidden: model.hidden.clone(),
+        shared_layers: model.shared_layers.clone(),
         activation: model.activation,
         chain_id: src.genesis().genesis.chain_id(),
         block: header.hash,

@@ -106,8 +106,13 @@ pub fn run(args: &Args) -> Result<Output, NodeError> {
             }
             Output::new(&rows, text)
         }
-        Command::Eval { id, episodes, seed } => {
-            let e = eval::eval(src, *id, *episodes, *seed)?;
+        Command::Eval {
+            id,
+            episodes,
+            seed,
+            private_layers,
+        } => {
+            let e = eval::eval(src, *id, *episodes, *seed, private_layers.as_deref())?;
             Output::new(&e, render::eval(&e))
         }
         Command::Linkage {

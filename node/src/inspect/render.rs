@@ -335,6 +335,7 @@ pub fn eval(e: &EvalView) -> String {
     kv(&mut o, "success rate", format!("{:.3}", e.success_rate));
     kv(&mut o, "mean return", format!("{:.3}", e.mean_return));
     kv(&mut o, "mean length", format!("{:.1}", e.mean_length));
+    kv(&mut o, "model", e.layers.clone());
     o
 }
 
@@ -347,9 +348,10 @@ pub fn linkage(r: &super::linkage::LinkageReport) -> String {
     );
     for c in &r.coalitions {
         o.push_str(&format!(
-            "coalition of {} ({} subsets)\n  origin   {:.3} (chance {:.3}, {} guesses; first spy {:.3}, stem-aware {:.3})\n  linkage  {} trials:",
+            "coalition of {} ({} subsets)\n  origin   {:.3} (chance {:.3}, {} guesses; first spy {:.3}, stem-aware {:.3})\n           first seen on a stem {:.3} (first spy right {:.3}), on gossip {:.3} (right {:.3})\n  linkage  {} trials:",
             c.size, c.coalitions, c.origin_accuracy, c.origin_chance, c.origin_trials,
-            c.origin_first_spy, c.origin_stem_aware, c.link_trials
+            c.origin_first_spy, c.origin_stem_aware, c.origin_stem_share, c.origin_stem_hit,
+            1.0 - c.origin_stem_share, c.origin_gossip_hit, c.link_trials
         ));
         for (name, acc) in super::linkage::FEATURES.iter().zip(&c.link_accuracy) {
             o.push_str(&format!(" {name} {acc:.3}"));
