@@ -37,7 +37,10 @@ async fn a_node_sends_only_the_shared_layers_and_keeps_its_private_ones() {
     .expect("20 blocks within 90 s")
     .unwrap();
     let shared = g.layers.shared_len();
-    assert_eq!(node.chain().watch_tip().borrow().state.params().len(), shared);
+    assert_eq!(
+        node.chain().watch_tip().borrow().state.params().len(),
+        shared
+    );
     let b1 = node.chain().block_at(1).await.unwrap().unwrap();
     assert!(b1.msgs().iter().all(|m| m.update().len() == shared));
     node.shutdown().await;

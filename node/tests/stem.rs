@@ -4,7 +4,8 @@
 //!    only peer, receives the node's update as a stem request before any gossip copy
 //!    exists. The raw peer swallows it (answers `Taken`, passes nothing on); the node's
 //!    embargo timer then publishes it itself, so a black hole delays an update and never
-//!    loses it; but not one the node mined meanwhile, which nobody needs.
+//!    loses it; but not one the node mined meanwhile, which nobody needs. Sent back to
+//!    its signer, a stem stops there (taken, neither published nor passed on).
 //! 2. A relay validates before it passes anything on: a valid stem update is taken, lands
 //!    in the relay's mempool and (the relay having no other peer) is published; a
 //!    tampered signature and undecodable bytes are refused as malformed and change
@@ -89,7 +90,31 @@ async fn own_updates() {
     );
     assert!(node.mempool().get(stem.msg.id()).await.unwrap().is_some());
     let gossip_id = message_id(&stem.msg.encode());
-    // The embargo fires 2-4 s after the hop.
+    // A stem that loops back to its signer stops there: taken, neither published nor
+    // passed on (the signer publishing it would name itself), until the embargo.
+    let node_id = node.net().unwrap().local_peer_id();
+    let limits = g.decode_limits();
+    let back = hole
+        .client
+        .request(node_id, Request::Stem(Box::new(stem.msg.clone())).encode())
+        .await
+        .unwrap();
+    assert_eq!(Response::decode(&back, &limits).unwrap(), Response::Taken);
+    let quiet_until = stem.at + Duration::from_secs(3);
+    tokio::time::sleep_until(quiet_until.into()).await;
+    assert!(
+        !hole.saw(&gossip_id),
+        "the signer published its looped-back stem before its embargo"
+    );
+    assert_eq!(
+        hole.stems()
+            .iter()
+            .filter(|s| s.msg.id() == stem.msg.id())
+            .count(),
+        1,
+        "the signer passed its looped-back stem on"
+    );
+    // The signer's embargo fires 4-8 s after the hop.
     support::eventually(
         Duration::from_secs(20),
         "the embargo publishes a swallowed update",
@@ -112,7 +137,7 @@ async fn the_embargo_does_not_publish_an_update_mined_before_it_fires() {
 }
 
 /// A mining node takes its own updates into its blocks, most well inside the embargo's
-/// 2 s minimum: gossiping one of those would only tell a spy who signed it.
+/// 4 s minimum: gossiping one of those would only tell a spy who signed it.
 async fn mined_updates() {
     let dir = tempfile::tempdir().unwrap();
     let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
@@ -127,7 +152,7 @@ async fn mined_updates() {
     let addr = support::listen_addr(&node).await;
     let hole = RawPeer::attach(&node, &addr).await;
     // Updates seen in the best chain less than 1.5 s after their hop: mined before the
-    // embargo (2-4 s) could fire.
+    // embargo (4-8 s at the signer) could fire.
     let mut early = Vec::new();
     let started = std::time::Instant::now();
     while early.len() < 3 {

@@ -2,9 +2,9 @@
 //! without DP an attacker's 40 shadow workers tell a robot's build (links 30 % shorter or
 //! longer) from one update well above chance (0.72-0.85 over seeds 1-6, on both kernel
 //! paths: the bound 0.65 is what a chance-level probe passes with p ~ 0.01 on 60
-//! victims); with the node's DP recipe at a noise that makes one release about 1-DP under
-//! replacement, it does no better than the bound that epsilon gives, (e^eps + delta) /
-//! (1 + e^eps), 0.73 at eps = 1.
+//! victims); with the node's DP recipe at noise multiplier 10 (one release 0.80-DP under
+//! replacement at delta 1e-5), it does no better than the bound that epsilon gives,
+//! (e^eps + delta) / (1 + e^eps) = 0.689.
 
 #![allow(clippy::unwrap_used)]
 
