@@ -4,8 +4,9 @@
 //!    only peer, receives the node's update as a stem request before any gossip copy
 //!    exists. The raw peer swallows it (answers `Taken`, passes nothing on); the node's
 //!    embargo timer then publishes it itself, so a black hole delays an update and never
-//!    loses it; but not one the node mined meanwhile, which nobody needs. Sent back to
-//!    its signer, a stem stops there (taken, neither published nor passed on).
+//!    loses it; but not one mined meanwhile, which nobody needs. Sent back to its
+//!    signer, a stem stops there (taken, neither published nor passed on). While on its
+//!    stem the update is held from the node's own miner, and mined once published.
 //! 2. A relay validates before it passes anything on: a valid stem update is taken, lands
 //!    in the relay's mempool and (the relay having no other peer) is published; a
 //!    tampered signature and undecodable bytes are refused as malformed and change
@@ -18,7 +19,7 @@ mod support;
 use std::time::Duration;
 
 use support::raw::RawPeer;
-use swarm_chain::{CompactBlock, Encode, Genesis, UpdateMsg};
+use swarm_chain::{BlockHash, CompactBlock, Encode, Genesis, UpdateMsg};
 use swarm_node::chain_service::now_ms;
 use swarm_node::network::{TopicKind, message_id};
 use swarm_node::node::Node;
@@ -51,28 +52,13 @@ async fn own_updates() {
     // The worker signed its genesis update before the raw peer connected; a new tip
     // makes it sign one more, which the raw peer is there to see.
     let g = node.chain().genesis().clone();
-    let tip = node.chain().tip().hash;
-    let msgs = vec![signed(&g, tip, 7)];
-    let template = node
-        .chain()
-        .template(tip, msgs.clone(), now_ms())
-        .await
-        .unwrap()
-        .unwrap();
-    let ids: Vec<_> = template.msgs.iter().map(UpdateMsg::id).collect();
-    let header =
-        tokio::task::spawn_blocking(move || swarm_chain::testkit::seal_with_pow(template.header))
-            .await
-            .unwrap();
-    hole.serve(msgs);
-    hole.publish(TopicKind::Blocks, CompactBlock { header, ids }.encode())
-        .await;
+    let fed = feed_block(&node, &hole, vec![signed(&g, node.chain().tip().hash, 7)]).await;
     // (Its genesis update may have reached the raw peer too: the one on the fed block
     // is the one that counts.)
     let on_fed = || {
         hole.stems()
             .into_iter()
-            .find(|s| s.msg.base() == header.hash())
+            .find(|s| s.msg.base() == fed)
     };
     support::eventually(
         Duration::from_secs(60),
@@ -128,17 +114,17 @@ async fn own_updates() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_embargo_does_not_publish_an_update_mined_before_it_fires() {
+async fn an_update_on_its_stem_is_held_from_the_miner_until_the_stem_lets_it_go() {
     support::init_logs();
     let _serial = support::serial().await;
-    tokio::time::timeout(BUDGET, mined_updates())
+    tokio::time::timeout(BUDGET, held_from_miner())
         .await
         .expect("test exceeded its budget");
 }
 
-/// A mining node takes its own updates into its blocks, most well inside the embargo's
-/// 4 s minimum: gossiping one of those would only tell a spy who signed it.
-async fn mined_updates() {
+/// A mining node whose only peer swallows its stems: its own updates stay out of its
+/// blocks until its embargo (4-8 s) publishes them, then are mined.
+async fn held_from_miner() {
     let dir = tempfile::tempdir().unwrap();
     let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
     let node = Node::start(support::options(
@@ -151,35 +137,108 @@ async fn mined_updates() {
     .unwrap();
     let addr = support::listen_addr(&node).await;
     let hole = RawPeer::attach(&node, &addr).await;
-    // Updates seen in the best chain less than 1.5 s after their hop: mined before the
-    // embargo (4-8 s at the signer) could fire.
-    let mut early = Vec::new();
-    let started = std::time::Instant::now();
-    while early.len() < 3 {
-        assert!(
-            started.elapsed() < Duration::from_secs(80),
-            "fewer than three updates mined within 1.5 s of their hop: {}",
-            early.len()
-        );
-        for stem in hole.stems() {
-            if stem.at.elapsed() < Duration::from_millis(1500)
-                && !early.iter().any(|m: &UpdateMsg| m.id() == stem.msg.id())
-                && node_block_msg(&node, stem.msg.id()).await.is_some()
-            {
-                early.push(stem.msg.clone());
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    // Past every one's embargo.
-    tokio::time::sleep(Duration::from_secs(6)).await;
-    for m in &early {
-        assert!(
-            !hole.saw(&message_id(&m.encode())),
-            "an update mined before its embargo was gossiped"
-        );
-    }
+    support::eventually(
+        Duration::from_secs(60),
+        "an update reaches the raw peer on its stem",
+        || {
+            let n = hole.stems().len();
+            async move { n >= 1 }
+        },
+    )
+    .await;
+    let stem = hole.stems().swap_remove(0);
+    tokio::time::sleep_until((stem.at + Duration::from_millis(3500)).into()).await;
+    assert!(
+        node_block_msg(&node, stem.msg.id()).await.is_none(),
+        "mined while on its stem"
+    );
+    support::eventually(
+        Duration::from_secs(30),
+        "the update is mined once its embargo publishes it",
+        || {
+            let node = &node;
+            let id = stem.msg.id();
+            async move { node_block_msg(node, id).await.is_some() }
+        },
+    )
+    .await;
+    assert!(hole.saw(&message_id(&stem.msg.encode())), "published first");
     hole.stop();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_embargo_does_not_publish_an_update_mined_meanwhile() {
+    support::init_logs();
+    let _serial = support::serial().await;
+    tokio::time::timeout(BUDGET, mined_meanwhile())
+        .await
+        .expect("test exceeded its budget");
+}
+
+/// The raw peer swallows the node's update and mines it into a block of its own: when
+/// the signer's embargo fires, the update is no longer in its pool, and publishing it
+/// then would only tell a spy who held it.
+async fn mined_meanwhile() {
+    let dir = tempfile::tempdir().unwrap();
+    let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
+    let mut opts = support::options(&genesis, &dir.path().join("a"), Vec::new(), 1);
+    opts.mine = false;
+    let node = Node::start(opts).await.unwrap();
+    let addr = support::listen_addr(&node).await;
+    let hole = RawPeer::attach(&node, &addr).await;
+    hole.wait_connected(node.net().unwrap().local_peer_id()).await;
+    let g = node.chain().genesis().clone();
+    let first = feed_block(&node, &hole, vec![signed(&g, node.chain().tip().hash, 7)]).await;
+    let on_fed = || {
+        hole.stems()
+            .into_iter()
+            .find(|s| s.msg.base() == first)
+    };
+    support::eventually(
+        Duration::from_secs(60),
+        "the node's update on the fed block reaches the raw peer",
+        || {
+            let found = on_fed().is_some();
+            async move { found }
+        },
+    )
+    .await;
+    let stem = on_fed().unwrap();
+    feed_block(&node, &hole, vec![stem.msg.clone()]).await;
+    support::eventually(Duration::from_secs(20), "the node takes the block", || {
+        let node = &node;
+        let id = stem.msg.id();
+        async move { node_block_msg(node, id).await.is_some() }
+    })
+    .await;
+    // Past the signer's embargo (4-8 s after the hop).
+    tokio::time::sleep_until((stem.at + Duration::from_secs(10)).into()).await;
+    assert!(
+        !hole.saw(&message_id(&stem.msg.encode())),
+        "the embargo published an update already mined"
+    );
+    hole.stop();
+}
+
+/// The raw peer mines `msgs` into a block on the node's tip and announces it (serving
+/// the messages); returns its hash.
+async fn feed_block(node: &Node, hole: &RawPeer, msgs: Vec<UpdateMsg>) -> BlockHash {
+    let tip = node.chain().tip().hash;
+    let template = node
+        .chain()
+        .template(tip, msgs.clone(), now_ms())
+        .await
+        .unwrap()
+        .unwrap();
+    let ids: Vec<_> = template.msgs.iter().map(UpdateMsg::id).collect();
+    let header =
+        tokio::task::spawn_blocking(move || swarm_chain::testkit::seal_with_pow(template.header))
+            .await
+            .unwrap();
+    hole.serve(msgs);
+    hole.publish(TopicKind::Blocks, CompactBlock { header, ids }.encode())
+        .await;
+    header.hash()
 }
 
 /// `id` as a block of the node's best chain carries it, if one does.
