@@ -281,7 +281,8 @@ impl Stem {
     async fn pass_on(&self, msg: UpdateMsg, from: Option<PeerId>, held: Held) {
         let bytes = msg.encode();
         let key = message_id(&bytes);
-        self.lock_pending().insert(key, msg.id(), Instant::now(), from.is_none());
+        self.lock_pending()
+            .insert(key, msg.id(), Instant::now(), from.is_none());
         if from.is_some() && self.draw() < self.config.fluff {
             self.fluff(key, bytes).await;
             return;

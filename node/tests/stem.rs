@@ -55,11 +55,7 @@ async fn own_updates() {
     let fed = feed_block(&node, &hole, vec![signed(&g, node.chain().tip().hash, 7)]).await;
     // (Its genesis update may have reached the raw peer too: the one on the fed block
     // is the one that counts.)
-    let on_fed = || {
-        hole.stems()
-            .into_iter()
-            .find(|s| s.msg.base() == fed)
-    };
+    let on_fed = || hole.stems().into_iter().find(|s| s.msg.base() == fed);
     support::eventually(
         Duration::from_secs(60),
         "the node's update on the fed block reaches the raw peer on its stem",
@@ -186,14 +182,11 @@ async fn mined_meanwhile() {
     let node = Node::start(opts).await.unwrap();
     let addr = support::listen_addr(&node).await;
     let hole = RawPeer::attach(&node, &addr).await;
-    hole.wait_connected(node.net().unwrap().local_peer_id()).await;
+    hole.wait_connected(node.net().unwrap().local_peer_id())
+        .await;
     let g = node.chain().genesis().clone();
     let first = feed_block(&node, &hole, vec![signed(&g, node.chain().tip().hash, 7)]).await;
-    let on_fed = || {
-        hole.stems()
-            .into_iter()
-            .find(|s| s.msg.base() == first)
-    };
+    let on_fed = || hole.stems().into_iter().find(|s| s.msg.base() == first);
     support::eventually(
         Duration::from_secs(60),
         "the node's update on the fed block reaches the raw peer",
