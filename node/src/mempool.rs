@@ -24,13 +24,6 @@
 //! does; and [`MempoolHandle::candidates`] hands the miner the local messages first, then
 //! one per relaying peer in turn (what the block will carry: the template keeps at most
 //! `max_updates`).
-//!
-//! Held on the stem (Dandelion++'s stempool): an update that reached this node on a stem,
-//! or its own that leaves on one, is kept but not offered to the miner until the stem
-//! releases it (published, or its gossip copy arrived). Mining it earlier would end its
-//! stem after a hop or two (every node hears the block), which is what made a spy's
-//! first relay so often the signer's; and would name this node as one that had it
-//! before gossip did.
 
 use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
@@ -141,13 +134,6 @@ pub struct PoolStatus {
     pub version: u64,
 }
 
-/// Whether an inserted message is held on its stem.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Hold {
-    No,
-    Stem,
-}
-
 enum Request {
     Precheck(
         MsgId,
@@ -155,8 +141,7 @@ enum Request {
         Pseudonym,
         oneshot::Sender<Result<(Window, u64), Admission>>,
     ),
-    Insert(Box<UpdateMsg>, Origin, Hold, oneshot::Sender<Admission>),
-    Release(MsgId),
+    Insert(Box<UpdateMsg>, Origin, oneshot::Sender<Admission>),
     Park(Box<UpdateMsg>, Origin, oneshot::Sender<Admission>),
     Get(Vec<MsgId>, oneshot::Sender<Vec<Option<UpdateMsg>>>),
     IdsFor(BlockHash, oneshot::Sender<Vec<MsgId>>),
@@ -198,9 +183,6 @@ struct Pool {
     per_origin: HashMap<Origin, usize>,
     /// Messages in the best chain whose base is still inside the window.
     mined: HashMap<MsgId, BlockHash>,
-    /// Held messages still on their Dandelion stem: kept (a compact block naming one is
-    /// rebuilt from them) but never offered to the miner until released (module docs).
-    held: HashSet<MsgId>,
     tip: BlockHash,
     /// The height of a block on the tip: an update's share weight is counted for it.
     next_height: u64,
@@ -234,7 +216,6 @@ pub fn spawn(
         pseudonyms: HashSet::new(),
         per_origin: HashMap::new(),
         mined: HashMap::new(),
-        held: HashSet::new(),
         tip: current.info.hash,
         next_height: current.info.height.saturating_add(1),
         allowed: current.allowed_bases,
@@ -365,20 +346,9 @@ impl Pool {
                 };
                 let _ = reply.send(verdict);
             }
-            Request::Insert(msg, origin, hold, reply) => {
-                let id = msg.id();
-                let admission = self.insert(*msg, origin);
-                match (hold, &admission) {
-                    (Hold::Stem, Admission::Added) => {
-                        self.held.insert(id);
-                    }
-                    // Offered again outside a stem (its gossip copy): no longer held.
-                    (Hold::No, Admission::Duplicate) => self.release(&id),
-                    _ => {}
-                }
-                let _ = reply.send(admission);
+            Request::Insert(msg, origin, reply) => {
+                let _ = reply.send(self.insert(*msg, origin));
             }
-            Request::Release(id) => self.release(&id),
             Request::Park(msg, origin, reply) => {
                 let _ = reply.send(self.park(*msg, origin));
             }
@@ -530,15 +500,7 @@ impl Pool {
         }
     }
 
-    /// A held message leaves its stem: the miner may take it now.
-    fn release(&mut self, id: &MsgId) {
-        if self.held.remove(id) {
-            self.version = self.version.wrapping_add(1);
-        }
-    }
-
     fn remove(&mut self, id: &MsgId) -> Option<UpdateMsg> {
-        self.held.remove(id);
         let e = self.entries.remove(id)?;
         let base = e.msg.base();
         if let Some(set) = self.by_base.get_mut(&base) {
@@ -560,20 +522,19 @@ impl Pool {
     }
 
     fn candidates(&self, parent: BlockHash) -> Vec<UpdateMsg> {
-        let offered = self
-            .entries
-            .iter()
-            .filter(|(id, _)| !self.held.contains(*id))
-            .map(|(_, e)| e);
         // Not aligned with the tip: everything; the template filter (chain's
         // allowed_bases) decides.
         if parent != self.tip {
-            return offered.map(|e| e.msg.clone()).collect();
+            return self.entries.values().map(|e| e.msg.clone()).collect();
         }
         // Aligned: what a child of the tip may carry, local first, then one per relaying
         // peer in turn (oldest first within each), as many as a block holds.
         let mut groups: HashMap<Origin, Vec<&Entry>> = HashMap::new();
-        for e in offered.filter(|e| self.allowed.contains(&e.msg.base())) {
+        for e in self
+            .entries
+            .values()
+            .filter(|e| self.allowed.contains(&e.msg.base()))
+        {
             groups.entry(e.origin).or_default().push(e);
         }
         let mut local = groups.remove(&Origin::Local).unwrap_or_default();
@@ -673,41 +634,6 @@ impl MempoolHandle {
         self.insert_from(msg, Origin::Local).await
     }
 
-    /// Offers the local worker's update that leaves on a Dandelion stem: held (kept, not
-    /// mined) until [`Self::release`]d.
-    ///
-    /// # Errors
-    /// `ServiceStopped`.
-    pub async fn insert_own_stem(&self, msg: UpdateMsg) -> Result<Admission, NodeError> {
-        self.offer(msg, Origin::Local, None, Hold::Stem).await
-    }
-
-    /// As [`Self::insert_gossiped`] for an update a peer passed along its stem: held
-    /// until [`Self::release`]d.
-    ///
-    /// # Errors
-    /// `ServiceStopped`.
-    pub async fn insert_stem(
-        &self,
-        msg: UpdateMsg,
-        origin: Origin,
-        chain: &ChainHandle,
-    ) -> Result<Admission, NodeError> {
-        self.offer(msg, origin, Some(chain), Hold::Stem).await
-    }
-
-    /// Ends the hold on a stem update (it was published, or its gossip copy came): the
-    /// miner may take it. A message not held is left as it is.
-    ///
-    /// # Errors
-    /// `ServiceStopped`.
-    pub async fn release(&self, id: MsgId) -> Result<(), NodeError> {
-        self.tx
-            .send(Request::Release(id))
-            .await
-            .map_err(|_| NodeError::ServiceStopped("mempool"))
-    }
-
     /// Offers an update from `origin`. The signature and the other per-message rules run
     /// on a blocking thread, and only when the cheap pool checks pass.
     ///
@@ -718,7 +644,7 @@ impl MempoolHandle {
         msg: UpdateMsg,
         origin: Origin,
     ) -> Result<Admission, NodeError> {
-        self.offer(msg, origin, None, Hold::No).await
+        self.offer(msg, origin, None).await
     }
 
     /// As [`Self::insert_from`] for a gossiped update; one not for the tip whose base
@@ -733,7 +659,7 @@ impl MempoolHandle {
         origin: Origin,
         chain: &ChainHandle,
     ) -> Result<Admission, NodeError> {
-        self.offer(msg, origin, Some(chain), Hold::No).await
+        self.offer(msg, origin, Some(chain)).await
     }
 
     async fn offer(
@@ -741,7 +667,6 @@ impl MempoolHandle {
         msg: UpdateMsg,
         origin: Origin,
         park_unknown_base: Option<&ChainHandle>,
-        hold: Hold,
     ) -> Result<Admission, NodeError> {
         let (id, base, pseudonym) = (msg.id(), msg.base(), *msg.pseudonym());
         let (window, height) = match self
@@ -756,11 +681,6 @@ impl MempoolHandle {
                 } =>
             {
                 return self.park(msg, origin).await;
-            }
-            // A copy from outside a stem (gossip) of one held on its stem: public now.
-            Err(Admission::Duplicate) if hold == Hold::No => {
-                self.release(id).await?;
-                return Ok(Admission::Duplicate);
             }
             Err(refused) => return Ok(refused),
         };
@@ -785,7 +705,7 @@ impl MempoolHandle {
             Err(e) => return Ok(Admission::Invalid(e)),
             Ok(()) => {}
         }
-        self.ask(|r| Request::Insert(Box::new(msg), origin, hold, r))
+        self.ask(|r| Request::Insert(Box::new(msg), origin, r))
             .await
     }
 
@@ -996,46 +916,6 @@ mod tests {
         }
         assert!(admitted, "the parked update was not admitted on its base");
         assert_eq!(pool.candidates(early_base).await.unwrap(), vec![unknown]);
-    }
-
-    #[tokio::test]
-    async fn stem_updates_are_held_from_the_miner_until_released() {
-        let g = genesis();
-        let base = g.header().hash();
-        let (_tip_tx, tip_rx) = watch::channel(tip_on(&g, base));
-        let (_ev_tx, ev_rx) = mpsc::channel(8);
-        let (sup, _exits) = Supervisor::new();
-        let cfg = MempoolConfig::for_genesis(&g);
-        let pool = spawn(Arc::clone(&g), cfg, tip_rx, ev_rx, sup.guard("mempool"));
-
-        let own = msg(&g, base, &crate::worker::fresh_key().unwrap());
-        let relayed = msg(&g, base, &crate::worker::fresh_key().unwrap());
-        let public = msg(&g, base, &crate::worker::fresh_key().unwrap());
-        assert!(pool.insert_own_stem(own.clone()).await.unwrap().is_added());
-        let peer = Origin::Peer(libp2p::PeerId::random());
-        // (`insert_stem` without a chain to park for: the base is the tip.)
-        assert!(
-            pool.offer(relayed.clone(), peer, None, Hold::Stem)
-                .await
-                .unwrap()
-                .is_added()
-        );
-        assert!(pool.insert(public.clone()).await.unwrap().is_added());
-        // Held, yet found by id (a compact block naming one is rebuilt).
-        assert_eq!(pool.candidates(base).await.unwrap(), vec![public.clone()]);
-        assert_eq!(pool.get(own.id()).await.unwrap(), Some(own.clone()));
-
-        // Released by the stem; the relayed one by its gossip copy coming in.
-        pool.release(own.id()).await.unwrap();
-        assert!(matches!(
-            pool.insert_from(relayed.clone(), peer).await.unwrap(),
-            Admission::Duplicate
-        ));
-        let mut got = pool.candidates(base).await.unwrap();
-        got.sort_by_key(UpdateMsg::id);
-        let mut want = vec![own, relayed, public];
-        want.sort_by_key(UpdateMsg::id);
-        assert_eq!(got, want);
     }
 
     #[tokio::test]

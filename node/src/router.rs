@@ -223,7 +223,7 @@ impl Router {
                 if let Some(o) = &self.observer {
                     o.gossip(&id, source);
                 }
-                if self.stem.seen_on_gossip(&id).await {
+                if self.stem.seen_on_gossip(&id) {
                     self.ctx.metrics.updates_accepted.inc();
                     let _ = net.report_validation(id, source, Validation::Accept).await;
                     return;

@@ -21,9 +21,6 @@
 //! relays', and a stem that loops back to its signer stops there. Neither fallback
 //! publishes an update the node no longer wants (mined, or gone stale): that would only
 //! show who still held it.
-//! While on the stem the update is held in each stem node's mempool, out of its miner's
-//! reach, until this module publishes it or its gossip copy arrives
-//! ([`MempoolHandle::release`]): mined early, it would end its stem after a hop or two.
 //! The signer and the relays hold the update before gossip does; when its gossip copy
 //! arrives they forward it like any relay (the router answers `Accept`), so not
 //! forwarding does not single out the signer.
@@ -36,7 +33,7 @@ use libp2p::PeerId;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
 use swarm_chain::validate::check_msg;
-use swarm_chain::{Encode, MsgId, UpdateMsg};
+use swarm_chain::{Encode, UpdateMsg};
 use tracing::debug;
 
 use crate::NodeError;
@@ -107,26 +104,25 @@ enum Held {
 /// Updates this node passed along a stem and has not seen on gossip since, by gossip id
 /// (what the router knows a gossip copy by): when, and whether this node signed it.
 #[derive(Debug, Default)]
-struct Pending(HashMap<[u8; 32], (Instant, bool, MsgId)>);
+struct Pending(HashMap<[u8; 32], (Instant, bool)>);
 
 impl Pending {
-    fn insert(&mut self, id: [u8; 32], msg: MsgId, now: Instant, own: bool) {
+    fn insert(&mut self, id: [u8; 32], now: Instant, own: bool) {
         self.0
-            .retain(|_, (at, _, _)| now.saturating_duration_since(*at) < PENDING_TTL);
+            .retain(|_, (at, _)| now.saturating_duration_since(*at) < PENDING_TTL);
         if self.0.len() < MAX_PENDING {
-            let own = own || self.0.get(&id).is_some_and(|(_, o, _)| *o);
-            self.0.insert(id, (now, own, msg));
+            let own = own || self.0.get(&id).is_some_and(|(_, o)| *o);
+            self.0.insert(id, (now, own));
         }
     }
 
-    /// Removes `id`, returning its message id if it was pending.
-    fn take(&mut self, id: &[u8; 32]) -> Option<MsgId> {
-        self.0.remove(id).map(|(_, _, msg)| msg)
+    fn take(&mut self, id: &[u8; 32]) -> bool {
+        self.0.remove(id).is_some()
     }
 
     /// `Some(own)` while `id` is pending.
     fn get(&self, id: &[u8; 32]) -> Option<bool> {
-        self.0.get(id).map(|(_, own, _)| *own)
+        self.0.get(id).map(|(_, own)| *own)
     }
 }
 
@@ -186,26 +182,11 @@ impl Stem {
         }
     }
 
-    /// Whether this node's own updates take the stem (the worker then has the pool hold
-    /// them until the stem releases them).
-    #[must_use]
-    pub fn takes_own(&self) -> bool {
-        self.config.own
-    }
-
     /// True when `id` (a gossip id) is an update this node passed along a stem: its
     /// gossip copy is then forwarded (`Accept`) rather than ignored as a duplicate
     /// (module docs).
-    pub async fn seen_on_gossip(&self, id: &[u8; 32]) -> bool {
-        let taken = self.lock_pending().take(id);
-        match taken {
-            Some(msg) => {
-                // Public now: the pool may let the miner have it.
-                let _ = self.mempool.release(msg).await;
-                true
-            }
-            None => false,
-        }
+    pub fn seen_on_gossip(&self, id: &[u8; 32]) -> bool {
+        self.lock_pending().take(id)
     }
 
     /// Answers a peer's `Request::Stem`: validates the update as a gossiped one, and if
@@ -217,7 +198,7 @@ impl Stem {
         }
         let admission = self
             .mempool
-            .insert_stem(msg.clone(), Origin::Peer(peer), &self.chain)
+            .insert_gossiped(msg.clone(), Origin::Peer(peer), &self.chain)
             .await;
         match admission {
             Ok(Admission::Added) => {
@@ -282,7 +263,7 @@ impl Stem {
         let bytes = msg.encode();
         let key = message_id(&bytes);
         self.lock_pending()
-            .insert(key, msg.id(), Instant::now(), from.is_none());
+            .insert(key, Instant::now(), from.is_none());
         if from.is_some() && self.draw() < self.config.fluff {
             self.fluff(key, bytes).await;
             return;
@@ -319,7 +300,6 @@ impl Stem {
             self.fluff(key, bytes).await;
         } else {
             self.lock_pending().take(&key);
-            let _ = self.mempool.release(msg.id()).await;
         }
     }
 
@@ -380,11 +360,10 @@ impl Stem {
         let this = self.clone();
         tokio::spawn(async move {
             tokio::time::sleep(wait).await;
-            if this.lock_pending().take(&key).is_some() {
+            if this.lock_pending().take(&key) {
                 if this.still_wanted(&msg, held).await {
                     debug!("stem embargo fired; publishing");
                     this.publish_bytes(bytes).await;
-                    let _ = this.mempool.release(msg.id()).await;
                 } else {
                     debug!("stem embargo fired for an update no longer wanted");
                 }
@@ -393,11 +372,8 @@ impl Stem {
     }
 
     async fn fluff(&self, key: [u8; 32], bytes: Vec<u8>) {
-        let msg = self.lock_pending().take(&key);
+        self.lock_pending().take(&key);
         self.publish_bytes(bytes).await;
-        if let Some(msg) = msg {
-            let _ = self.mempool.release(msg).await;
-        }
     }
 
     async fn publish_bytes(&self, bytes: Vec<u8>) {
@@ -440,19 +416,18 @@ mod tests {
     fn pending_forgets_old_entries_and_is_bounded() {
         let mut p = Pending::default();
         let t0 = Instant::now();
-        let m = MsgId::from_bytes([9; 32]);
-        p.insert([1; 32], m, t0, true);
-        p.insert([2; 32], m, t0 + PENDING_TTL + Duration::from_secs(1), false);
-        assert!(p.take(&[1; 32]).is_none(), "expired");
+        p.insert([1; 32], t0, true);
+        p.insert([2; 32], t0 + PENDING_TTL + Duration::from_secs(1), false);
+        assert!(!p.take(&[1; 32]), "expired");
         assert_eq!(p.get(&[2; 32]), Some(false));
-        p.insert([2; 32], m, t0 + PENDING_TTL + Duration::from_secs(1), true);
+        p.insert([2; 32], t0 + PENDING_TTL + Duration::from_secs(1), true);
         assert_eq!(p.get(&[2; 32]), Some(true), "once own, own");
-        assert_eq!(p.take(&[2; 32]), Some(m));
-        assert!(p.take(&[2; 32]).is_none(), "taken once");
+        assert!(p.take(&[2; 32]));
+        assert!(!p.take(&[2; 32]), "taken once");
         for i in 0..MAX_PENDING + 10 {
             let mut id = [0u8; 32];
             id[..8].copy_from_slice(&(i as u64).to_le_bytes());
-            p.insert(id, m, t0, false);
+            p.insert(id, t0, false);
         }
         assert_eq!(p.0.len(), MAX_PENDING);
     }

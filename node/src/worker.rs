@@ -395,12 +395,7 @@ fn send_update(
         Some(n) => n.without_noise(msg.update()),
         None => msg.update().to_vec(),
     };
-    // On a stem the pool holds it from the miner until the stem lets it go (mempool
-    // module docs).
-    let admission = match &links.stem {
-        Some(stem) if stem.takes_own() => rt.block_on(links.mempool.insert_own_stem(msg))?,
-        _ => rt.block_on(links.mempool.insert(msg))?,
-    };
+    let admission = rt.block_on(links.mempool.insert(msg))?;
     if admission.is_added() {
         p.local.sent(&sent);
         p.pending.push(own_id, p.local.base());

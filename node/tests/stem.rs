@@ -5,8 +5,7 @@
 //!    exists. The raw peer swallows it (answers `Taken`, passes nothing on); the node's
 //!    embargo timer then publishes it itself, so a black hole delays an update and never
 //!    loses it; but not one mined meanwhile, which nobody needs. Sent back to its
-//!    signer, a stem stops there (taken, neither published nor passed on). While on its
-//!    stem the update is held from the node's own miner, and mined once published.
+//!    signer, a stem stops there (taken, neither published nor passed on).
 //! 2. A relay validates before it passes anything on: a valid stem update is taken, lands
 //!    in the relay's mempool and (the relay having no other peer) is published; a
 //!    tampered signature and undecodable bytes are refused as malformed and change
@@ -106,59 +105,6 @@ async fn own_updates() {
         },
     )
     .await;
-    hole.stop();
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_update_on_its_stem_is_held_from_the_miner_until_the_stem_lets_it_go() {
-    support::init_logs();
-    let _serial = support::serial().await;
-    tokio::time::timeout(BUDGET, held_from_miner())
-        .await
-        .expect("test exceeded its budget");
-}
-
-/// A mining node whose only peer swallows its stems: its own updates stay out of its
-/// blocks until its embargo (4-8 s) publishes them, then are mined.
-async fn held_from_miner() {
-    let dir = tempfile::tempdir().unwrap();
-    let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
-    let node = Node::start(support::options(
-        &genesis,
-        &dir.path().join("a"),
-        Vec::new(),
-        1,
-    ))
-    .await
-    .unwrap();
-    let addr = support::listen_addr(&node).await;
-    let hole = RawPeer::attach(&node, &addr).await;
-    support::eventually(
-        Duration::from_secs(60),
-        "an update reaches the raw peer on its stem",
-        || {
-            let n = hole.stems().len();
-            async move { n >= 1 }
-        },
-    )
-    .await;
-    let stem = hole.stems().swap_remove(0);
-    tokio::time::sleep_until((stem.at + Duration::from_millis(3500)).into()).await;
-    assert!(
-        node_block_msg(&node, stem.msg.id()).await.is_none(),
-        "mined while on its stem"
-    );
-    support::eventually(
-        Duration::from_secs(30),
-        "the update is mined once its embargo publishes it",
-        || {
-            let node = &node;
-            let id = stem.msg.id();
-            async move { node_block_msg(node, id).await.is_some() }
-        },
-    )
-    .await;
-    assert!(hole.saw(&message_id(&stem.msg.encode())), "published first");
     hole.stop();
 }
 
