@@ -17,8 +17,8 @@
 //! answer within 5 s is replaced by another, up to three; after that (or with no peer)
 //! the node publishes. Every node on the stem keeps an embargo timer: if the update has
 //! not come back on gossip when it fires, that node publishes it itself, so a peer that
-//! swallows stems delays an update, never loses it; the signer's timer is twice the
-//! relays', and a stem that loops back to its signer stops there. Neither fallback
+//! swallows stems delays an update, never loses it; a stem that loops back to its
+//! signer stops there. Neither fallback
 //! publishes an update the node no longer wants (mined, or gone stale): that would only
 //! show who still held it.
 //! The signer and the relays hold the update before gossip does; when its gossip copy
@@ -286,7 +286,7 @@ impl Stem {
                 tokio::time::timeout(HOP_TIMEOUT, self.net.request(next, request.clone())).await;
             match answer.map(|r| r.and_then(|b| Response::decode(&b, &limits))) {
                 Ok(Ok(Response::Taken)) => {
-                    self.embargo(key, msg, bytes, held, from.is_none());
+                    self.embargo(key, msg, bytes, held);
                     return;
                 }
                 other => {
@@ -348,15 +348,8 @@ impl Stem {
 
     /// Publishes `bytes` unless their gossip copy arrives within the embargo, or the
     /// update is no longer wanted by then (mined without gossip: a relay's miner took it).
-    /// The signer waits twice as long as its relays: it is the last resort, and a signer
-    /// that publishes its own update names itself to whoever it reaches first.
-    fn embargo(&self, key: [u8; 32], msg: UpdateMsg, bytes: Vec<u8>, held: Held, own: bool) {
-        let base = if own {
-            self.config.embargo.saturating_mul(2)
-        } else {
-            self.config.embargo
-        };
-        let wait = base.mul_f64(1.0 + self.draw());
+    fn embargo(&self, key: [u8; 32], msg: UpdateMsg, bytes: Vec<u8>, held: Held) {
+        let wait = self.config.embargo.mul_f64(1.0 + self.draw());
         let this = self.clone();
         tokio::spawn(async move {
             tokio::time::sleep(wait).await;

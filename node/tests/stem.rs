@@ -81,7 +81,7 @@ async fn own_updates() {
         .await
         .unwrap();
     assert_eq!(Response::decode(&back, &limits).unwrap(), Response::Taken);
-    let quiet_until = stem.at + Duration::from_secs(3);
+    let quiet_until = stem.at + Duration::from_millis(1500);
     tokio::time::sleep_until(quiet_until.into()).await;
     assert!(
         !hole.saw(&gossip_id),
@@ -95,7 +95,7 @@ async fn own_updates() {
         1,
         "the signer passed its looped-back stem on"
     );
-    // The signer's embargo fires 4-8 s after the hop.
+    // The embargo fires 2-4 s after the hop.
     support::eventually(
         Duration::from_secs(20),
         "the embargo publishes a swallowed update",
@@ -150,7 +150,7 @@ async fn mined_meanwhile() {
         async move { node_block_msg(node, id).await.is_some() }
     })
     .await;
-    // Past the signer's embargo (4-8 s after the hop).
+    // Past the signer's embargo (2-4 s after the hop).
     tokio::time::sleep_until((stem.at + Duration::from_secs(10)).into()).await;
     assert!(
         !hole.saw(&message_id(&stem.msg.encode())),
