@@ -41,21 +41,15 @@ impl PrivateLayers {
         data_dir: &Path,
         genesis: &NodeGenesis,
     ) -> Result<(OwnModel, Option<Self>), NodeError> {
-        let mut own = genesis
-            .own_model()
-            .map_err(|e| NodeError::Usage(e.to_string()))?;
         if genesis.layers.is_all() {
+            let own = genesis
+                .own_model()
+                .map_err(|e| NodeError::Usage(e.to_string()))?;
             return Ok((own, None));
         }
         let path = data_dir.join(FILE);
-        if let Some(private) = read(&path, genesis)? {
-            let mut full = own.full().to_vec();
-            genesis
-                .layers
-                .set_private(&private, &mut full)
-                .map_err(|e| NodeError::Usage(format!("{}: {e}", path.display())))?;
-            own = OwnModel::new(std::sync::Arc::clone(&genesis.layers), full);
-        }
+        let (full, _) = full_with(&path, genesis)?;
+        let own = OwnModel::new(std::sync::Arc::clone(&genesis.layers), full);
         Ok((own, Some(Self { path })))
     }
 
@@ -69,11 +63,30 @@ impl PrivateLayers {
     }
 }
 
+/// Genesis's initial full vector with the private layers stored at `path` written in, and
+/// whether a file was there (without one, the private layers stay the initial ones).
+///
+/// # Errors
+/// As [`PrivateLayers::open`].
+pub fn full_with(path: &Path, genesis: &NodeGenesis) -> Result<(Vec<f32>, bool), NodeError> {
+    let mut full = genesis
+        .initial_full()
+        .map_err(|e| NodeError::Usage(e.to_string()))?;
+    let Some(private) = read(path, genesis)? else {
+        return Ok((full, false));
+    };
+    genesis
+        .layers
+        .set_private(&private, &mut full)
+        .map_err(|e| NodeError::Usage(format!("{}: {e}", path.display())))?;
+    Ok((full, true))
+}
+
 /// The private layers stored at `path`, if a file is there.
 ///
 /// # Errors
 /// As [`PrivateLayers::open`].
-pub fn read(path: &Path, genesis: &NodeGenesis) -> Result<Option<Vec<f32>>, NodeError> {
+fn read(path: &Path, genesis: &NodeGenesis) -> Result<Option<Vec<f32>>, NodeError> {
     let bytes = match std::fs::read(path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),

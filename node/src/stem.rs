@@ -18,9 +18,8 @@
 //! the node publishes. Every node on the stem keeps an embargo timer: if the update has
 //! not come back on gossip when it fires, that node publishes it itself, so a peer that
 //! swallows stems delays an update, never loses it; a stem that loops back to its
-//! signer stops there. Neither fallback
-//! publishes an update the node no longer wants (mined, or gone stale): that would only
-//! show who still held it.
+//! signer stops there. Neither fallback publishes an update the node no longer wants
+//! (mined, or gone stale): that would only show who still held it.
 //! The signer and the relays hold the update before gossip does; when its gossip copy
 //! arrives they forward it like any relay (the router answers `Accept`), so not
 //! forwarding does not single out the signer.
@@ -207,11 +206,11 @@ impl Stem {
                 Response::Taken
             }
             // Back on a stem that already passed here (a loop; with few peers, one in
-            // two or three stems comes back to its signer): this visit is a relay's like
-            // any other. Publishing at once here would make the signer the fluffing node
-            // of every stem that loops back to it. One already on gossip needs nothing.
-            // Back at its signer, it stops: passing it on would show the next peer the
-            // update first-hand once more; the relays' embargoes publish it.
+            // two or three stems comes back to its signer). At a relay, this visit is a
+            // relay's like any other. At its signer, it stops: publishing would make the
+            // signer the fluffing node of every looped stem, passing it on would show the
+            // next peer the update first-hand once more; the relays' embargoes publish
+            // it. One already on gossip needs nothing.
             Ok(Admission::Duplicate) => {
                 let key = message_id(&msg.encode());
                 let pending = self.lock_pending().get(&key);

@@ -17,7 +17,7 @@ mod support;
 
 use std::time::Duration;
 
-use support::raw::RawPeer;
+use support::raw::{RawPeer, Stemmed};
 use swarm_chain::{BlockHash, CompactBlock, Encode, Genesis, UpdateMsg};
 use swarm_node::chain_service::now_ms;
 use swarm_node::network::{TopicKind, message_id};
@@ -40,31 +40,7 @@ async fn own_updates_leave_on_the_stem_and_the_embargo_publishes_what_a_black_ho
 /// hole keeps it.
 async fn own_updates() {
     let dir = tempfile::tempdir().unwrap();
-    let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
-    let mut opts = support::options(&genesis, &dir.path().join("a"), Vec::new(), 1);
-    opts.mine = false;
-    let node = Node::start(opts).await.unwrap();
-    let addr = support::listen_addr(&node).await;
-    let hole = RawPeer::attach(&node, &addr).await;
-    hole.wait_connected(node.net().unwrap().local_peer_id())
-        .await;
-    // The worker signed its genesis update before the raw peer connected; a new tip
-    // makes it sign one more, which the raw peer is there to see.
-    let g = node.chain().genesis().clone();
-    let fed = feed_block(&node, &hole, vec![signed(&g, node.chain().tip().hash, 7)]).await;
-    // (Its genesis update may have reached the raw peer too: the one on the fed block
-    // is the one that counts.)
-    let on_fed = || hole.stems().into_iter().find(|s| s.msg.base() == fed);
-    support::eventually(
-        Duration::from_secs(60),
-        "the node's update on the fed block reaches the raw peer on its stem",
-        || {
-            let found = on_fed().is_some();
-            async move { found }
-        },
-    )
-    .await;
-    let stem = on_fed().unwrap();
+    let (node, hole, stem) = fed_node(dir.path()).await;
     assert!(
         !stem.gossiped_before,
         "an own update was gossiped before its stem hop"
@@ -74,7 +50,7 @@ async fn own_updates() {
     // A stem that loops back to its signer stops there: taken, neither published nor
     // passed on (the signer publishing it would name itself), until the embargo.
     let node_id = node.net().unwrap().local_peer_id();
-    let limits = g.decode_limits();
+    let limits = node.chain().genesis().decode_limits();
     let back = hole
         .client
         .request(node_id, Request::Stem(Box::new(stem.msg.clone())).encode())
@@ -122,27 +98,7 @@ async fn the_embargo_does_not_publish_an_update_mined_meanwhile() {
 /// then would only tell a spy who held it.
 async fn mined_meanwhile() {
     let dir = tempfile::tempdir().unwrap();
-    let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
-    let mut opts = support::options(&genesis, &dir.path().join("a"), Vec::new(), 1);
-    opts.mine = false;
-    let node = Node::start(opts).await.unwrap();
-    let addr = support::listen_addr(&node).await;
-    let hole = RawPeer::attach(&node, &addr).await;
-    hole.wait_connected(node.net().unwrap().local_peer_id())
-        .await;
-    let g = node.chain().genesis().clone();
-    let first = feed_block(&node, &hole, vec![signed(&g, node.chain().tip().hash, 7)]).await;
-    let on_fed = || hole.stems().into_iter().find(|s| s.msg.base() == first);
-    support::eventually(
-        Duration::from_secs(60),
-        "the node's update on the fed block reaches the raw peer",
-        || {
-            let found = on_fed().is_some();
-            async move { found }
-        },
-    )
-    .await;
-    let stem = on_fed().unwrap();
+    let (node, hole, stem) = fed_node(dir.path()).await;
     feed_block(&node, &hole, vec![stem.msg.clone()]).await;
     support::eventually(Duration::from_secs(20), "the node takes the block", || {
         let node = &node;
@@ -157,6 +113,35 @@ async fn mined_meanwhile() {
         "the embargo published an update already mined"
     );
     hole.stop();
+}
+
+/// A node that trains but does not mine, its only peer a raw peer that swallows stems,
+/// and the stem of the update its worker signs on a block the raw peer feeds it (the
+/// worker signed its genesis update before the raw peer connected, and that one may have
+/// reached it too: the one on the fed block is the one that counts).
+async fn fed_node(dir: &std::path::Path) -> (Node, RawPeer, Stemmed) {
+    let genesis = support::write_genesis(dir, &support::test_spec(0x1e10_0000));
+    let mut opts = support::options(&genesis, &dir.join("a"), Vec::new(), 1);
+    opts.mine = false;
+    let node = Node::start(opts).await.unwrap();
+    let addr = support::listen_addr(&node).await;
+    let hole = RawPeer::attach(&node, &addr).await;
+    hole.wait_connected(node.net().unwrap().local_peer_id())
+        .await;
+    let g = node.chain().genesis().clone();
+    let fed = feed_block(&node, &hole, vec![signed(&g, node.chain().tip().hash, 7)]).await;
+    let on_fed = || hole.stems().into_iter().find(|s| s.msg.base() == fed);
+    support::eventually(
+        Duration::from_secs(60),
+        "the node's update on the fed block reaches the raw peer on its stem",
+        || {
+            let found = on_fed().is_some();
+            async move { found }
+        },
+    )
+    .await;
+    let stem = on_fed().unwrap();
+    (node, hole, stem)
 }
 
 /// The raw peer mines `msgs` into a block on the node's tip and announces it (serving

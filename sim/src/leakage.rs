@@ -118,7 +118,7 @@ pub fn run_leakage(genesis: &NodeGenesis, cfg: &LeakageConfig) -> Result<Leakage
         })
         .collect::<Result<Vec<_>, _>>()?;
 
-    let probe = Centroids::fit(&shadows);
+    let probe = Probe::fit(&shadows);
     let right = victims
         .iter()
         .filter(|(u, long)| probe.says_long(u) == *long)
@@ -150,12 +150,12 @@ fn build(base: &ArmConfig, spread: f32, long: bool) -> ArmConfig {
 /// and Levina 2004), the linear classifier that stays sound when there are far more
 /// values than samples: each value's class-mean difference over its pooled within-class
 /// variance weighs it, the midpoint of the class means is the threshold.
-struct Centroids {
+struct Probe {
     weight: Vec<f64>,
     mid: Vec<f64>,
 }
 
-impl Centroids {
+impl Probe {
     fn fit(samples: &[(Vec<f64>, bool)]) -> Self {
         let dim = samples.first().map_or(0, |(u, _)| u.len());
         let class = |want: bool| samples.iter().filter(move |(_, l)| *l == want);
@@ -221,14 +221,14 @@ mod tests {
     }
 
     #[test]
-    fn centroids_name_the_nearer_class() {
+    fn the_probe_names_the_nearer_class() {
         let samples = vec![
             (vec![0.0, 0.0], false),
             (vec![0.2, 0.0], false),
             (vec![2.0, 2.0], true),
             (vec![1.8, 2.2], true),
         ];
-        let c = Centroids::fit(&samples);
+        let c = Probe::fit(&samples);
         assert!(c.says_long(&[1.5, 1.0]));
         assert!(!c.says_long(&[0.4, 0.3]));
     }

@@ -874,8 +874,13 @@ fn evaluate_own(
     let each = episodes.div_ceil(envs.len().max(1)).max(1);
     let (mut n, mut success, mut ret, mut len) = (0usize, 0.0f64, 0.0f64, 0.0f64);
     for (i, (o, env)) in own.iter_mut().zip(envs.iter_mut()).enumerate() {
-        let full = o.with_shared(shared).to_vec();
-        let s = evaluate(policy, &full, env, each, seed.wrapping_add(i as u64))?;
+        let s = evaluate(
+            policy,
+            o.with_shared(shared),
+            env,
+            each,
+            seed.wrapping_add(i as u64),
+        )?;
         let k = s.episodes as f64;
         n += s.episodes;
         success += f64::from(s.success_rate) * k;

@@ -67,24 +67,26 @@ pub fn eval(
         }
         (shared, "all layers from the chain".to_owned())
     } else {
-        let mut full = g
-            .initial_full()
-            .map_err(|e| NodeError::Usage(e.to_string()))?;
-        g.layers.scatter(&shared, &mut full);
-        let from = match private {
+        let (mut full, from) = match private {
             Some(path) => {
-                let values = crate::own_layers::read(path, g)?.ok_or_else(|| {
-                    NodeError::Usage(format!("--private-layers {}: no such file", path.display()))
-                })?;
-                g.layers
-                    .set_private(&values, &mut full)
-                    .map_err(|e| NodeError::Usage(e.to_string()))?;
-                format!("private layers from {}", path.display())
+                let (full, found) = crate::own_layers::full_with(path, g)?;
+                if !found {
+                    return Err(NodeError::Usage(format!(
+                        "--private-layers {}: no such file",
+                        path.display()
+                    )));
+                }
+                (full, format!("private layers from {}", path.display()))
             }
-            None => "genesis's untrained private layers (a node's own: --private-layers \
-                     DATA_DIR/private_layers.bin)"
-                .to_owned(),
+            None => (
+                g.initial_full()
+                    .map_err(|e| NodeError::Usage(e.to_string()))?,
+                "genesis's untrained private layers (a node's own: --private-layers \
+                 DATA_DIR/private_layers.bin)"
+                    .to_owned(),
+            ),
         };
+        g.layers.scatter(&shared, &mut full);
         let shared_list = g
             .genesis
             .config()
