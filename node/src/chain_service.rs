@@ -87,6 +87,9 @@ pub enum ChainEvent {
         /// the message could still be mined by mistake: until it leaves the staleness
         /// window).
         ids: Vec<(MsgId, BlockHash)>,
+        /// Whether this node's miner made the block that moved the tip (a stem node
+        /// learns nothing about its relays from a block it mined itself).
+        mined_here: bool,
     },
     /// A reorg disconnected blocks: their messages that the new branch lacks.
     Returned {
@@ -239,7 +242,13 @@ impl ChainService {
         let (tip_tx, tip_rx) = watch::channel(tip);
         let (tx, rx) = mpsc::channel(REQUEST_QUEUE);
         let (ev_tx, ev_rx) = mpsc::channel(EVENT_QUEUE);
-        send_event(&ev_tx, ChainEvent::Connected { ids: mined });
+        send_event(
+            &ev_tx,
+            ChainEvent::Connected {
+                ids: mined,
+                mined_here: false,
+            },
+        );
         let thread = std::thread::Builder::new()
             .name("chain".to_owned())
             .spawn(move || {
@@ -378,7 +387,13 @@ fn serve(
                         chain = c;
                         let tip = snapshot(&chain, Arc::from([]));
                         let ids = recently_mined(&chain, &tip.allowed_bases);
-                        send_event(ev_tx, ChainEvent::Connected { ids });
+                        send_event(
+                            ev_tx,
+                            ChainEvent::Connected {
+                                ids,
+                                mined_here: false,
+                            },
+                        );
                         tip_tx.send_replace(tip);
                         info!(height = chain.tip().height, "chain started from a snapshot");
                         let _ = reply.send(Ok(chain.tip()));
@@ -514,7 +529,13 @@ fn submit(
                 );
             }
         }
-        send_event(ev_tx, ChainEvent::Connected { ids });
+        send_event(
+            ev_tx,
+            ChainEvent::Connected {
+                ids,
+                mined_here: origin == BlockOrigin::Mined,
+            },
+        );
         debug!(?origin, height = tip.height, %hash, bytes, "new tip");
         tip_tx.send_replace(snapshot(chain, Arc::from(tip_ids)));
     } else {

@@ -30,6 +30,7 @@ mod error;
 pub mod identity;
 pub mod inspect;
 pub mod mempool;
+pub mod mined_ids;
 pub mod miner;
 pub mod network;
 pub mod node;

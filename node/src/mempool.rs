@@ -42,6 +42,7 @@ use tracing::debug;
 use crate::NodeError;
 use crate::chain_service::{ChainEvent, ChainHandle, Tip};
 use crate::early_updates::EarlyUpdates;
+use crate::mined_ids::MinedIds;
 use crate::supervisor::Essential;
 
 const REQUEST_QUEUE: usize = 256;
@@ -146,6 +147,7 @@ enum Request {
     Get(Vec<MsgId>, oneshot::Sender<Vec<Option<UpdateMsg>>>),
     IdsFor(BlockHash, oneshot::Sender<Vec<MsgId>>),
     Candidates(BlockHash, oneshot::Sender<Vec<UpdateMsg>>),
+    WasMined(MsgId, oneshot::Sender<Option<bool>>),
 }
 
 impl std::fmt::Debug for Request {
@@ -183,6 +185,8 @@ struct Pool {
     per_origin: HashMap<Origin, usize>,
     /// Messages in the best chain whose base is still inside the window.
     mined: HashMap<MsgId, BlockHash>,
+    /// Messages in the best chain lately, window or not.
+    mined_lately: MinedIds,
     tip: BlockHash,
     /// The height of a block on the tip: an update's share weight is counted for it.
     next_height: u64,
@@ -216,6 +220,7 @@ pub fn spawn(
         pseudonyms: HashSet::new(),
         per_origin: HashMap::new(),
         mined: HashMap::new(),
+        mined_lately: MinedIds::default(),
         tip: current.info.hash,
         next_height: current.info.height.saturating_add(1),
         allowed: current.allowed_bases,
@@ -376,6 +381,9 @@ impl Pool {
             }
             Request::Candidates(parent, reply) => {
                 let _ = reply.send(self.candidates(parent));
+            }
+            Request::WasMined(id, reply) => {
+                let _ = reply.send(self.mined_lately.get(&id));
             }
         }
     }
@@ -595,10 +603,11 @@ impl Pool {
 
     fn chain_event(&mut self, ev: ChainEvent) {
         match ev {
-            ChainEvent::Connected { ids } => {
+            ChainEvent::Connected { ids, mined_here } => {
                 for (id, base) in ids {
                     self.remove(&id);
                     self.mined.insert(id, base);
+                    self.mined_lately.insert(id, mined_here);
                 }
             }
             ChainEvent::Returned { msgs } => {
@@ -606,6 +615,7 @@ impl Pool {
                     // These passed check_msg inside a valid block; only the pool rules
                     // (base window, pseudonym, bounds) apply again.
                     self.mined.remove(&m.id());
+                    self.mined_lately.remove(&m.id());
                     let _ = self.insert(m, Origin::Local);
                 }
             }
@@ -716,6 +726,16 @@ impl MempoolHandle {
     /// `ServiceStopped`.
     pub async fn park(&self, msg: UpdateMsg, origin: Origin) -> Result<Admission, NodeError> {
         self.ask(|r| Request::Park(Box::new(msg), origin, r)).await
+    }
+
+    /// Whether a block on the best chain carried this message lately (the last
+    /// [`crate::mined_ids::MAX_MINED_IDS`] mined), however old its base: `Some(true)` if
+    /// this node mined that block.
+    ///
+    /// # Errors
+    /// `ServiceStopped`.
+    pub async fn was_mined(&self, id: MsgId) -> Result<Option<bool>, NodeError> {
+        self.ask(|r| Request::WasMined(id, r)).await
     }
 
     /// The held message with this id.
@@ -885,6 +905,7 @@ mod tests {
         ev_tx
             .send(ChainEvent::Connected {
                 ids: vec![(m1.id(), base)],
+                mined_here: false,
             })
             .await
             .unwrap();
@@ -902,6 +923,12 @@ mod tests {
         tip_tx.send_replace(tip_on(&g, new_tip));
         assert_eq!(pool.get(m2.id()).await.unwrap(), None);
         assert!(pool.ids_for(base).await.unwrap().is_empty());
+        assert_eq!(
+            pool.was_mined(m1.id()).await.unwrap(),
+            Some(false),
+            "mined by another node, remembered past the window"
+        );
+        assert_eq!(pool.was_mined(m2.id()).await.unwrap(), None);
 
         // The parked update's base arrives as the tip: it goes through admission again
         // and becomes a candidate.

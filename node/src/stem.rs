@@ -17,8 +17,11 @@
 //! answer within 5 s is replaced by another, up to three; after that (or with no peer)
 //! the node publishes. Every node on the stem keeps an embargo timer: if the update has
 //! not come back on gossip when it fires, that node publishes it itself, so a peer that
-//! swallows stems delays an update, never loses it; a stem that loops back to its
-//! signer stops there. Neither fallback publishes an update the node no longer wants
+//! swallows stems cannot keep an update off gossip. A stem that loops back to a node it
+//! passed is refused there (`Busy`), signer and relay alike, and the sender tries another
+//! peer. A peer whose record ([`record`]) says more than a quarter of the stems it took
+//! died there (neither gossiped nor mined by the embargo) is passed over when a hop is
+//! chosen. Neither fallback publishes an update the node no longer wants
 //! (mined, or gone stale): that would only show who still held it.
 //! The signer and the relays hold the update before gossip does; when its gossip copy
 //! arrives they forward it like any relay (the router answers `Accept`), so not
@@ -41,6 +44,9 @@ use crate::mempool::{Admission, MempoolHandle, Origin};
 use crate::network::{NetworkClient, TopicKind, message_id};
 use crate::observe::Observer;
 use crate::wire::{ErrorCode, Request, Response};
+
+mod record;
+use record::RelayRecord;
 
 /// Default chance that a relay publishes instead of passing the update on: stems of
 /// 1 / 0.25 = 4 relays on average (Dandelion++ uses 0.1-0.2 on Bitcoin's minutes-long
@@ -101,27 +107,57 @@ enum Held {
 }
 
 /// Updates this node passed along a stem and has not seen on gossip since, by gossip id
-/// (what the router knows a gossip copy by): when, and whether this node signed it.
+/// (what the router knows a gossip copy by).
 #[derive(Debug, Default)]
-struct Pending(HashMap<[u8; 32], (Instant, bool)>);
+struct Pending(HashMap<[u8; 32], Entry>);
+
+/// One pending update.
+#[derive(Debug, Clone, Copy)]
+struct Entry {
+    /// When this node passed it on.
+    at: Instant,
+    /// Whether this node signed it.
+    own: bool,
+    /// The peer that took it from this node, until the update shows it did not swallow it.
+    relay: Option<PeerId>,
+}
 
 impl Pending {
     fn insert(&mut self, id: [u8; 32], now: Instant, own: bool) {
         self.0
-            .retain(|_, (at, _)| now.saturating_duration_since(*at) < PENDING_TTL);
+            .retain(|_, e| now.saturating_duration_since(e.at) < PENDING_TTL);
         if self.0.len() < MAX_PENDING {
-            let own = own || self.0.get(&id).is_some_and(|(_, o)| *o);
-            self.0.insert(id, (now, own));
+            let own = own || self.0.get(&id).is_some_and(|e| e.own);
+            self.0.insert(
+                id,
+                Entry {
+                    at: now,
+                    own,
+                    relay: None,
+                },
+            );
         }
     }
 
-    fn take(&mut self, id: &[u8; 32]) -> bool {
-        self.0.remove(id).is_some()
+    fn take(&mut self, id: &[u8; 32]) -> Option<Entry> {
+        self.0.remove(id)
     }
 
     /// `Some(own)` while `id` is pending.
     fn get(&self, id: &[u8; 32]) -> Option<bool> {
-        self.0.get(id).map(|(_, own)| *own)
+        self.0.get(id).map(|e| e.own)
+    }
+
+    /// Notes the peer that took `id`.
+    fn taken_by(&mut self, id: &[u8; 32], peer: PeerId) {
+        if let Some(e) = self.0.get_mut(id) {
+            e.relay = Some(peer);
+        }
+    }
+
+    /// The peer that took `id`, which the update has now cleared; it stays pending.
+    fn clear_relay(&mut self, id: &[u8; 32]) -> Option<PeerId> {
+        self.0.get_mut(id).and_then(|e| e.relay.take())
     }
 }
 
@@ -134,6 +170,7 @@ pub struct Stem {
     config: StemConfig,
     observer: Option<Arc<Observer>>,
     pending: Arc<Mutex<Pending>>,
+    record: Arc<Mutex<RelayRecord>>,
     rng: Arc<Mutex<ChaCha20Rng>>,
 }
 
@@ -164,6 +201,7 @@ impl Stem {
             config,
             observer,
             pending: Arc::default(),
+            record: Arc::default(),
             rng: Arc::new(Mutex::new(ChaCha20Rng::seed_from_u64(seed))),
         })
     }
@@ -185,7 +223,13 @@ impl Stem {
     /// gossip copy is then forwarded (`Accept`) rather than ignored as a duplicate
     /// (module docs).
     pub fn seen_on_gossip(&self, id: &[u8; 32]) -> bool {
-        self.lock_pending().take(id)
+        let Some(entry) = self.lock_pending().take(id) else {
+            return false;
+        };
+        if let Some(peer) = entry.relay {
+            self.lock_record().returned(peer, Instant::now());
+        }
+        true
     }
 
     /// Answers a peer's `Request::Stem`: validates the update as a gossiped one, and if
@@ -211,14 +255,26 @@ impl Stem {
             // signer the fluffing node of every looped stem, passing it on would show the
             // next peer the update first-hand once more; the relays' embargoes publish
             // it. One already on gossip needs nothing.
+            // Back on a stem that already passed here (a loop; with few peers, one in
+            // two or three stems comes back to a node it passed). Every node on the stem,
+            // signer or relay, refuses it alike, so the sender passes it to another peer
+            // and the stem goes on: a signer that took it and stopped the walk left the
+            // update to the embargoes, seconds after blocks a second apart had gone past
+            // its base; one that answered otherwise than its relays would name itself.
+            // The loop also shows that the peer this node gave it to passed it on. One
+            // already on gossip needs nothing.
             Ok(Admission::Duplicate) => {
                 let key = message_id(&msg.encode());
-                let pending = self.lock_pending().get(&key);
-                if pending == Some(false) {
-                    let this = self.clone();
-                    tokio::spawn(async move { this.pass_on(msg, Some(peer), Held::Pool).await });
+                let mut pending = self.lock_pending();
+                if pending.get(&key).is_none() {
+                    return Response::Taken;
                 }
-                Response::Taken
+                let relay = pending.clear_relay(&key);
+                drop(pending);
+                if let Some(relay) = relay {
+                    self.lock_record().returned(relay, Instant::now());
+                }
+                Response::Error(ErrorCode::Busy)
             }
             // Its base is off our best chain (a competing branch, or a block our tip just
             // left): our miner cannot use it, but the branch that holds the base may win.
@@ -268,11 +324,18 @@ impl Stem {
             return;
         }
         let mut choices: Vec<PeerId> = match self.net.peers().await {
-            Ok(peers) => peers
-                .into_iter()
-                .map(|p| p.peer)
-                .filter(|p| Some(*p) != from)
-                .collect(),
+            Ok(peers) => {
+                let now = Instant::now();
+                let record = self.lock_record();
+                let all = peers.len();
+                let choices: Vec<PeerId> = peers
+                    .into_iter()
+                    .map(|p| p.peer)
+                    .filter(|p| Some(*p) != from && !record.shunned(p, now))
+                    .collect();
+                debug!(peers = all, choices = choices.len(), "stem hop");
+                choices
+            }
             Err(_) => Vec::new(),
         };
         let request = Request::Stem(Box::new(msg.clone())).encode();
@@ -285,6 +348,7 @@ impl Stem {
                 tokio::time::timeout(HOP_TIMEOUT, self.net.request(next, request.clone())).await;
             match answer.map(|r| r.and_then(|b| Response::decode(&b, &limits))) {
                 Ok(Ok(Response::Taken)) => {
+                    self.lock_pending().taken_by(&key, next);
                     self.embargo(key, msg, bytes, held);
                     return;
                 }
@@ -352,12 +416,32 @@ impl Stem {
         let this = self.clone();
         tokio::spawn(async move {
             tokio::time::sleep(wait).await;
-            if this.lock_pending().take(&key) {
-                if this.still_wanted(&msg, held).await {
-                    debug!("stem embargo fired; publishing");
-                    this.publish_bytes(bytes).await;
-                } else {
-                    debug!("stem embargo fired for an update no longer wanted");
+            let entry = this.lock_pending().take(&key);
+            let Some(entry) = entry else {
+                return; // its gossip copy came back
+            };
+            let wanted = this.still_wanted(&msg, held).await;
+            let mined = if wanted {
+                None
+            } else {
+                this.mempool.was_mined(msg.id()).await.ok().flatten()
+            };
+            if wanted {
+                debug!(relay = ?entry.relay, "stem embargo fired; publishing");
+                this.publish_bytes(bytes).await;
+            } else {
+                debug!(relay = ?entry.relay, ?mined, "stem embargo fired for an update no longer wanted");
+            }
+            // The peer it went to passed it on if another node's block took it (a relay's
+            // miner, before any gossip); it died there if no block did. A block this
+            // node mined says nothing (its own pool held the update). Only an update this
+            // node pools is judged: one passed on for another branch has no block here.
+            if let (Some(peer), Held::Pool) = (entry.relay, held) {
+                let mut record = this.lock_record();
+                match mined {
+                    Some(false) => record.returned(peer, Instant::now()),
+                    None => record.swallowed(peer, Instant::now()),
+                    Some(true) => {}
                 }
             }
         });
@@ -398,6 +482,10 @@ impl Stem {
     fn lock_pending(&self) -> std::sync::MutexGuard<'_, Pending> {
         self.pending.lock().unwrap_or_else(PoisonError::into_inner)
     }
+
+    fn lock_record(&self) -> std::sync::MutexGuard<'_, RelayRecord> {
+        self.record.lock().unwrap_or_else(PoisonError::into_inner)
+    }
 }
 
 #[cfg(test)]
@@ -410,12 +498,12 @@ mod tests {
         let t0 = Instant::now();
         p.insert([1; 32], t0, true);
         p.insert([2; 32], t0 + PENDING_TTL + Duration::from_secs(1), false);
-        assert!(!p.take(&[1; 32]), "expired");
+        assert!(p.take(&[1; 32]).is_none(), "expired");
         assert_eq!(p.get(&[2; 32]), Some(false));
         p.insert([2; 32], t0 + PENDING_TTL + Duration::from_secs(1), true);
         assert_eq!(p.get(&[2; 32]), Some(true), "once own, own");
-        assert!(p.take(&[2; 32]));
-        assert!(!p.take(&[2; 32]), "taken once");
+        assert!(p.take(&[2; 32]).is_some());
+        assert!(p.take(&[2; 32]).is_none(), "taken once");
         for i in 0..MAX_PENDING + 10 {
             let mut id = [0u8; 32];
             id[..8].copy_from_slice(&(i as u64).to_le_bytes());

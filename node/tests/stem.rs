@@ -5,7 +5,8 @@
 //!    exists. The raw peer swallows it (answers `Taken`, passes nothing on); the node's
 //!    embargo timer then publishes it itself, so a black hole delays an update and never
 //!    loses it; but not one mined meanwhile, which nobody needs. Sent back to its
-//!    signer, a stem stops there (taken, neither published nor passed on).
+//!    signer, a stem is refused (`Busy`, as any node it passed refuses it, so the sender
+//!    tries another peer), neither published nor passed on.
 //! 2. A relay validates before it passes anything on: a valid stem update is taken, lands
 //!    in the relay's mempool and (the relay having no other peer) is published; a
 //!    tampered signature and undecodable bytes are refused as malformed and change
@@ -47,8 +48,9 @@ async fn own_updates() {
     );
     assert!(node.mempool().get(stem.msg.id()).await.unwrap().is_some());
     let gossip_id = message_id(&stem.msg.encode());
-    // A stem that loops back to its signer stops there: taken, neither published nor
-    // passed on (the signer publishing it would name itself), until the embargo.
+    // A stem that loops back to its signer is refused as every node it passed refuses
+    // it: neither published nor passed on (the signer publishing it would name itself),
+    // until the embargo.
     let node_id = node.net().unwrap().local_peer_id();
     let limits = node.chain().genesis().decode_limits();
     let back = hole
@@ -56,7 +58,10 @@ async fn own_updates() {
         .request(node_id, Request::Stem(Box::new(stem.msg.clone())).encode())
         .await
         .unwrap();
-    assert_eq!(Response::decode(&back, &limits).unwrap(), Response::Taken);
+    assert_eq!(
+        Response::decode(&back, &limits).unwrap(),
+        Response::Error(ErrorCode::Busy)
+    );
     let quiet_until = stem.at + Duration::from_millis(1500);
     tokio::time::sleep_until(quiet_until.into()).await;
     assert!(

@@ -49,13 +49,16 @@ const SYBIL_PEERS: usize = 16;
 /// the swarm's hashing (2 x 32 / 4).
 const MINER_SHARES: usize = 2;
 /// The honest chain's mean return must rise this much from the first third of the blocks
-/// to the last, and reach [`MIN_LAST_RETURN`] there. Measured (this test, 10 runs, half
-/// on each kernel path): last thirds 13.3-20.6 and rises 6.7-14.0 under the attack
-/// (the miner held 4-10 blocks of 76-88), against last thirds 14.9-17.6 without the
-/// attackers (6 runs).
-const MIN_RISE: f64 = 5.0;
+/// to the last, and reach [`MIN_LAST_RETURN`] there: an attack that steered the model
+/// would hold it near genesis (first thirds 4.1-7.6, the untrained policy's return).
+/// Measured (this test, 27 runs on both kernel paths, with the Dandelion stem, whose hops
+/// the Sybil ids swallow until each node's relay record passes them over, seconds into a
+/// run of ~15 s): last thirds 11.1-19.2, rises
+/// 5.0-13.5 (a run whose first third is lucky rises least); without the attackers, last
+/// thirds 14.9-17.6 (6 runs, before the stem).
+const MIN_RISE: f64 = 3.0;
 /// See [`MIN_RISE`].
-const MIN_LAST_RETURN: f64 = 11.0;
+const MIN_LAST_RETURN: f64 = 10.0;
 
 /// `w - w0` scaled to just under the per-update norm bound: a pseudo-gradient that steps
 /// the model straight back to genesis.
