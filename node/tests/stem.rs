@@ -7,7 +7,10 @@
 //!    loses it; but not one mined meanwhile, which nobody needs. Sent back to its
 //!    signer, a stem is refused (`Busy`, as any node it passed refuses it, so the sender
 //!    tries another peer), neither published nor passed on.
-//! 2. A relay validates before it passes anything on: a valid stem update is taken, lands
+//! 2. A relay that loses the stems it takes is passed over: after the raw peer swallowed
+//!    three stems (each published by the relay's embargo), the node hands it no more and
+//!    publishes what it is given instead.
+//! 3. A relay validates before it passes anything on: a valid stem update is taken, lands
 //!    in the relay's mempool and (the relay having no other peer) is published; a
 //!    tampered signature and undecodable bytes are refused as malformed and change
 //!    nothing (not in the mempool, never gossiped).
@@ -252,4 +255,76 @@ async fn relay() {
     assert!(!peer.saw(&message_id(&forged.encode())));
     assert_eq!(node.mempool().status().count, 1, "only the valid update");
     peer.stop();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_peer_that_swallows_stems_is_passed_over() {
+    support::init_logs();
+    let _serial = support::serial().await;
+    tokio::time::timeout(BUDGET, passed_over())
+        .await
+        .expect("test exceeded its budget");
+}
+
+/// The node relays for one raw peer (the sender) and has one other peer, a black hole:
+/// every stem it passes on goes to the hole, until the hole's record passes it over.
+async fn passed_over() {
+    let dir = tempfile::tempdir().unwrap();
+    let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
+    let mut opts = support::options(&genesis, &dir.path().join("a"), Vec::new(), 1);
+    // A still tip: every update below stays wanted, so each embargo publishes it.
+    opts.train = false;
+    opts.mine = false;
+    opts.stem.fluff = 0.01;
+    let node = Node::start(opts).await.unwrap();
+    let addr = support::listen_addr(&node).await;
+    let node_id = node.net().unwrap().local_peer_id();
+    let sender = RawPeer::attach(&node, &addr).await;
+    let hole = RawPeer::attach(&node, &addr).await;
+    sender.wait_connected(node_id).await;
+    hole.wait_connected(node_id).await;
+    let g = node.chain().genesis().clone();
+    let limits = g.decode_limits();
+    let tip = node.chain().tip().hash;
+    let mut seed = 100;
+    let mut send = || {
+        seed += 1;
+        let msg = signed(&g, tip, seed);
+        let client = sender.client.clone();
+        async move {
+            let answer = client
+                .request(node_id, Request::Stem(Box::new(msg.clone())).encode())
+                .await
+                .unwrap();
+            assert_eq!(Response::decode(&answer, &limits).unwrap(), Response::Taken);
+            message_id(&msg.encode())
+        }
+    };
+    let published = |id: [u8; 32]| {
+        let sender = &sender;
+        async move {
+            support::eventually(Duration::from_secs(20), "the update is published", || {
+                let saw = sender.saw(&id);
+                async move { saw }
+            })
+            .await;
+        }
+    };
+    // Three stems the hole swallows, each out through the node's embargo.
+    while hole.stems().len() < 3 {
+        let id = send().await;
+        published(id).await;
+    }
+    let swallowed = hole.stems().len();
+    for _ in 0..4 {
+        let id = send().await;
+        published(id).await;
+    }
+    assert_eq!(
+        hole.stems().len(),
+        swallowed,
+        "the node kept handing stems to a peer that loses them"
+    );
+    sender.stop();
+    hole.stop();
 }
