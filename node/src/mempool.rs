@@ -22,7 +22,8 @@
 //! worker's own. When the pool is full, a local message evicts the newest message of the
 //! peer holding the most, and a peer's message evicts one of a peer holding more than it
 //! does; and [`MempoolHandle::candidates`] hands the miner the local messages first, then
-//! one per relaying peer in turn (what the block will carry: the template keeps at most
+//! one per relaying peer in turn, the heaviest (under share weights) or those on the tip
+//! (without) ahead of the rest (what the block will carry: the template keeps at most
 //! `max_updates`).
 
 use std::collections::{HashMap, HashSet};
@@ -536,7 +537,7 @@ impl Pool {
             return self.entries.values().map(|e| e.msg.clone()).collect();
         }
         // Aligned: what a child of the tip may carry, local first, then one per relaying
-        // peer in turn (oldest first within each), as many as a block holds.
+        // peer in turn (oldest first within each), then ordered for the block below.
         let mut groups: HashMap<Origin, Vec<&Entry>> = HashMap::new();
         for e in self
             .entries
@@ -554,21 +555,23 @@ impl Pool {
         // Peers whose oldest message is oldest go first.
         peers.sort_by_key(|g| g.last().map_or(u64::MAX, |e| e.seq));
         let max = usize::try_from(self.max_updates).unwrap_or(usize::MAX);
-        // Weighted by shares, every candidate competes (the order above breaks ties): the
-        // block takes the heaviest, so an update split over pseudonyms only loses.
-        // Genesis weighs updates by shares: candidates go heaviest first.
-        let weighted = self.genesis.limits().shares.is_some();
-        let want = if weighted { usize::MAX } else { max };
         let mut out: Vec<UpdateMsg> = local.iter().map(|e| e.msg.clone()).collect();
-        while out.len() < want && peers.iter().any(|g| !g.is_empty()) {
+        while peers.iter().any(|g| !g.is_empty()) {
             for g in &mut peers {
                 if let Some(e) = g.pop() {
                     out.push(e.msg.clone());
                 }
             }
         }
-        if weighted {
+        // Every candidate competes, the order above breaking ties (stable sorts). Weighted
+        // by shares: the heaviest first, so an update split over pseudonyms only loses (and
+        // a stale one, whose older shares no longer count, is lighter). Unweighted: those
+        // on the tip first, so a block full of late updates does not push the fresh ones
+        // into the next block, late in turn.
+        if self.genesis.limits().shares.is_some() {
             out.sort_by_key(|m| std::cmp::Reverse(weight(&self.genesis, m, self.next_height)));
+        } else {
+            out.sort_by_key(|m| m.base() != self.tip);
         }
         out.truncate(max);
         out
@@ -1009,6 +1012,55 @@ mod tests {
             .map(UpdateMsg::id)
             .collect();
         assert_eq!(ids, [own.id(), flood[0].id(), other.id(), flood[1].id()]);
+    }
+
+    /// Without share weights the miner gets the updates on the tip before the late ones
+    /// (based on the tip's parent), the local one first among equals.
+    #[tokio::test]
+    async fn unweighted_candidates_put_the_tip_first() {
+        let g = genesis();
+        let h0 = *g.header();
+        let h1 = child(&h0);
+        let tip = Tip {
+            info: TipInfo {
+                hash: h1.hash(),
+                height: h1.height,
+                work: Work::ZERO,
+                model_root: g.state().model_root(),
+            },
+            header: h1,
+            state: Arc::new(g.state().clone()),
+            allowed_bases: Arc::new([h1.hash(), h0.hash()].into_iter().collect()),
+            window: Arc::new([(h1.hash(), h1), (h0.hash(), h0)].into_iter().collect()),
+            median_time_past: 0,
+            msg_ids: Arc::from([]),
+            anchor: 0,
+        };
+        let (_tip_tx, tip_rx) = watch::channel(tip);
+        let (_ev_tx, ev_rx) = mpsc::channel(8);
+        let (sup, _exits) = Supervisor::new();
+        let cfg = MempoolConfig::for_genesis(&g);
+        let pool = spawn(Arc::clone(&g), cfg, tip_rx, ev_rx, sup.guard("mempool"));
+        let key = || crate::worker::fresh_key().unwrap();
+        let peer = Origin::Peer(libp2p::PeerId::random());
+        let late = msg(&g, h0.hash(), &key());
+        let fresh = msg(&g, h1.hash(), &key());
+        let own_late = msg(&g, h0.hash(), &key());
+        let own = msg(&g, h1.hash(), &key());
+        for m in [&late, &fresh] {
+            assert!(pool.insert_from(m.clone(), peer).await.unwrap().is_added());
+        }
+        for m in [&own_late, &own] {
+            assert!(pool.insert(m.clone()).await.unwrap().is_added());
+        }
+        let ids: Vec<MsgId> = pool
+            .candidates(h1.hash())
+            .await
+            .unwrap()
+            .iter()
+            .map(UpdateMsg::id)
+            .collect();
+        assert_eq!(ids, [own.id(), fresh.id(), own_late.id(), late.id()]);
     }
 
     /// A header on `parent` standing in for a block (the mempool checks no proof of work).

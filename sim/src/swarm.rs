@@ -626,10 +626,13 @@ impl Swarm {
         let mut candidates = std::mem::take(&mut self.pending);
         candidates.extend(on_time);
         // The node's miner offers its template the heaviest updates first (a stable sort:
-        // among equals, the first to arrive).
+        // among equals, the first to arrive); without share weights, those on the tip
+        // first (`mempool::candidates`).
         if self.genesis.genesis.limits().shares.is_some() {
             let (g, height) = (&self.genesis.genesis, tip.height.saturating_add(1));
             candidates.sort_by_key(|m| std::cmp::Reverse(swarm_chain::share::weight(g, m, height)));
+        } else {
+            candidates.sort_by_key(|m| m.base() != base);
         }
         let now_ms = tip.timestamp_ms.saturating_add(
             self.genesis
