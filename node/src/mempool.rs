@@ -1021,22 +1021,7 @@ mod tests {
         let g = genesis();
         let h0 = *g.header();
         let h1 = child(&h0);
-        let tip = Tip {
-            info: TipInfo {
-                hash: h1.hash(),
-                height: h1.height,
-                work: Work::ZERO,
-                model_root: g.state().model_root(),
-            },
-            header: h1,
-            state: Arc::new(g.state().clone()),
-            allowed_bases: Arc::new([h1.hash(), h0.hash()].into_iter().collect()),
-            window: Arc::new([(h1.hash(), h1), (h0.hash(), h0)].into_iter().collect()),
-            median_time_past: 0,
-            msg_ids: Arc::from([]),
-            anchor: 0,
-        };
-        let (_tip_tx, tip_rx) = watch::channel(tip);
+        let (_tip_tx, tip_rx) = watch::channel(tip_over(&g, &h1, &[h1, h0]));
         let (_ev_tx, ev_rx) = mpsc::channel(8);
         let (sup, _exits) = Supervisor::new();
         let cfg = MempoolConfig::for_genesis(&g);
@@ -1061,6 +1046,25 @@ mod tests {
             .map(UpdateMsg::id)
             .collect();
         assert_eq!(ids, [own.id(), fresh.id(), own_late.id(), late.id()]);
+    }
+
+    /// The tip `h` whose window is `window` (its allowed bases, newest first).
+    fn tip_over(g: &Genesis, h: &SealedHeader, window: &[SealedHeader]) -> Tip {
+        Tip {
+            info: TipInfo {
+                hash: h.hash(),
+                height: h.height,
+                work: Work::ZERO,
+                model_root: g.state().model_root(),
+            },
+            header: *h,
+            state: Arc::new(g.state().clone()),
+            allowed_bases: Arc::new(window.iter().map(SealedHeader::hash).collect()),
+            window: Arc::new(window.iter().map(|w| (w.hash(), *w)).collect()),
+            median_time_past: 0,
+            msg_ids: Arc::from([]),
+            anchor: 0,
+        }
     }
 
     /// A header on `parent` standing in for a block (the mempool checks no proof of work).
@@ -1103,21 +1107,7 @@ mod tests {
         let h0 = *g.header();
         let h1 = child(&h0);
         let h2 = child(&h1);
-        let tip = |h: &SealedHeader, window: &[SealedHeader]| Tip {
-            info: TipInfo {
-                hash: h.hash(),
-                height: h.height,
-                work: Work::ZERO,
-                model_root: g.state().model_root(),
-            },
-            header: *h,
-            state: Arc::new(g.state().clone()),
-            allowed_bases: Arc::new(window.iter().map(SealedHeader::hash).collect()),
-            window: Arc::new(window.iter().map(|w| (w.hash(), *w)).collect()),
-            median_time_past: 0,
-            msg_ids: Arc::from([]),
-            anchor: 0,
-        };
+        let tip = |h: &SealedHeader, window: &[SealedHeader]| tip_over(&g, h, window);
         let (tip_tx, tip_rx) = watch::channel(tip(&h1, &[h1, h0]));
         let (_ev_tx, ev_rx) = mpsc::channel(8);
         let (sup, _exits) = Supervisor::new();

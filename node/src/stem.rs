@@ -421,22 +421,23 @@ impl Stem {
                 return; // its gossip copy came back
             };
             let wanted = this.still_wanted(&msg, held).await;
-            let mined = if wanted {
-                None
-            } else {
-                this.mempool.was_mined(msg.id()).await.ok().flatten()
-            };
             if wanted {
                 debug!(relay = ?entry.relay, "stem embargo fired; publishing");
                 this.publish_bytes(bytes).await;
             } else {
-                debug!(relay = ?entry.relay, ?mined, "stem embargo fired for an update no longer wanted");
+                debug!(relay = ?entry.relay, "stem embargo fired for an update no longer wanted");
             }
             // The peer it went to passed it on if another node's block took it (a relay's
             // miner, before any gossip); it died there if no block did. A block this
             // node mined says nothing (its own pool held the update). Only an update this
             // node pools is judged: one passed on for another branch has no block here.
             if let (Some(peer), Held::Pool) = (entry.relay, held) {
+                let mined = if wanted {
+                    None
+                } else {
+                    this.mempool.was_mined(msg.id()).await.ok().flatten()
+                };
+                debug!(%peer, ?mined, "stem relay judged");
                 let mut record = this.lock_record();
                 match mined {
                     Some(false) => record.returned(peer, Instant::now()),

@@ -183,6 +183,22 @@ async fn node_block_msg(node: &Node, id: swarm_chain::MsgId) -> Option<UpdateMsg
     None
 }
 
+/// A node that neither trains nor mines (a still tip: every update signed on it stays on
+/// it), with `tune` applied to its options; and its listen address.
+async fn still_node(
+    dir: &std::path::Path,
+    tune: impl FnOnce(&mut swarm_node::node::NodeOptions),
+) -> (Node, libp2p::Multiaddr) {
+    let genesis = support::write_genesis(dir, &support::test_spec(0x1e10_0000));
+    let mut opts = support::options(&genesis, &dir.join("a"), Vec::new(), 1);
+    opts.train = false;
+    opts.mine = false;
+    tune(&mut opts);
+    let node = Node::start(opts).await.unwrap();
+    let addr = support::listen_addr(&node).await;
+    (node, addr)
+}
+
 fn signed(g: &Genesis, base: swarm_chain::BlockHash, seed: u64) -> UpdateMsg {
     let n = usize::try_from(g.config().model.param_count).unwrap();
     support::signed_update(g, base, seed, n)
@@ -199,13 +215,7 @@ async fn a_relay_takes_valid_stem_updates_and_refuses_the_rest_unchanged() {
 
 async fn relay() {
     let dir = tempfile::tempdir().unwrap();
-    let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
-    let mut opts = support::options(&genesis, &dir.path().join("a"), Vec::new(), 1);
-    // A still tip: every update below is on it.
-    opts.train = false;
-    opts.mine = false;
-    let node = Node::start(opts).await.unwrap();
-    let addr = support::listen_addr(&node).await;
+    let (node, addr) = still_node(dir.path(), |_| {}).await;
     let peer = RawPeer::attach(&node, &addr).await;
     let node_id = node.net().unwrap().local_peer_id();
     let g = node.chain().genesis().clone();
@@ -270,14 +280,8 @@ async fn a_peer_that_swallows_stems_is_passed_over() {
 /// every stem it passes on goes to the hole, until the hole's record passes it over.
 async fn passed_over() {
     let dir = tempfile::tempdir().unwrap();
-    let genesis = support::write_genesis(dir.path(), &support::test_spec(0x1e10_0000));
-    let mut opts = support::options(&genesis, &dir.path().join("a"), Vec::new(), 1);
-    // A still tip: every update below stays wanted, so each embargo publishes it.
-    opts.train = false;
-    opts.mine = false;
-    opts.stem.fluff = 0.01;
-    let node = Node::start(opts).await.unwrap();
-    let addr = support::listen_addr(&node).await;
+    // Every update below stays wanted on the still tip, so each embargo publishes it.
+    let (node, addr) = still_node(dir.path(), |o| o.stem.fluff = 0.01).await;
     let node_id = node.net().unwrap().local_peer_id();
     let sender = RawPeer::attach(&node, &addr).await;
     let hole = RawPeer::attach(&node, &addr).await;
