@@ -250,12 +250,6 @@ impl Stem {
                 Response::Taken
             }
             // Back on a stem that already passed here (a loop; with few peers, one in
-            // two or three stems comes back to its signer). At a relay, this visit is a
-            // relay's like any other. At its signer, it stops: publishing would make the
-            // signer the fluffing node of every looped stem, passing it on would show the
-            // next peer the update first-hand once more; the relays' embargoes publish
-            // it. One already on gossip needs nothing.
-            // Back on a stem that already passed here (a loop; with few peers, one in
             // two or three stems comes back to a node it passed). Every node on the stem,
             // signer or relay, refuses it alike, so the sender passes it to another peer
             // and the stem goes on: a signer that took it and stopped the walk left the

@@ -14,6 +14,10 @@
 //!    in the relay's mempool and (the relay having no other peer) is published; a
 //!    tampered signature and undecodable bytes are refused as malformed and change
 //!    nothing (not in the mempool, never gossiped).
+//! 4. A relay passes on an update whose base lies on a branch its tip has left (that
+//!    branch may still win; refusing would send the signer to a second witness), and
+//!    drops one whose base lies deeper than any chain could still carry it: neither enters
+//!    its pool, only the first is published.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -155,10 +159,19 @@ async fn fed_node(dir: &std::path::Path) -> (Node, RawPeer, Stemmed) {
 /// The raw peer mines `msgs` into a block on the node's tip and announces it (serving
 /// the messages); returns its hash.
 async fn feed_block(node: &Node, hole: &RawPeer, msgs: Vec<UpdateMsg>) -> BlockHash {
-    let tip = node.chain().tip().hash;
+    feed_on(node, hole, node.chain().tip().hash, msgs).await
+}
+
+/// [`feed_block`] on `parent`, which may lie off the node's best chain.
+async fn feed_on(
+    node: &Node,
+    hole: &RawPeer,
+    parent: BlockHash,
+    msgs: Vec<UpdateMsg>,
+) -> BlockHash {
     let template = node
         .chain()
-        .template(tip, msgs.clone(), now_ms())
+        .template(parent, msgs.clone(), now_ms())
         .await
         .unwrap()
         .unwrap();
@@ -331,4 +344,95 @@ async fn passed_over() {
     );
     sender.stop();
     hole.stop();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_relay_passes_on_a_side_branch_update_and_drops_a_buried_one() {
+    support::init_logs();
+    let _serial = support::serial().await;
+    tokio::time::timeout(BUDGET, side_branch())
+        .await
+        .expect("test exceeded its budget");
+}
+
+/// Branch A (one block) loses to branch B; an update on A's block is passed on while B is
+/// a block ahead, and dropped once B has buried A's block below the staleness window.
+async fn side_branch() {
+    let dir = tempfile::tempdir().unwrap();
+    let (node, addr) = still_node(dir.path(), |_| {}).await;
+    let node_id = node.net().unwrap().local_peer_id();
+    let sender = RawPeer::attach(&node, &addr).await;
+    sender.wait_connected(node_id).await;
+    let g = node.chain().genesis().clone();
+    let limits = g.decode_limits();
+    let genesis = node.chain().tip().hash;
+    let a1 = feed_on(&node, &sender, genesis, vec![signed(&g, genesis, 11)]).await;
+    stored(&node, a1).await;
+    let ask = |msg: UpdateMsg| {
+        let client = sender.client.clone();
+        async move {
+            let answer = client
+                .request(node_id, Request::Stem(Box::new(msg)).encode())
+                .await
+                .unwrap();
+            Response::decode(&answer, &limits).unwrap()
+        }
+    };
+
+    // B leads by one block: A's block is off the best chain but recent.
+    let mut b = grow(&node, &sender, genesis, 2, 20).await;
+    let recent = signed(&g, a1, 31);
+    assert_eq!(ask(recent.clone()).await, Response::Taken);
+    let recent_id = message_id(&recent.encode());
+    support::eventually(
+        Duration::from_secs(20),
+        "the relay publishes a side-branch update (no other peer to pass it to)",
+        || {
+            let saw = sender.saw(&recent_id);
+            async move { saw }
+        },
+    )
+    .await;
+    assert!(node.mempool().get(recent.id()).await.unwrap().is_none());
+
+    // B buries A's block: more than staleness_blocks + 1 below the tip.
+    let window = u64::from(g.limits().staleness_blocks) + 1;
+    b = grow(&node, &sender, b, window, 40).await;
+    assert_eq!(node.chain().tip().hash, b);
+    assert!(node.chain().tip().height > 1 + window);
+    let buried = signed(&g, a1, 32);
+    assert_eq!(ask(buried.clone()).await, Response::Taken);
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    assert!(
+        !sender.saw(&message_id(&buried.encode())),
+        "the relay published an update no chain can carry"
+    );
+    assert!(node.mempool().get(buried.id()).await.unwrap().is_none());
+    sender.stop();
+}
+
+/// Waits until the node stores `hash`.
+async fn stored(node: &Node, hash: BlockHash) {
+    support::eventually(Duration::from_secs(20), "the node stores the block", || {
+        let chain = node.chain().clone();
+        async move { chain.contains(hash).await.unwrap() }
+    })
+    .await;
+}
+
+/// Feeds `blocks` blocks on `parent`, one update each (seeds from `seed`), and waits until
+/// the last is the node's tip; returns it.
+async fn grow(node: &Node, hole: &RawPeer, parent: BlockHash, blocks: u64, seed: u64) -> BlockHash {
+    let g = node.chain().genesis().clone();
+    let mut tip = parent;
+    for i in 0..blocks {
+        tip = feed_on(node, hole, tip, vec![signed(&g, tip, seed + i)]).await;
+        stored(node, tip).await;
+    }
+    support::eventually(Duration::from_secs(20), "the fed branch leads", || {
+        let best = node.chain().tip().hash;
+        async move { best == tip }
+    })
+    .await;
+    tip
 }
