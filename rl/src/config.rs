@@ -65,12 +65,15 @@ pub struct PpoConfig {
 
 impl Default for PpoConfig {
     /// The tuned defaults for the arm (discrete actions, paper reward): CleanRL's recipe
-    /// with `gamma = 0.8`, `lr = 1e-3`, `clip_coef = 0.1`, `ent_coef = 0.01`, 8 envs x 64
-    /// steps, 2 minibatches of 256, 10 epochs. The paper reward pays +1 for any step that gets closer, so a
-    /// long-horizon discount makes slow tangential creeping worth more than reaching the
-    /// target; 0.8 measured best of 0.7-0.99. Solo runs reach 90 % deterministic success
-    /// at 0.9-1.6e5 env steps on 2 of 3 seeds (the third plateaus at 86-89 %);
-    /// `anneal_lr` over the run's length gets all seeds there, later.
+    /// with `gamma = 0.8`, `lr = 1e-3`, `clip_coef = 0.1`, `ent_coef = 0.06`, 8 envs x 64
+    /// steps, 2 minibatches of 256, 10 epochs. The paper reward pays +1 for any step that
+    /// gets closer, so a long-horizon discount makes slow tangential creeping worth more
+    /// than reaching the target; 0.8 measured best of 0.7-0.99. The entropy bonus is the
+    /// strongest knob: a lone worker's median episodes to 90 % (16 seeds) were 12 588 with
+    /// none (seeds 1-6), 5 530 at 0.01, 3 505 at 0.04, 3 400 at 0.05 and 2 896 at 0.06
+    /// (results/tuning.md); a deterministic policy is what is evaluated, so a wider
+    /// sampling policy costs nothing at evaluation and keeps the search from settling on
+    /// an arm motion that only nearly reaches.
     fn default() -> Self {
         Self {
             num_envs: 8,
@@ -87,7 +90,7 @@ impl Default for PpoConfig {
             clip_coef: 0.1,
             clip_vloss: false,
             vf_coef: 0.5,
-            ent_coef: 0.01,
+            ent_coef: 0.06,
             max_grad_norm: 0.5,
             norm_adv: true,
             target_kl: None,

@@ -2,10 +2,10 @@
 //! the deterministic success rate well above the untrained policy's.
 //!
 //! The bound is chosen from seeds 1-8 on both gemm paths (`SWARM_RL_KERNEL=portable`
-//! and `avx512-model`), 40 000 env steps, 100 evaluations: success rose by 0.24-0.60
-//! (portable) and 0.21-0.66 (AVX-512), seed 1 by 0.60 on both; the mean return rose on
-//! all 16 runs (by 2.1 to 22.2). A rise of 0.15 leaves every measured run at least 6
-//! points clear, so the check does not depend on one lucky trajectory.
+//! and `avx512-model`), 40 000 env steps, 100 evaluations, `ent_coef` 0.06: success rose
+//! by 0.41-0.72 (portable) and 0.35-0.69 (AVX-512); seed 1 by 0.41 and 0.68; the mean
+//! return rose on all 16 runs (by 4.3 to 22.4). A rise of 0.25 leaves every measured run
+//! at least 10 points clear, so the check does not depend on one lucky trajectory.
 
 use swarm_rl::RlError;
 use swarm_rl::arm::{ArmConfig, ArmEnv};
@@ -36,7 +36,7 @@ fn a_short_run_raises_the_success_rate_well_above_untrained() {
     let (before, after) = run(1).unwrap();
     eprintln!("arm: untrained {before:?}\narm: after {STEPS} steps {after:?}");
     assert!(
-        after.success_rate >= before.success_rate + 0.15,
+        after.success_rate >= before.success_rate + 0.25,
         "success {:.2} -> {:.2}",
         before.success_rate,
         after.success_rate
