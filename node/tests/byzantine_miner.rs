@@ -31,7 +31,9 @@ const LANDED: usize = 5;
 /// The honest chain's mean return must rise this much from the first third of the blocks
 /// to the last, and reach [`MIN_LAST_RETURN`] there. Measured (this genesis, 5 attacker
 /// blocks of 72): rises 9.4-16.1 and last thirds 15.8-20.9 over 16 runs (8 on the
-/// portable kernel, 8 on AVX-512); the least an honest node mined was 12 blocks.
+/// portable kernel, 8 on AVX-512); the least an honest node mined was 12 blocks. At the
+/// arm's entropy bonus of 0.06 (its sampled returns sit lower): rises 7.6-15.1 and last
+/// thirds 13.8-19.3 over 7 runs (4 portable, 3 AVX-512).
 const MIN_RISE: f64 = 5.0;
 /// See [`MIN_RISE`].
 const MIN_LAST_RETURN: f64 = 12.0;

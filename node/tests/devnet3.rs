@@ -60,8 +60,8 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
     let early = support::mean_return(nodes[0].chain(), 1, third).await;
     let late = support::mean_return(nodes[0].chain(), AGREE_HEIGHT - third + 1, AGREE_HEIGHT).await;
     eprintln!("chain mean return: blocks 1..={third}: {early:.3}, last {third} blocks: {late:.3}");
-    // Measured on both gemm paths (6 runs): early 3.6-5.8, late 12.5-15.1, a rise of
-    // 6.7-10.6; a rise of 2 keeps every run 4.7 clear.
+    // Measured on both gemm paths at the arm's entropy bonus of 0.06 (7 runs): early
+    // 3.0-5.1, late 12.2-20.6, a rise of 8.0-15.5; a rise of 2 keeps every run 6 clear.
     assert!(
         late > early + 2.0,
         "mean return recorded in the chain did not rise: {early:.3} -> {late:.3}"

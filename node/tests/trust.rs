@@ -40,7 +40,7 @@ const STEP: f64 = 0.5;
 const RATIO_LOG2: u32 = 5;
 const FULL: u32 = 1 << RATIO_LOG2;
 /// Heights the honest chain must reach.
-const HEIGHT: u64 = 72;
+const HEIGHT: u64 = 96;
 /// Miner blocks that must make the honest best chain.
 const LANDED: usize = 2;
 /// Sybil peer ids (half on each honest node: a node takes 16 inbound connections an IP).
@@ -51,11 +51,12 @@ const MINER_SHARES: usize = 2;
 /// The honest chain's mean return must rise this much from the first third of the blocks
 /// to the last, and reach [`MIN_LAST_RETURN`] there: an attack that steered the model
 /// would hold it near genesis (first thirds 4.1-7.6, the untrained policy's return).
-/// Measured (this test, 27 runs on both kernel paths, with the Dandelion stem, whose hops
-/// the Sybil ids swallow until each node's relay record passes them over, seconds into a
-/// run of ~15 s): last thirds 11.1-19.2, rises
-/// 5.0-13.5 (a run whose first third is lucky rises least); without the attackers, last
-/// thirds 14.9-17.6 (6 runs, before the stem).
+/// Measured with the Dandelion stem, whose hops the Sybil ids swallow until each node's
+/// relay record passes them over: at the arm's entropy bonus of 0.06 and a height of 96,
+/// last thirds 12.1-17.9 and rises 7.0-11.8 (10 runs, 5 on each kernel path). The
+/// sampled return the workers report sits lower at 0.06 than at 0.01 (a wider policy
+/// samples more detours), and at the height of 72 used before the last thirds fell to
+/// 8.9-18.8 (10 runs; at 0.01, 27 runs: 11.1-19.2).
 const MIN_RISE: f64 = 3.0;
 /// See [`MIN_RISE`].
 const MIN_LAST_RETURN: f64 = 10.0;
