@@ -71,9 +71,8 @@ impl Default for PpoConfig {
     /// than reaching the target; 0.8 measured best of 0.7-0.99. The entropy bonus is the
     /// strongest knob: a lone worker's median episodes to 90 % (16 seeds) were 12 588 with
     /// none (seeds 1-6), 5 530 at 0.01, 3 505 at 0.04, 3 400 at 0.05 and 2 896 at 0.06
-    /// (results/tuning.md); a deterministic policy is what is evaluated, so a wider
-    /// sampling policy costs nothing at evaluation and keeps the search from settling on
-    /// an arm motion that only nearly reaches.
+    /// (results/tuning.md). Success is judged on the deterministic policy, so a wider
+    /// sampling policy costs nothing at evaluation.
     fn default() -> Self {
         Self {
             num_envs: 8,
