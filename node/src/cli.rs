@@ -87,7 +87,7 @@ pub struct Cli {
     #[arg(long)]
     pub no_stem: bool,
     /// Chance that a stem relay publishes rather than passing the update on (mean stem
-    /// length 1 / P relays).
+    /// length 1 / P relays, capped by the swarm's size: a stem never revisits a node).
     #[arg(long, value_name = "P", default_value_t = crate::stem::DEFAULT_FLUFF, value_parser = parse_probability)]
     pub stem_fluff: f64,
     /// Log what this node sees of every update (first relayer, time) as JSON lines, for

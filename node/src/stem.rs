@@ -48,10 +48,15 @@ use crate::wire::{ErrorCode, Request, Response};
 mod record;
 use record::RelayRecord;
 
-/// Default chance that a relay publishes instead of passing the update on: stems of
-/// 1 / 0.25 = 4 relays on average (Dandelion++ uses 0.1-0.2 on Bitcoin's minutes-long
-/// blocks; an update has about a second, and each hop is one round trip).
-pub const DEFAULT_FLUFF: f64 = 0.25;
+/// Default chance that a relay publishes instead of passing the update on. A spy names
+/// the signer when it is the first relay (1 / peers of the time, whatever the fluff) and
+/// when it first sees the update on gossip (the fluffing node is then not the signer), so
+/// the fewer spies the gossip copy reaches first, the closer it is to chance: on 8-node
+/// devnets 0.25 left a single peer at 0.226 (chance 0.143), 0.1 at 0.197, 0.05 at
+/// 0.187-0.188 with 70 % of its sightings on the stem. Loops are refused, so a stem
+/// visits each node at most once and ends within a round trip per node; the price is
+/// inclusion (52-54 % of signed updates reach the chain against 63 % at 0.25).
+pub const DEFAULT_FLUFF: f64 = 0.05;
 
 /// Default embargo before a stem node publishes an update it has not seen on gossip; the
 /// timer is drawn uniformly from one to two times this.
