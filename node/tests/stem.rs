@@ -58,15 +58,8 @@ async fn own_updates() {
     // A stem that loops back to its signer is refused as every node it passed refuses
     // it: neither published nor passed on (the signer publishing it would name itself),
     // until the embargo.
-    let node_id = node.net().unwrap().local_peer_id();
-    let limits = node.chain().genesis().decode_limits();
-    let back = hole
-        .client
-        .request(node_id, Request::Stem(Box::new(stem.msg.clone())).encode())
-        .await
-        .unwrap();
     assert_eq!(
-        Response::decode(&back, &limits).unwrap(),
+        ask(&hole, &node, stem_request(&stem.msg)).await,
         Response::Error(ErrorCode::Busy)
     );
     let quiet_until = stem.at + Duration::from_millis(1500);
@@ -84,15 +77,7 @@ async fn own_updates() {
         "the signer passed its looped-back stem on"
     );
     // The embargo fires 2-4 s after the hop.
-    support::eventually(
-        Duration::from_secs(20),
-        "the embargo publishes a swallowed update",
-        || {
-            let saw = hole.saw(&gossip_id);
-            async move { saw }
-        },
-    )
-    .await;
+    gossiped(&hole, gossip_id, "the embargo publishes a swallowed update").await;
     hole.stop();
 }
 
@@ -212,6 +197,27 @@ async fn still_node(
     (node, addr)
 }
 
+/// `msg` as a stem request's bytes.
+fn stem_request(msg: &UpdateMsg) -> Vec<u8> {
+    Request::Stem(Box::new(msg.clone())).encode()
+}
+
+/// Sends `bytes` from the raw peer to the node and decodes the node's answer.
+async fn ask(from: &RawPeer, node: &Node, bytes: Vec<u8>) -> Response {
+    let node_id = node.net().unwrap().local_peer_id();
+    let answer = from.client.request(node_id, bytes).await.unwrap();
+    Response::decode(&answer, &node.chain().genesis().decode_limits()).unwrap()
+}
+
+/// Waits until the raw peer has received gossip message `id`.
+async fn gossiped(peer: &RawPeer, id: [u8; 32], what: &str) {
+    support::eventually(Duration::from_secs(20), what, || {
+        let saw = peer.saw(&id);
+        async move { saw }
+    })
+    .await;
+}
+
 fn signed(g: &Genesis, base: swarm_chain::BlockHash, seed: u64) -> UpdateMsg {
     let n = usize::try_from(g.config().model.param_count).unwrap();
     support::signed_update(g, base, seed, n)
@@ -230,42 +236,31 @@ async fn relay() {
     let dir = tempfile::tempdir().unwrap();
     let (node, addr) = still_node(dir.path(), |_| {}).await;
     let peer = RawPeer::attach(&node, &addr).await;
-    let node_id = node.net().unwrap().local_peer_id();
     let g = node.chain().genesis().clone();
-    let limits = g.decode_limits();
     let tip = node.chain().tip().hash;
-    let ask = |bytes: Vec<u8>| {
-        let client = peer.client.clone();
-        async move {
-            let answer = client.request(node_id, bytes).await.unwrap();
-            Response::decode(&answer, &limits).unwrap()
-        }
-    };
 
     let good = signed(&g, tip, 3);
     assert_eq!(
-        ask(Request::Stem(Box::new(good.clone())).encode()).await,
+        ask(&peer, &node, stem_request(&good)).await,
         Response::Taken
     );
     assert!(node.mempool().get(good.id()).await.unwrap().is_some());
     // The relay's only peer is the one it came from, so it publishes.
-    let gossip_id = message_id(&good.encode());
-    support::eventually(Duration::from_secs(20), "the relay publishes", || {
-        let saw = peer.saw(&gossip_id);
-        async move { saw }
-    })
-    .await;
+    gossiped(&peer, message_id(&good.encode()), "the relay publishes").await;
 
     let mut sig = *signed(&g, tip, 4).signature();
     sig[5] ^= 0x40;
     let forged = UpdateMsg::from_parts(signed(&g, tip, 4).parts().clone(), sig);
     assert_eq!(
-        ask(Request::Stem(Box::new(forged.clone())).encode()).await,
+        ask(&peer, &node, stem_request(&forged)).await,
         Response::Error(ErrorCode::Malformed)
     );
-    let mut garbage = Request::Stem(Box::new(signed(&g, tip, 5))).encode();
+    let mut garbage = stem_request(&signed(&g, tip, 5));
     garbage.truncate(garbage.len() / 2);
-    assert_eq!(ask(garbage).await, Response::Error(ErrorCode::Malformed));
+    assert_eq!(
+        ask(&peer, &node, garbage).await,
+        Response::Error(ErrorCode::Malformed)
+    );
     tokio::time::sleep(Duration::from_secs(1)).await;
     assert!(node.mempool().get(forged.id()).await.unwrap().is_none());
     assert!(
@@ -301,32 +296,18 @@ async fn passed_over() {
     sender.wait_connected(node_id).await;
     hole.wait_connected(node_id).await;
     let g = node.chain().genesis().clone();
-    let limits = g.decode_limits();
     let tip = node.chain().tip().hash;
     let mut seed = 100;
     let mut send = || {
         seed += 1;
         let msg = signed(&g, tip, seed);
-        let client = sender.client.clone();
+        let (sender, node) = (&sender, &node);
         async move {
-            let answer = client
-                .request(node_id, Request::Stem(Box::new(msg.clone())).encode())
-                .await
-                .unwrap();
-            assert_eq!(Response::decode(&answer, &limits).unwrap(), Response::Taken);
+            assert_eq!(ask(sender, node, stem_request(&msg)).await, Response::Taken);
             message_id(&msg.encode())
         }
     };
-    let published = |id: [u8; 32]| {
-        let sender = &sender;
-        async move {
-            support::eventually(Duration::from_secs(20), "the update is published", || {
-                let saw = sender.saw(&id);
-                async move { saw }
-            })
-            .await;
-        }
-    };
+    let published = |id: [u8; 32]| gossiped(&sender, id, "the update is published");
     // Three stems the hole swallows, each out through the node's embargo.
     while hole.stems().len() < 3 {
         let id = send().await;
@@ -364,33 +345,20 @@ async fn side_branch() {
     let sender = RawPeer::attach(&node, &addr).await;
     sender.wait_connected(node_id).await;
     let g = node.chain().genesis().clone();
-    let limits = g.decode_limits();
     let genesis = node.chain().tip().hash;
     let a1 = feed_on(&node, &sender, genesis, vec![signed(&g, genesis, 11)]).await;
     stored(&node, a1).await;
-    let ask = |msg: UpdateMsg| {
-        let client = sender.client.clone();
-        async move {
-            let answer = client
-                .request(node_id, Request::Stem(Box::new(msg)).encode())
-                .await
-                .unwrap();
-            Response::decode(&answer, &limits).unwrap()
-        }
-    };
-
     // B leads by one block: A's block is off the best chain but recent.
     let mut b = grow(&node, &sender, genesis, 2, 20).await;
     let recent = signed(&g, a1, 31);
-    assert_eq!(ask(recent.clone()).await, Response::Taken);
-    let recent_id = message_id(&recent.encode());
-    support::eventually(
-        Duration::from_secs(20),
+    assert_eq!(
+        ask(&sender, &node, stem_request(&recent)).await,
+        Response::Taken
+    );
+    gossiped(
+        &sender,
+        message_id(&recent.encode()),
         "the relay publishes a side-branch update (no other peer to pass it to)",
-        || {
-            let saw = sender.saw(&recent_id);
-            async move { saw }
-        },
     )
     .await;
     assert!(node.mempool().get(recent.id()).await.unwrap().is_none());
@@ -401,7 +369,10 @@ async fn side_branch() {
     assert_eq!(node.chain().tip().hash, b);
     assert!(node.chain().tip().height > 1 + window);
     let buried = signed(&g, a1, 32);
-    assert_eq!(ask(buried.clone()).await, Response::Taken);
+    assert_eq!(
+        ask(&sender, &node, stem_request(&buried)).await,
+        Response::Taken
+    );
     tokio::time::sleep(Duration::from_secs(3)).await;
     assert!(
         !sender.saw(&message_id(&buried.encode())),
