@@ -207,7 +207,7 @@ fn bench(c: &mut Criterion) {
             });
         }
         grp.bench_function("part: aggregate + apply", |x| {
-            x.iter(|| apply_updates(&g, 1, g.state(), black_box(b.msgs())).unwrap());
+            x.iter(|| apply_updates(&g, 1, g.state(), black_box(b.msgs()), |_| Some(0)).unwrap());
         });
         grp.finish();
     }

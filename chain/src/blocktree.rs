@@ -771,7 +771,13 @@ impl Chain {
         parent: &ModelState,
         block: &Block<Checked>,
     ) -> Result<ModelState, ChainError> {
-        apply_updates(&self.genesis, block.header().height, parent, block.msgs())
+        apply_updates(
+            &self.genesis,
+            block.header().height,
+            parent,
+            block.msgs(),
+            |h| self.header(h).map(|h| h.height),
+        )
     }
 
     /// What a valid block's body reported (kept for every block, pruned or not).

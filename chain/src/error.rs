@@ -530,6 +530,19 @@ pub enum ChainError {
     /// Share weights that sum to zero or to 2^24 or more (beyond exact f32 integers).
     #[error("update weights sum to zero or to 2^24 or more")]
     BadWeightTotal,
+    /// Under `limits.lag_weights`, an update whose base is unknown or lies beyond the
+    /// staleness window (rule 6b rejects such a block first; this guards the weight rule).
+    #[error(
+        "update {index} is based on {base}, expected a base at most {staleness} blocks behind the parent"
+    )]
+    LagOutsideWindow {
+        /// Position in block order.
+        index: usize,
+        /// The message's base.
+        base: crate::hash::BlockHash,
+        /// Genesis `staleness_blocks`.
+        staleness: u32,
+    },
     /// Weights other than 1 given to a rule not defined for them.
     #[error("aggregation {rule} is not defined for share weights")]
     UnweightedRule {
@@ -693,6 +706,7 @@ impl ChainError {
             | Self::TooFewForRule { .. }
             | Self::BadSampleTotal { .. }
             | Self::BadWeightTotal
+            | Self::LagOutsideWindow { .. }
             | Self::UnweightedRule { .. }
             | Self::NonFiniteState { .. }
             | Self::AggregateLength { .. }
@@ -999,6 +1013,14 @@ mod tests {
             ),
             (ChainError::BadSampleTotal { got: 0 }, Invalid),
             (ChainError::BadWeightTotal, Invalid),
+            (
+                ChainError::LagOutsideWindow {
+                    index: 0,
+                    base: h(),
+                    staleness: 2,
+                },
+                Invalid,
+            ),
             (ChainError::UnweightedRule { rule: s() }, Invalid),
             (ChainError::EncodedTooManyShares { got: 2, max: 1 }, Mutated),
             (ChainError::EncodedScale { chunk: 0, bits: 0 }, Mutated),

@@ -27,6 +27,7 @@ use crate::encode::DecodeLimits;
 use crate::error::ChainError;
 use crate::hash::{BlockHash, ChainId, ModelRoot, MsgsRoot, sha256};
 use crate::header::{HEADER_LEN, HEADER_VERSION, Header, SealedHeader};
+use crate::lag::MAX_LAG_WEIGHT;
 use crate::share::{MAX_SHARES_CAP, ShareRule};
 use crate::state::{ModelState, ServerOptimizer};
 use crate::update::msg_encoded_len;
@@ -86,6 +87,11 @@ pub struct LimitsConfig {
     /// hashing, not how many pseudonyms it signs with. Absent in JSON when unset.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shares: Option<ShareRule>,
+    /// When set, `lag_weights[k]` multiplies the aggregation weight of an update whose
+    /// base is `k` blocks behind the block's parent (`crate::lag`): one entry per base the
+    /// staleness window allows, each `1..=MAX_LAG_WEIGHT`. Absent in JSON when unset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lag_weights: Option<Vec<u32>>,
 }
 
 impl LimitsConfig {
@@ -409,6 +415,9 @@ impl GenesisConfig {
                 ));
             }
         }
+        if let Some(w) = &l.lag_weights {
+            self.check_lag_weights(w)?;
+        }
         let params = usize::try_from(self.model.param_count).unwrap_or(usize::MAX);
         let shares = usize::try_from(l.max_shares()).unwrap_or(usize::MAX);
         self.codec.check(self.model.param_count)?;
@@ -460,6 +469,53 @@ impl GenesisConfig {
                 "limits.max_samples",
                 &s,
                 format!(">= 1 and at most u64::MAX / {MAX_UPDATES_CAP} (no block total overflows)"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// `limits.lag_weights`: one entry per base the window allows, each in
+    /// `1..=MAX_LAG_WEIGHT`, on a rule defined for weights, and small enough that a full
+    /// block's weight total stays below 2^24 (exact in f32, §3.11).
+    fn check_lag_weights(&self, w: &[u32]) -> Result<(), ChainError> {
+        let l = &self.limits;
+        let show = format!("{w:?}");
+        let entries = u64::from(l.staleness_blocks).saturating_add(1);
+        if u64::try_from(w.len()).ok() != Some(entries) {
+            return Err(field(
+                "limits.lag_weights",
+                &show,
+                format!(
+                    "{entries} entries (staleness_blocks + 1: lags 0..={})",
+                    l.staleness_blocks
+                ),
+            ));
+        }
+        if w.iter().any(|&x| !(1..=MAX_LAG_WEIGHT).contains(&x)) {
+            return Err(field(
+                "limits.lag_weights",
+                &show,
+                format!("every entry in 1..={MAX_LAG_WEIGHT}"),
+            ));
+        }
+        if !self.aggregation.takes_weights() {
+            return Err(field(
+                "aggregation",
+                &self.aggregation,
+                "mean, sqrt_scaled_mean, median or sqrt_scaled_median (the rules defined for weights)",
+            ));
+        }
+        let most = w.iter().max().copied().unwrap_or(1);
+        let total = u64::from(l.max_updates)
+            .saturating_mul(u64::from(l.max_shares().max(1)))
+            .saturating_mul(u64::from(most));
+        if total >= 1 << 24 {
+            return Err(field(
+                "limits.lag_weights",
+                &show,
+                format!(
+                    "max_updates x max_per_update x the largest entry below 2^24 (got {total})"
+                ),
             ));
         }
         Ok(())

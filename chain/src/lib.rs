@@ -25,6 +25,7 @@
 //! | [`genesis`] | genesis.json: limits, rules, block 0, the initial state |
 //! | [`codec`] | update codecs (f32, int8 with per-chunk scales, top-k, rand-k): the payload's wire form |
 //! | [`share`] | proof-of-work shares: an update's aggregation weight |
+//! | [`lag`] | staleness weights: what an update on an older base counts for |
 //! | [`aggregate`] | the aggregation rules (mean, trimmed mean, ...) over a block's updates |
 //! | [`state`] | the model state, its `model_root`, and the state transition (`apply_updates`) |
 //! | [`validate`] | the consensus rules a block must pass, and [`ChainView`] |
@@ -52,6 +53,7 @@ pub mod error;
 pub mod genesis;
 pub mod hash;
 pub mod header;
+pub mod lag;
 pub mod merkle;
 pub mod orphans;
 pub mod share;

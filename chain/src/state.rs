@@ -47,7 +47,7 @@ use crate::ChainError;
 use crate::aggregate::{UpdateView, aggregate};
 use crate::encode::Reader;
 use crate::genesis::Genesis;
-use crate::hash::ModelRoot;
+use crate::hash::{BlockHash, ModelRoot};
 use crate::update::UpdateMsg;
 use crate::validate::l2_norm;
 
@@ -413,31 +413,38 @@ pub fn apply(
 }
 
 /// The aggregate of `msgs` (block order) applied to `parent_state`: the state after a block
-/// at `height` (which decides the updates' share weights, `share::weight`).
+/// at `height` (which decides the updates' share weights, `share::weight`, and with
+/// `limits.lag_weights` their lags, `lag::lag_factor`, from `base_height`, which finds a
+/// known block's height: storage as a closure).
 ///
 /// # Errors
-/// Aggregation errors (too few updates for the rule, a zero sample total) or a non-finite
-/// resulting state: the block is invalid.
+/// Aggregation errors (too few updates for the rule, a zero sample total), a base outside
+/// the window under lag weights, or a non-finite resulting state: the block is invalid.
 pub fn apply_updates(
     genesis: &Genesis,
     height: u64,
     parent_state: &ModelState,
     msgs: &[UpdateMsg],
+    base_height: impl Fn(&BlockHash) -> Option<u64>,
 ) -> Result<ModelState, ChainError> {
-    let views: Vec<UpdateView<'_>> = msgs
-        .iter()
-        .map(|m| UpdateView {
+    let mut views = Vec::with_capacity(msgs.len());
+    // The work the block carries (its step bound): share weights alone, before lateness.
+    let mut block_weight = 0u64;
+    for (index, m) in msgs.iter().enumerate() {
+        let shares = crate::share::weight(genesis, m, height);
+        block_weight = block_weight.saturating_add(shares);
+        let lag = crate::lag::lag_factor(genesis.limits(), index, m, height, &base_height)?;
+        views.push(UpdateView {
             values: m.update(),
             samples: m.samples(),
-            weight: crate::share::weight(genesis, m, height),
-        })
-        .collect();
+            weight: shares.saturating_mul(lag),
+        });
+    }
     let cfg = genesis.config();
     let mut g_bar = aggregate(cfg.aggregation, &views)?;
     let Some(max_step) = cfg.limits.max_step_norm else {
         return apply(parent_state, &g_bar, &cfg.server_optimizer);
     };
-    let block_weight = views.iter().fold(0u64, |w, v| w.saturating_add(v.weight));
     let bound = crate::share::step_bound(max_step, cfg.limits.shares.as_ref(), block_weight);
     scale_to_norm(&mut g_bar, bound);
     let mut next = apply(parent_state, &g_bar, &cfg.server_optimizer)?;

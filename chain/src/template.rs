@@ -127,7 +127,9 @@ pub fn build_template<V: ChainView + ?Sized>(
         });
     }
 
-    let state = apply_updates(genesis, height, parent_state, &msgs)?;
+    let state = apply_updates(genesis, height, parent_state, &msgs, |h| {
+        view.header(h).map(|h| h.height)
+    })?;
     let mtp = median_time_past(view, parent);
     let ids: Vec<_> = msgs.iter().map(UpdateMsg::id).collect();
     let header = Header {

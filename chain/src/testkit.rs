@@ -216,8 +216,11 @@ pub fn msg_with_shares(g: &Genesis, base: &SealedHeader, seed: u64, k: usize) ->
 /// tip state must equal.
 pub fn replay(g: &Genesis, blocks: &[Block<Unchecked>]) -> ModelState {
     let mut s = g.state().clone();
+    let mut heights = HashMap::from([(g.header().hash(), 0)]);
     for b in blocks {
-        s = crate::apply_updates(g, b.header().height, &s, b.msgs()).unwrap();
+        let height = |h: &BlockHash| heights.get(h).copied();
+        s = crate::apply_updates(g, b.header().height, &s, b.msgs(), height).unwrap();
+        heights.insert(b.header().hash(), b.header().height);
     }
     s
 }
@@ -233,7 +236,8 @@ pub fn replay_best(chain: &Chain) -> ModelState {
         .unwrap();
     for h in anchor + 1..=chain.tip().height {
         let b = chain.block_at(h).unwrap().unwrap();
-        s = crate::apply_updates(g, h, &s, b.msgs()).unwrap();
+        let height = |h: &BlockHash| chain.header(h).map(|h| h.height);
+        s = crate::apply_updates(g, h, &s, b.msgs(), height).unwrap();
     }
     s
 }
@@ -395,7 +399,8 @@ pub fn commit_body(header: Header, msgs: Vec<UpdateMsg>) -> Block<Unchecked> {
 }
 
 /// Like [`commit_body`], and also commits to the model root the body implies (via the
-/// same apply path), so only the body rule under test is broken.
+/// same apply path), so only the body rule under test is broken. Bases are not looked up,
+/// so a genesis with `limits.lag_weights` leaves the model root unset.
 pub fn commit_body_and_state(
     g: &Genesis,
     parent_state: &ModelState,
@@ -403,7 +408,7 @@ pub fn commit_body_and_state(
     msgs: Vec<UpdateMsg>,
 ) -> Block<Unchecked> {
     let mut h = header;
-    if let Ok(s) = crate::apply_updates(g, h.height, parent_state, &msgs) {
+    if let Ok(s) = crate::apply_updates(g, h.height, parent_state, &msgs, |_| None) {
         h.model_root = s.model_root();
     }
     commit_body(h, msgs)

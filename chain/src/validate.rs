@@ -132,7 +132,13 @@ pub fn check_block<V: ChainView + ?Sized>(
         .ok_or(ChainError::MissingState {
             block: parent.hash(),
         })?;
-    let state = apply_updates(genesis, block.header().height, &parent_state, block.msgs())?;
+    let state = apply_updates(
+        genesis,
+        block.header().height,
+        &parent_state,
+        block.msgs(),
+        |h| view.header(h).map(|h| h.height),
+    )?;
     let got = state.model_root();
     if got != block.header().model_root {
         return Err(ChainError::ModelRootMismatch {

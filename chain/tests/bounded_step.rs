@@ -72,7 +72,8 @@ fn a_block_moves_the_model_at_most_max_step_norm_bit_for_bit() {
     let unbounded = tiny();
     let mut view2 = MemView::new(&g);
     let t = block_on(&g, &view2, g.header(), ms.clone());
-    let free_state = swarm_chain::apply_updates(&unbounded, 1, &genesis_state, &ms).unwrap();
+    let free_state =
+        swarm_chain::apply_updates(&unbounded, 1, &genesis_state, &ms, |_| None).unwrap();
     let bad = remine(t, |h| h.model_root = free_state.model_root());
     let e = reject(&g, &view2, bad);
     assert!(matches!(e, ChainError::ModelRootMismatch { .. }), "{e}");

@@ -87,7 +87,14 @@ fn a_block_of_int8_updates_validates_on_its_decoded_values() {
     let block = block_on(&g, &view, g.header(), msgs);
     let h = accept(&g, &mut view, block.clone());
     // In block order (the template orders by MsgId).
-    let expected = apply_updates(&g, 1, &view.state_of(&g.header().hash()), block.msgs()).unwrap();
+    let expected = apply_updates(
+        &g,
+        1,
+        &view.state_of(&g.header().hash()),
+        block.msgs(),
+        |_| None,
+    )
+    .unwrap();
     assert_eq!(h.model_root, expected.model_root());
     // The block's bytes decode to the same block under the genesis limits.
     let again = swarm_chain::Block::decode(&block.encode(), &g.decode_limits()).unwrap();

@@ -287,7 +287,8 @@ fn a_block_counts_only_the_shares_on_its_parent_and_grandparent() {
     assert_eq!(swarm_chain::share::weight(&g, &late, 3), 2);
     let b3 = block_on(&g, &view, &h2, vec![late, fresh]);
     let parent_state = view.state_of(&h2.hash());
-    let counted_from_base = swarm_chain::apply_updates(&g, 2, &parent_state, b3.msgs()).unwrap();
+    let counted_from_base =
+        swarm_chain::apply_updates(&g, 2, &parent_state, b3.msgs(), |_| None).unwrap();
     assert_ne!(counted_from_base.model_root(), b3.header().model_root);
     let bad = remine(b3.clone(), |h| {
         h.model_root = counted_from_base.model_root();
@@ -533,12 +534,18 @@ fn a_block_moves_the_model_only_as_far_as_its_work() {
         swarm_chain::validate::l2_norm(&d)
     };
     // W = 3 of 8: the plain bound times 3/8, bit for bit.
-    let scaled = swarm_chain::apply_updates(&g, 2, &parent, &light).unwrap();
-    let by_spec =
-        swarm_chain::apply_updates(&with_bound(STEP * (3.0 / 8.0), None), 2, &parent, &light)
-            .unwrap();
+    let scaled = swarm_chain::apply_updates(&g, 2, &parent, &light, |_| None).unwrap();
+    let by_spec = swarm_chain::apply_updates(
+        &with_bound(STEP * (3.0 / 8.0), None),
+        2,
+        &parent,
+        &light,
+        |_| None,
+    )
+    .unwrap();
     assert_eq!(scaled.model_root(), by_spec.model_root());
-    let unscaled = swarm_chain::apply_updates(&with_bound(STEP, None), 2, &parent, &light).unwrap();
+    let unscaled =
+        swarm_chain::apply_updates(&with_bound(STEP, None), 2, &parent, &light, |_| None).unwrap();
     assert!(
         moved(&unscaled) > STEP * (1.0 - 1e-6),
         "the test must exercise the bound: {}",
@@ -563,8 +570,9 @@ fn a_block_moves_the_model_only_as_far_as_its_work() {
         msg_with_shares(&g, &h2, 20, 6),
         msg_with_shares(&g, &h2, 21, 5),
     ];
-    let full = swarm_chain::apply_updates(&g, 3, &parent, &heavy).unwrap();
-    let plain = swarm_chain::apply_updates(&with_bound(STEP, None), 3, &parent, &heavy).unwrap();
+    let full = swarm_chain::apply_updates(&g, 3, &parent, &heavy, |_| None).unwrap();
+    let plain =
+        swarm_chain::apply_updates(&with_bound(STEP, None), 3, &parent, &heavy, |_| None).unwrap();
     assert_eq!(full.model_root(), plain.model_root());
 }
 

@@ -25,7 +25,7 @@ fn a_block_moves_the_model_by_the_sum_over_root_n_and_validators_agree() {
     let before = g.state().params().to_vec();
     let msgs = block.msgs();
     assert_eq!(msgs.len(), 4);
-    let after = apply_updates(&g, 1, g.state(), msgs).unwrap();
+    let after = apply_updates(&g, 1, g.state(), msgs, |_| None).unwrap();
     for (j, (&b, &a)) in before.iter().zip(after.params()).enumerate() {
         // Block order from 0.0, then / sqrt(4) = 2 exactly, then w - 1 * g.
         let sum = msgs.iter().fold(0.0f32, |s, m| s + m.update()[j]);
@@ -52,7 +52,7 @@ fn a_block_moves_the_model_by_the_sum_over_root_n_and_validators_agree() {
         parent.timestamp_ms + kit::BLOCK_MS,
     )
     .unwrap();
-    let wrong = apply_updates(&mean_genesis, t.header.height, &state, &t.msgs).unwrap();
+    let wrong = apply_updates(&mean_genesis, t.header.height, &state, &t.msgs, |_| None).unwrap();
     assert_ne!(wrong.model_root(), t.state.model_root());
     let forged = Header {
         model_root: wrong.model_root(),

@@ -168,7 +168,7 @@ fn header(b: &Base, msgs: &[UpdateMsg], model_root: ModelRoot) -> Header {
 }
 
 fn root_after(b: &Base, msgs: &[UpdateMsg]) -> ModelRoot {
-    apply_updates(&b.g, b.tip.info.height + 1, &b.tip.state, msgs)
+    apply_updates(&b.g, b.tip.info.height + 1, &b.tip.state, msgs, |_| None)
         .map(|s| s.model_root())
         .unwrap_or(ModelRoot::from_bytes([3; 32]))
 }

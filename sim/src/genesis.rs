@@ -40,6 +40,8 @@ pub struct Overrides {
     pub max_updates: Option<u32>,
     /// `limits.staleness_blocks`.
     pub staleness_blocks: Option<u32>,
+    /// `limits.lag_weights`.
+    pub lag_weights: Option<Vec<u32>>,
     /// `limits.max_update_norm`.
     pub max_update_norm: Option<f64>,
     /// `limits.max_norm_to_median` (rule 6c).
@@ -88,6 +90,9 @@ impl Overrides {
         }
         if let Some(n) = self.staleness_blocks {
             spec.staleness_blocks = n;
+        }
+        if let Some(w) = &self.lag_weights {
+            spec.lag_weights = Some(w.clone());
         }
         if let Some(n) = self.max_update_norm {
             spec.max_update_norm = n;

@@ -340,6 +340,10 @@ struct GenesisArgs {
     /// `limits.staleness_blocks`.
     #[arg(long)]
     staleness_blocks: Option<u32>,
+    /// `limits.lag_weights`: an update's weight by how many blocks behind the parent its
+    /// base is, one entry per lag 0..=staleness_blocks, e.g. 16,11,9.
+    #[arg(long, value_delimiter = ',')]
+    lag_weights: Option<Vec<u32>>,
     /// `limits.max_norm_to_median` (rule 6c), e.g. 2.
     #[arg(long)]
     max_norm_to_median: Option<f64>,
@@ -375,6 +379,7 @@ impl GenesisArgs {
             shared_layers: self.shared_layers.clone(),
             max_updates: self.max_updates,
             staleness_blocks: self.staleness_blocks,
+            lag_weights: self.lag_weights.clone(),
             max_norm_to_median: self.max_norm_to_median,
             max_step_norm: self.max_step_norm.map(Some),
             shares: self.weigh_by_shares.then_some(Some(genesis::SIM_SHARES)),

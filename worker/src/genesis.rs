@@ -341,6 +341,8 @@ pub struct GenesisSpec {
     pub max_samples: Option<u64>,
     /// `limits.shares` (none: every update weighs 1).
     pub shares: Option<ShareRule>,
+    /// `limits.lag_weights` (an update's weight by how far behind its base is).
+    pub lag_weights: Option<Vec<u32>>,
     /// `model.hidden`.
     pub hidden: Vec<u32>,
     /// `model.activation`.
@@ -419,6 +421,7 @@ pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, GenesisError> {
             max_step_norm: spec.max_step_norm,
             max_samples: spec.max_samples,
             shares: spec.shares,
+            lag_weights: spec.lag_weights.clone(),
         },
         model: placeholder,
         aggregation: spec.aggregation,
@@ -533,6 +536,7 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
         max_step_norm: Some(DEVNET_MAX_STEP_NORM),
         max_samples: Some(DEVNET_MAX_SAMPLES),
         shares: Some(DEVNET_SHARES),
+        lag_weights: None,
         hidden: model
             .hidden
             .iter()
