@@ -42,13 +42,19 @@ pub struct ExperimentConfig {
 }
 
 /// One row of `experiment.csv`. The block step's median and 90th percentile norms show
-/// whether `limits.max_step_norm` cut the steps of a run.
-pub const CSV_HEADER: &str = "workers,seed,reached,episodes_per_worker,env_steps,blocks,wall_s,train_s,chain_s,eval_s,chain_share,train_s_per_round,updates_per_block,stale_share,final_success,step_p50,step_p90";
+/// whether `limits.max_step_norm` cut the steps of a run; `linkage` is how often the
+/// highest cosine tied a worker's update to its next one (`crate::linkage`), then the
+/// lowest, beside chance (all three empty when no worker published twice).
+pub const CSV_HEADER: &str = "workers,seed,reached,episodes_per_worker,env_steps,blocks,wall_s,train_s,chain_s,eval_s,chain_share,train_s_per_round,updates_per_block,stale_share,final_success,step_p50,step_p90,linkage,anti_linkage,linkage_chance";
 
 /// `r` as a CSV row (no newline).
 pub fn csv_row(r: &RunResult) -> String {
+    let link = r.linkage.map_or_else(
+        || ",,".to_owned(),
+        |l| format!("{:.3},{:.3},{:.3}", l.cosine, l.anti_cosine, l.chance),
+    );
     format!(
-        "{},{},{},{:.1},{},{},{:.2},{:.2},{:.3},{:.2},{:.4},{:.4},{:.2},{:.3},{:.2},{:.3},{:.3}",
+        "{},{},{},{:.1},{},{},{:.2},{:.2},{:.3},{:.2},{:.4},{:.4},{:.2},{:.3},{:.2},{:.3},{:.3},{link}",
         r.workers,
         r.seed,
         r.reached,

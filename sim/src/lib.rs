@@ -44,6 +44,7 @@ pub mod experiment;
 pub mod genesis;
 pub mod leakage;
 pub mod ledger;
+pub mod linkage;
 pub mod miner;
 pub mod nodes;
 pub mod plot;

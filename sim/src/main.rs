@@ -520,7 +520,7 @@ fn run(args: &RunArgs) -> Result<(), SimError> {
         }
     })?;
     println!(
-        "result workers={} seed={} reached={} rounds={} episodes_per_worker={:.1} env_steps={} final={:.2} wall_s={:.1} train_s_per_round={:.3} chain_share={:.4} updates/block={:.2} stale={:.3} step_p50={:.3} step_p90={:.3} step_max={:.3} byzantine_blocks={}",
+        "result workers={} seed={} reached={} rounds={} episodes_per_worker={:.1} env_steps={} final={:.2} wall_s={:.1} train_s_per_round={:.3} chain_share={:.4} updates/block={:.2} stale={:.3} step_p50={:.3} step_p90={:.3} step_max={:.3} byzantine_blocks={} linkage(cos/anti)={}",
         r.workers,
         r.seed,
         r.reached,
@@ -536,7 +536,14 @@ fn run(args: &RunArgs) -> Result<(), SimError> {
         r.step_norm_p50,
         r.step_norm_p90,
         r.step_norm_max,
-        r.byzantine_blocks
+        r.byzantine_blocks,
+        r.linkage.map_or_else(
+            || "-".to_owned(),
+            |l| format!(
+                "{:.3}/{:.3} (chance {:.3})",
+                l.cosine, l.anti_cosine, l.chance
+            )
+        )
     );
     Ok(())
 }

@@ -183,6 +183,7 @@ pub fn run_nodes(
         eval_s: 0.0,
         mean_updates: 0.0,
         stale_share: 0.0,
+        linkage: None,
         step_norm_p50: 0.0,
         step_norm_p90: 0.0,
         step_norm_max: 0.0,

@@ -89,6 +89,9 @@ pub struct RunResult {
     pub mean_updates: f64,
     /// Fraction of included updates that were stale (base older than the parent).
     pub stale_share: f64,
+    /// How often the highest (and the lowest) cosine linked an honest worker's update to
+    /// its next one (`crate::linkage`), and chance; `None` when no worker published twice.
+    pub linkage: Option<crate::linkage::LinkScore>,
     /// L2 norms of the honest blocks' model steps: median and 90th percentile (nearest
     /// rank), the distribution `limits.max_step_norm` is chosen from.
     pub step_norm_p50: f64,
@@ -210,6 +213,7 @@ pub fn run_until(
         } else {
             stale as f64 / updates as f64
         },
+        linkage: swarm.linkage(),
         curve,
     })
 }

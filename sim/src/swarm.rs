@@ -43,6 +43,7 @@ use swarm_worker::privacy::privatise;
 use crate::byzantine::Attack;
 use crate::error::SimError;
 use crate::ledger::Ledger;
+use crate::linkage::{LinkScore, Linkage};
 use crate::miner::MinerAttack;
 
 /// The shape of one simulated network.
@@ -216,6 +217,8 @@ pub struct Swarm {
     dp_rng: ChaCha8Rng,
     /// Messages that missed the last block (late, or cut by `max_updates`).
     pending: Vec<UpdateMsg>,
+    /// The direction attacker on the honest workers' published updates.
+    linkage: Linkage,
     keys: ChaCha20Rng,
     chance: ChaCha8Rng,
     policy: Policy,
@@ -314,6 +317,7 @@ impl Swarm {
             dp: cfg.dp,
             dp_rng: ChaCha8Rng::seed_from_u64(stream(0x6e6f_6973)),
             pending: Vec::new(),
+            linkage: Linkage::default(),
             keys: ChaCha20Rng::seed_from_u64(stream(0x6b65_7973)),
             chance: ChaCha8Rng::seed_from_u64(stream(0x6c61_7465)),
             policy,
@@ -326,6 +330,12 @@ impl Swarm {
     /// The genesis this network runs on.
     pub fn genesis(&self) -> &NodeGenesis {
         &self.genesis
+    }
+
+    /// How often the direction attacker linked an honest worker's update to its next one,
+    /// and chance (`crate::linkage`); `None` before a worker published twice.
+    pub fn linkage(&self) -> Option<LinkScore> {
+        self.linkage.accuracy()
     }
 
     /// The chain so far.
@@ -538,6 +548,7 @@ impl Swarm {
         let mut on_time = Vec::with_capacity(outputs.len());
         let mut late = Vec::new();
         let mut sent = Vec::with_capacity(outputs.len());
+        let mut published = Vec::with_capacity(outputs.len());
         for (i, out) in outputs.iter().enumerate() {
             let Some(local) = self.locals.get_mut(i) else {
                 continue;
@@ -560,6 +571,7 @@ impl Swarm {
                 }
             }
             sent.push(msg.update().to_vec());
+            published.push((i, msg.update().to_vec()));
             // 3. Some updates miss this block and reach the next.
             if self.late_fraction > 0.0 && self.chance.random_bool(self.late_fraction) {
                 late.push(msg);
@@ -567,6 +579,7 @@ impl Swarm {
                 on_time.push(msg);
             }
         }
+        self.linkage.observe(&published);
         if let Some((count, attack)) = self.byzantine {
             // A burst: this round's hashing is banked for the next (its shares sit on
             // this tip, the next block's grandparent).
