@@ -31,6 +31,8 @@ pub struct ExperimentConfig {
     pub late_fraction: f64,
     /// Rounds each worker trains per block (`NetworkConfig::rounds_per_block`).
     pub rounds_per_block: usize,
+    /// What a worker does while a block is mined (`NetworkConfig::pipeline`).
+    pub pipeline: crate::swarm::Pipeline,
     /// Training threads.
     pub threads: usize,
     /// Differential privacy at every worker (`NetworkConfig::dp`).
@@ -115,6 +117,7 @@ pub fn run_experiment(
             let net = NetworkConfig {
                 late_fraction: cfg.late_fraction,
                 rounds_per_block: cfg.rounds_per_block,
+                pipeline: cfg.pipeline,
                 threads: cfg.threads,
                 dp: cfg.dp,
                 arm_spread: cfg.arm_spread,

@@ -17,7 +17,7 @@ use clap::{Args, Parser, Subcommand};
 use swarm_sim::byzantine::Attack;
 use swarm_sim::genesis::{self, Overrides};
 use swarm_sim::miner::MinerAttack;
-use swarm_sim::swarm::ArmSpread;
+use swarm_sim::swarm::{ArmSpread, Pipeline};
 use swarm_sim::{NetworkConfig, SimError, StopRule, Swarm, run_until};
 
 #[derive(Debug, Parser)]
@@ -129,6 +129,11 @@ struct ExperimentArgs {
     /// block, the rest are trained while it is mined).
     #[arg(long, default_value_t = 1)]
     rounds_per_block: usize,
+    /// What a worker does while a block is mined: lockstep (train from the tip first) or
+    /// train-ahead (the node's worker: each update is the rounds trained during the last
+    /// block, from its own model).
+    #[arg(long, value_enum, default_value_t = Pipeline::Lockstep)]
+    pipeline: Pipeline,
     /// Training threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
@@ -440,6 +445,11 @@ struct RunArgs {
     /// block, the rest are trained while it is mined).
     #[arg(long, default_value_t = 1)]
     rounds_per_block: usize,
+    /// What a worker does while a block is mined: lockstep (train from the tip first) or
+    /// train-ahead (the node's worker: each update is the rounds trained during the last
+    /// block, from its own model).
+    #[arg(long, value_enum, default_value_t = Pipeline::Lockstep)]
+    pipeline: Pipeline,
     /// Byzantine workers.
     #[arg(long, default_value_t = 0)]
     byzantine: usize,
@@ -492,6 +502,7 @@ fn run(args: &RunArgs) -> Result<(), SimError> {
         byzantine: (args.byzantine > 0).then_some((args.byzantine, attack)),
         threads: args.threads,
         rounds_per_block: args.rounds_per_block,
+        pipeline: args.pipeline,
         byzantine_miner: miner_config(args.miner_share, &args.miner_attack)?,
         byzantine_compute: args.byzantine_compute,
         ..NetworkConfig::honest(args.workers, args.seed)
@@ -586,6 +597,7 @@ fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
         stop: args.stop.rule(),
         late_fraction: args.late,
         rounds_per_block: args.rounds_per_block,
+        pipeline: args.pipeline,
         threads: args.threads,
         dp: dp_noise(args, &g)?,
         arm_spread: args
@@ -604,6 +616,10 @@ fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
         )
     } else {
         note
+    };
+    let note = match args.pipeline {
+        Pipeline::Lockstep => note,
+        Pipeline::TrainAhead => format!("{note}; trained ahead as the node's worker"),
     };
     let note = if args.late > 0.0 {
         format!(

@@ -20,6 +20,10 @@
 //!    what every validator recomputes (rule 7);
 //! 5. the block joins the [`Ledger`] and its state is the next round's global model.
 //!
+//! [`Pipeline`] says what a worker does while the block is mined: `TrainAhead` is the
+//! node's worker (step 2 signs the rounds trained during the last block as soon as its
+//! tip is known, and the training runs after it, from the worker's own model).
+//!
 //! Training runs on worker threads (which set flush-to-zero inside `run_round`); signing
 //! and the template run on the caller's thread, which never sets it (DESIGN.md §3).
 
@@ -63,6 +67,8 @@ pub struct NetworkConfig {
     /// Rounds each worker trains per block (the node's pipelining: the first feeds the
     /// block, the rest are trained while it is mined and go into the next update).
     pub rounds_per_block: usize,
+    /// What a worker does while a block is mined ([`Pipeline`]).
+    pub pipeline: Pipeline,
     /// A Byzantine miner: the share of blocks it builds (each round's block is its with
     /// this probability, from a stream of its own) and what they aim at.
     pub byzantine_miner: Option<(f64, MinerAttack)>,
@@ -88,6 +94,19 @@ pub struct NetworkConfig {
     /// masses drawn from these bands (from a stream of the run seed), and success is
     /// measured on every worker's own arm.
     pub arm_spread: Option<ArmSpread>,
+}
+
+/// What a worker does while a block is mined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Pipeline {
+    /// Train from the tip, sign, then train `rounds_per_block - 1` more rounds from its
+    /// own model that ride in the next update (1: the paper's Algorithm 1).
+    #[default]
+    Lockstep,
+    /// The node's worker: train `rounds_per_block` rounds from its own model (the tip it
+    /// last saw plus its own progress) while the block is mined, and sign them on the
+    /// next tip as soon as it arrives; no round is trained from the tip first.
+    TrainAhead,
 }
 
 /// How far simulated robots differ, per link: length `x U(1 - length, 1 + length)`, mass
@@ -137,6 +156,7 @@ impl NetworkConfig {
             byzantine: None,
             threads: 2,
             rounds_per_block: 1,
+            pipeline: Pipeline::Lockstep,
             byzantine_miner: None,
             share_nonces: DEFAULT_SHARE_NONCES,
             byzantine_compute: None,
@@ -197,6 +217,10 @@ pub struct Swarm {
     /// Each worker's full model: its private layers (genesis `model.shared_layers`).
     own: Vec<OwnModel>,
     rounds_per_block: usize,
+    pipeline: Pipeline,
+    /// Under [`Pipeline::TrainAhead`], the rounds trained while the last block was
+    /// mined: what the next updates carry (their stats and env steps).
+    ahead: Vec<RoundOutput>,
     byzantine: Option<(usize, Attack)>,
     byzantine_miner: Option<(f64, MinerAttack)>,
     share_nonces: u64,
@@ -301,6 +325,8 @@ impl Swarm {
             locals: vec![start; workers.len()],
             own: vec![own_model; workers.len()],
             rounds_per_block: cfg.rounds_per_block,
+            pipeline: cfg.pipeline,
+            ahead: Vec::new(),
             ledger,
             workers,
             byzantine: cfg.byzantine,
@@ -385,34 +411,42 @@ impl Swarm {
         let tip = *self.ledger.tip();
         let base = tip.hash();
 
-        // 1. Local training from the local models, rebased on the tip.
+        // 1. Local training from the local models, rebased on the tip (pipelined: the
+        // rounds trained during the last block are signed first, then the next ones are
+        // trained from the worker's own model while this block is mined).
         let started = Instant::now();
         let global = self.ledger.tip_state().params();
         for local in &mut self.locals {
             local.rebase(base, global);
         }
-        let mut outputs = train_all(
-            &mut self.workers,
-            &mut self.locals,
-            &mut self.own,
-            self.threads,
-        )?;
-        let mut train_s = started.elapsed().as_secs_f64();
+        let (mut outputs, on_time, late, mut chain_s) = match self.pipeline {
+            Pipeline::TrainAhead => {
+                let ahead = std::mem::take(&mut self.ahead);
+                let signing = Instant::now();
+                let (on_time, late) = self.sign_updates(&tip, &ahead);
+                (Vec::new(), on_time, late, signing.elapsed().as_secs_f64())
+            }
+            Pipeline::Lockstep => {
+                let outputs = self.train_all()?;
+                // 2.-3. Sign, and let some updates miss this block.
+                let signing = Instant::now();
+                let (on_time, late) = self.sign_updates(&tip, &outputs);
+                (outputs, on_time, late, signing.elapsed().as_secs_f64())
+            }
+        };
+        let mut train_s = started.elapsed().as_secs_f64() - chain_s;
 
-        // 2.-3. Sign, and let some updates miss this block.
+        // What the workers do while the block is on its way (pipelining).
         let started = Instant::now();
-        let (on_time, late) = self.sign_updates(&tip, &outputs);
-        let mut chain_s = started.elapsed().as_secs_f64();
-
-        // The rounds trained while the block is on its way (pipelining).
-        let started = Instant::now();
-        for _ in 1..self.rounds_per_block {
-            outputs.extend(train_all(
-                &mut self.workers,
-                &mut self.locals,
-                &mut self.own,
-                self.threads,
-            )?);
+        let ahead = match self.pipeline {
+            Pipeline::Lockstep => self.rounds_per_block.saturating_sub(1),
+            Pipeline::TrainAhead => self.rounds_per_block,
+        };
+        for _ in 0..ahead {
+            outputs.extend(self.train_all()?);
+        }
+        if self.pipeline != Pipeline::Lockstep {
+            self.ahead.clone_from(&outputs);
         }
         train_s += started.elapsed().as_secs_f64();
 
@@ -437,6 +471,16 @@ impl Swarm {
         let mut r = report(&outputs, block, tip.height, train_s, chain_s);
         r.step_norm = step_norm;
         Ok(r)
+    }
+
+    /// One round of every honest worker ([`train_all`]).
+    fn train_all(&mut self) -> Result<Vec<RoundOutput>, SimError> {
+        train_all(
+            &mut self.workers,
+            &mut self.locals,
+            &mut self.own,
+            self.threads,
+        )
     }
 
     /// Nonces all honest workers hash in a round together: the yardstick for an
@@ -842,6 +886,8 @@ fn report(
 /// Runs every worker's round from its local model (which takes the result),
 /// `threads` workers at a time (contiguous chunks, one scoped thread each); outputs in
 /// worker order.
+/// One round of every worker from its local model (at most `threads` at a time), the
+/// local model then holding what it trained.
 fn train_all(
     workers: &mut [Worker<ArmEnv>],
     locals: &mut [LocalModel],

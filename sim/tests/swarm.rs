@@ -9,7 +9,7 @@ use swarm_chain::aggregate::AggregationRule;
 use swarm_rl::arm::ArmEnv;
 use swarm_rl::round::Worker;
 use swarm_sim::genesis::{self, Overrides};
-use swarm_sim::swarm::worker_seed;
+use swarm_sim::swarm::{Pipeline, worker_seed};
 use swarm_sim::{NetworkConfig, Swarm};
 
 /// A tiny, fast genesis: one hidden layer of 16, short rollouts, one epoch.
@@ -162,4 +162,44 @@ fn late_updates_reach_the_next_block_and_states_follow_the_rule() {
         updates <= 3 * rounds as u32 && updates + 3 >= 3 * rounds as u32,
         "{updates}"
     );
+}
+
+#[test]
+fn trained_ahead_updates_are_the_rounds_of_the_last_block_signed_on_the_next_tip() {
+    let g = tiny(AggregationRule::SqrtScaledMean);
+    let cfg = NetworkConfig {
+        pipeline: Pipeline::TrainAhead,
+        ..NetworkConfig::honest(2, 3)
+    };
+    let mut swarm = Swarm::new(g.clone(), &cfg).unwrap();
+    // Nothing was trained before the first block: no update, no block.
+    let r = swarm.round().unwrap();
+    assert_eq!((r.updates, swarm.ledger().tip().height), (0, 0));
+    assert!(
+        r.env_steps > 0,
+        "the round trains while the block would be mined"
+    );
+    for height in 1..=3 {
+        let r = swarm.round().unwrap();
+        assert_eq!((r.updates, r.stale), (2, 0));
+        assert_eq!(swarm.ledger().tip().height, height);
+    }
+
+    // A lone worker: each round trains on from the model the last one left (its own),
+    // and block k applies round k: plain PPO, to the rounding of the rebase.
+    let cfg = NetworkConfig {
+        pipeline: Pipeline::TrainAhead,
+        ..NetworkConfig::honest(1, 7)
+    };
+    let mut swarm = Swarm::new(g.clone(), &cfg).unwrap();
+    let mut solo = solo_worker(&g, worker_seed(7, 0));
+    let mut params = swarm.global_params().to_vec();
+    swarm.round().unwrap();
+    for height in 1..=3u64 {
+        params = solo.run_round(&params).unwrap().params;
+        swarm.round().unwrap();
+        assert_eq!(swarm.ledger().tip().height, height);
+        let far = max_abs_diff(&params, swarm.global_params());
+        assert!(far < 1e-5, "block {height} is {far} from round {height}");
+    }
 }
