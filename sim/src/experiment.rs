@@ -33,6 +33,8 @@ pub struct ExperimentConfig {
     pub rounds_per_block: usize,
     /// What a worker does while a block is mined (`NetworkConfig::pipeline`).
     pub pipeline: crate::swarm::Pipeline,
+    /// Share of rounds a worker holds its update back (`NetworkConfig::hold_fraction`).
+    pub hold_fraction: f64,
     /// Training threads.
     pub threads: usize,
     /// Differential privacy at every worker (`NetworkConfig::dp`).
@@ -118,6 +120,7 @@ pub fn run_experiment(
                 late_fraction: cfg.late_fraction,
                 rounds_per_block: cfg.rounds_per_block,
                 pipeline: cfg.pipeline,
+                hold_fraction: cfg.hold_fraction,
                 threads: cfg.threads,
                 dp: cfg.dp,
                 arm_spread: cfg.arm_spread,

@@ -134,6 +134,10 @@ struct ExperimentArgs {
     /// block, from its own model).
     #[arg(long, value_enum, default_value_t = Pipeline::Lockstep)]
     pipeline: Pipeline,
+    /// Probability that a worker publishes nothing in a round and keeps its progress for
+    /// its next update (random publication times).
+    #[arg(long, default_value_t = 0.0)]
+    hold: f64,
     /// Training threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
@@ -450,6 +454,10 @@ struct RunArgs {
     /// block, from its own model).
     #[arg(long, value_enum, default_value_t = Pipeline::Lockstep)]
     pipeline: Pipeline,
+    /// Probability that a worker publishes nothing in a round and keeps its progress for
+    /// its next update (random publication times).
+    #[arg(long, default_value_t = 0.0)]
+    hold: f64,
     /// Byzantine workers.
     #[arg(long, default_value_t = 0)]
     byzantine: usize,
@@ -503,6 +511,7 @@ fn run(args: &RunArgs) -> Result<(), SimError> {
         threads: args.threads,
         rounds_per_block: args.rounds_per_block,
         pipeline: args.pipeline,
+        hold_fraction: args.hold,
         byzantine_miner: miner_config(args.miner_share, &args.miner_attack)?,
         byzantine_compute: args.byzantine_compute,
         ..NetworkConfig::honest(args.workers, args.seed)
@@ -598,6 +607,7 @@ fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
         late_fraction: args.late,
         rounds_per_block: args.rounds_per_block,
         pipeline: args.pipeline,
+        hold_fraction: args.hold,
         threads: args.threads,
         dp: dp_noise(args, &g)?,
         arm_spread: args

@@ -69,6 +69,11 @@ pub struct NetworkConfig {
     pub rounds_per_block: usize,
     /// What a worker does while a block is mined ([`Pipeline`]).
     pub pipeline: Pipeline,
+    /// Probability that an honest worker publishes nothing this round and keeps its
+    /// progress for its next update (random publication times, a defence against
+    /// linking its consecutive updates); a stream of its own. The next update's
+    /// `samples` still counts only its own round's env steps.
+    pub hold_fraction: f64,
     /// A Byzantine miner: the share of blocks it builds (each round's block is its with
     /// this probability, from a stream of its own) and what they aim at.
     pub byzantine_miner: Option<(f64, MinerAttack)>,
@@ -157,6 +162,7 @@ impl NetworkConfig {
             threads: 2,
             rounds_per_block: 1,
             pipeline: Pipeline::Lockstep,
+            hold_fraction: 0.0,
             byzantine_miner: None,
             share_nonces: DEFAULT_SHARE_NONCES,
             byzantine_compute: None,
@@ -218,6 +224,9 @@ pub struct Swarm {
     own: Vec<OwnModel>,
     rounds_per_block: usize,
     pipeline: Pipeline,
+    hold_fraction: f64,
+    /// Decides which workers hold their update back (its own stream).
+    hold_rng: ChaCha8Rng,
     /// Under [`Pipeline::TrainAhead`], the rounds trained while the last block was
     /// mined: what the next updates carry (their stats and env steps).
     ahead: Vec<RoundOutput>,
@@ -276,6 +285,12 @@ impl Swarm {
                 format!("{beta} not in [0, 1)"),
             ));
         }
+        if !(0.0..1.0).contains(&cfg.hold_fraction) {
+            return Err(SimError::config(
+                "hold_fraction",
+                format!("{} not in [0, 1)", cfg.hold_fraction),
+            ));
+        }
         if !(0.0..1.0).contains(&cfg.late_fraction) {
             return Err(SimError::config(
                 "late_fraction",
@@ -326,6 +341,8 @@ impl Swarm {
             own: vec![own_model; workers.len()],
             rounds_per_block: cfg.rounds_per_block,
             pipeline: cfg.pipeline,
+            hold_fraction: cfg.hold_fraction,
+            hold_rng: ChaCha8Rng::seed_from_u64(stream(0x686f_6c64)),
             ahead: Vec::new(),
             ledger,
             workers,
@@ -597,6 +614,9 @@ impl Swarm {
             let Some(local) = self.locals.get_mut(i) else {
                 continue;
             };
+            if self.hold_fraction > 0.0 && self.hold_rng.random_bool(self.hold_fraction) {
+                continue;
+            }
             let Some(mut update) = local.pending_update(max_norm) else {
                 continue;
             };

@@ -41,6 +41,18 @@ fn solo_worker(g: &swarm_worker::genesis::NodeGenesis, seed: u64) -> Worker<ArmE
     Worker::new(envs, &g.model, &g.ppo, seed).unwrap()
 }
 
+/// A one-worker swarm on `g` under `cfg` (worker seed from `cfg.seed`), the same worker
+/// to train by hand outside it, and the genesis params both start from.
+fn lone_pair(
+    g: &swarm_worker::genesis::NodeGenesis,
+    cfg: &NetworkConfig,
+) -> (Swarm, Worker<ArmEnv>, Vec<f32>) {
+    let swarm = Swarm::new(g.clone(), cfg).unwrap();
+    let solo = solo_worker(g, worker_seed(cfg.seed, 0));
+    let params = swarm.global_params().to_vec();
+    (swarm, solo, params)
+}
+
 #[test]
 fn one_worker_is_a_solo_node() {
     let g = tiny(AggregationRule::SqrtScaledMean);
@@ -114,9 +126,7 @@ fn a_pipelined_lone_worker_is_plain_ppo_one_round_behind() {
         rounds_per_block: 2,
         ..NetworkConfig::honest(1, 7)
     };
-    let mut swarm = Swarm::new(g.clone(), &net).unwrap();
-    let mut solo = solo_worker(&g, worker_seed(7, 0));
-    let mut params = swarm.global_params().to_vec();
+    let (mut swarm, mut solo, mut params) = lone_pair(&g, &net);
     let mut trajectory = Vec::new();
     for _ in 0..6 {
         params = solo.run_round(&params).unwrap().params;
@@ -191,9 +201,7 @@ fn trained_ahead_updates_are_the_rounds_of_the_last_block_signed_on_the_next_tip
         pipeline: Pipeline::TrainAhead,
         ..NetworkConfig::honest(1, 7)
     };
-    let mut swarm = Swarm::new(g.clone(), &cfg).unwrap();
-    let mut solo = solo_worker(&g, worker_seed(7, 0));
-    let mut params = swarm.global_params().to_vec();
+    let (mut swarm, mut solo, mut params) = lone_pair(&g, &cfg);
     swarm.round().unwrap();
     for height in 1..=3u64 {
         params = solo.run_round(&params).unwrap().params;
@@ -202,4 +210,35 @@ fn trained_ahead_updates_are_the_rounds_of_the_last_block_signed_on_the_next_tip
         let far = max_abs_diff(&params, swarm.global_params());
         assert!(far < 1e-5, "block {height} is {far} from round {height}");
     }
+}
+
+#[test]
+fn a_held_update_goes_out_with_the_next_one() {
+    let g = tiny(AggregationRule::SqrtScaledMean);
+    let cfg = NetworkConfig {
+        hold_fraction: 0.5,
+        ..NetworkConfig::honest(1, 5)
+    };
+    // A lone worker that holds an update back trains on from its own model; the next
+    // update carries every round since, so each block lands where plain PPO is after as
+    // many rounds (to the rebase's rounding).
+    let (mut swarm, mut solo, mut params) = lone_pair(&g, &cfg);
+    let (mut held, mut blocks) = (0, 0);
+    for _ in 0..12 {
+        params = solo.run_round(&params).unwrap().params;
+        let r = swarm.round().unwrap();
+        if r.updates == 0 {
+            held += 1;
+            continue;
+        }
+        blocks += 1;
+        let far = max_abs_diff(&params, swarm.global_params());
+        assert!(far < 1e-5, "block {blocks} is {far} from plain PPO");
+    }
+    assert!(held > 0 && blocks > 0, "held {held}, blocks {blocks}");
+    let bad = NetworkConfig {
+        hold_fraction: 1.0,
+        ..cfg
+    };
+    assert!(Swarm::new(g, &bad).is_err());
 }
