@@ -407,13 +407,7 @@ impl GenesisConfig {
                     ));
                 }
             }
-            if !self.aggregation.takes_weights() {
-                return Err(field(
-                    "aggregation",
-                    &self.aggregation,
-                    "mean, sqrt_scaled_mean, median or sqrt_scaled_median (the rules defined for share weights)",
-                ));
-            }
+            self.check_weighted_rule()?;
         }
         if let Some(w) = &l.lag_weights {
             self.check_lag_weights(w)?;
@@ -474,6 +468,18 @@ impl GenesisConfig {
         Ok(())
     }
 
+    /// Per-update weights (shares, lag weights) need a rule defined for them (§3.11).
+    fn check_weighted_rule(&self) -> Result<(), ChainError> {
+        if self.aggregation.takes_weights() {
+            return Ok(());
+        }
+        Err(field(
+            "aggregation",
+            &self.aggregation,
+            "mean, sqrt_scaled_mean, median or sqrt_scaled_median (the rules defined for weights)",
+        ))
+    }
+
     /// `limits.lag_weights`: one entry per base the window allows, each in
     /// `1..=MAX_LAG_WEIGHT`, on a rule defined for weights, and small enough that a full
     /// block's weight total stays below 2^24 (exact in f32, §3.11).
@@ -498,13 +504,7 @@ impl GenesisConfig {
                 format!("every entry in 1..={MAX_LAG_WEIGHT}"),
             ));
         }
-        if !self.aggregation.takes_weights() {
-            return Err(field(
-                "aggregation",
-                &self.aggregation,
-                "mean, sqrt_scaled_mean, median or sqrt_scaled_median (the rules defined for weights)",
-            ));
-        }
+        self.check_weighted_rule()?;
         let most = w.iter().max().copied().unwrap_or(1);
         let total = u64::from(l.max_updates)
             .saturating_mul(u64::from(l.max_shares().max(1)))

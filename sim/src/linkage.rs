@@ -6,6 +6,8 @@
 //! credit. Chance is 1 / the next round's senders. A quick bench for defences that the
 //! devnet then confirms.
 
+use swarm_worker::linkage::{cosine, credit};
+
 /// Running score over a run's rounds.
 #[derive(Debug, Clone, Default)]
 pub struct Linkage {
@@ -22,23 +24,14 @@ impl Linkage {
     /// Scores this round's `published` (worker index, vector) against the last round's,
     /// then remembers them.
     pub fn observe(&mut self, published: &[(usize, Vec<f32>)]) {
-        for (i, _) in published {
+        for (truth, (i, _)) in published.iter().enumerate() {
             let Some(Some(p)) = self.prev.get(*i) else {
                 continue;
             };
             let scores: Vec<f64> = published.iter().map(|(_, u)| cosine(p, u)).collect();
-            let high = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let low = scores.iter().copied().fold(f64::INFINITY, f64::min);
-            for (credit, pick) in self.credit.iter_mut().zip([high, low]) {
-                let ties = scores.iter().filter(|&&s| s == pick).count();
-                let own = published
-                    .iter()
-                    .zip(&scores)
-                    .any(|((j, _), &s)| j == i && s == pick);
-                if own && ties > 0 {
-                    *credit += 1.0 / ties as f64;
-                }
-            }
+            let lowest: Vec<f64> = scores.iter().map(|s| -s).collect();
+            self.credit[0] += credit(&scores, truth);
+            self.credit[1] += credit(&lowest, truth);
             self.trials += 1;
             self.chance += 1.0 / published.len() as f64;
         }
@@ -75,22 +68,6 @@ pub struct LinkScore {
     pub anti_cosine: f64,
     /// Guessing's.
     pub chance: f64,
-}
-
-/// Cosine of two vectors in f64 (0 when either is zero).
-fn cosine(a: &[f32], b: &[f32]) -> f64 {
-    let (mut ab, mut aa, mut bb) = (0.0f64, 0.0f64, 0.0f64);
-    for (&x, &y) in a.iter().zip(b) {
-        let (x, y) = (f64::from(x), f64::from(y));
-        ab += x * y;
-        aa += x * x;
-        bb += y * y;
-    }
-    if aa > 0.0 && bb > 0.0 {
-        ab / (aa.sqrt() * bb.sqrt())
-    } else {
-        0.0
-    }
 }
 
 #[cfg(test)]

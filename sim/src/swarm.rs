@@ -462,9 +462,6 @@ impl Swarm {
         for _ in 0..ahead {
             outputs.extend(self.train_all()?);
         }
-        if self.pipeline != Pipeline::Lockstep {
-            self.ahead.clone_from(&outputs);
-        }
         train_s += started.elapsed().as_secs_f64();
 
         // 4.-5. The block, if the candidates make one: the Byzantine miner's, or from the
@@ -487,6 +484,9 @@ impl Swarm {
         chain_s += started.elapsed().as_secs_f64();
         let mut r = report(&outputs, block, tip.height, train_s, chain_s);
         r.step_norm = step_norm;
+        if self.pipeline == Pipeline::TrainAhead {
+            self.ahead = outputs;
+        }
         Ok(r)
     }
 
@@ -608,7 +608,6 @@ impl Swarm {
         let max_norm = self.genesis.genesis.limits().max_update_norm;
         let mut on_time = Vec::with_capacity(outputs.len());
         let mut late = Vec::new();
-        let mut sent = Vec::with_capacity(outputs.len());
         let mut published = Vec::with_capacity(outputs.len());
         for (i, out) in outputs.iter().enumerate() {
             let Some(local) = self.locals.get_mut(i) else {
@@ -634,7 +633,6 @@ impl Swarm {
                     None => local.sent(msg.update()),
                 }
             }
-            sent.push(msg.update().to_vec());
             published.push((i, msg.update().to_vec()));
             // 3. Some updates miss this block and reach the next.
             if self.late_fraction > 0.0 && self.chance.random_bool(self.late_fraction) {
@@ -669,7 +667,7 @@ impl Swarm {
             {
                 work.push((parent, nonces));
             }
-            let honest: Vec<&[f32]> = sent.iter().map(Vec::as_slice).collect();
+            let honest: Vec<&[f32]> = published.iter().map(|(_, v)| v.as_slice()).collect();
             let mut crafted = Vec::with_capacity(count);
             for _ in 0..count {
                 let ratio = self.genesis.genesis.limits().max_norm_to_median;

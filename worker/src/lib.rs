@@ -18,13 +18,15 @@
 //!
 //! Modules: [`genesis`] (genesis.json into the chain's `Genesis` plus rl's configs, and
 //! building consistent genesis files), [`layers`] (which layers the chain carries and the
-//! robot's own full model), [`local_model`] (the pipelining bookkeeping,
+//! robot's own full model), [`linkage`] (how the direction attacker on pseudonyms scores
+//! a guess), [`local_model`] (the pipelining bookkeeping,
 //! DESIGN.md §5), [`privacy`] (the Gaussian mechanism on an update before it is signed,
 //! and the accountant of what the node's updates have spent), [`error`].
 
 pub mod error;
 pub mod genesis;
 pub mod layers;
+pub mod linkage;
 pub mod local_model;
 pub mod privacy;
 
