@@ -137,12 +137,16 @@ pub struct ModelConfig {
     pub action: ActionSpace,
     /// Hidden layer widths (actor and critic alike).
     pub hidden: Vec<u32>,
-    /// Hidden activation.
+    /// Hidden activation (convolutions included).
     pub activation: Activation,
+    /// Image observation only: convolutions before the hidden layers (each of actor and
+    /// critic has its own). Absent: the hidden layers read the observation directly.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conv: Option<ConvModel>,
     /// Seed of rl's deterministic init.
     pub init_seed: u64,
-    /// The layers the chain carries, as indices into each MLP's linear layers (0 the
-    /// input layer, `hidden.len()` the output layer), strictly ascending: a proper subset,
+    /// The layers the chain carries, as indices into each network's layers (0 the
+    /// first convolution, or the input layer without `conv`; the last index the output layer), strictly ascending: a proper subset,
     /// the rest stay private to each robot. Absent: every layer is shared.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shared_layers: Option<Vec<u32>>,
@@ -153,6 +157,40 @@ pub struct ModelConfig {
     pub actor_params: u32,
     /// Check value: root of the initial model state.
     pub model_root: ModelRoot,
+}
+
+/// The observation as an image, rows x columns x values per pixel (HWC order).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConvInput {
+    /// Rows.
+    pub height: u32,
+    /// Columns.
+    pub width: u32,
+    /// Values per pixel.
+    pub channels: u32,
+}
+
+/// One convolution: output channels, square kernel side, stride (no padding).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConvLayer {
+    /// Output channels.
+    pub channels: u32,
+    /// Kernel side.
+    pub kernel: u32,
+    /// Stride along both axes.
+    pub stride: u32,
+}
+
+/// `model.conv`: the image input and the convolutions applied to it (§3.9).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConvModel {
+    /// The observation's image shape; its product is `obs_dim`.
+    pub input: ConvInput,
+    /// At least one layer.
+    pub layers: Vec<ConvLayer>,
 }
 
 /// Everything in `genesis.json`.
@@ -329,8 +367,33 @@ impl GenesisConfig {
                 "a non-empty list of widths >= 1",
             ));
         }
+        let conv_layers = match &m.conv {
+            None => 0,
+            Some(conv) => {
+                let i = conv.input;
+                let values = u64::from(i.height)
+                    .checked_mul(u64::from(i.width))
+                    .and_then(|v| v.checked_mul(u64::from(i.channels)));
+                if values != Some(u64::from(m.obs_dim)) {
+                    return Err(field(
+                        "model.conv.input",
+                        &format!("{}x{}x{}", i.height, i.width, i.channels),
+                        format!("height x width x channels = obs_dim {}", m.obs_dim),
+                    ));
+                }
+                let zero = |l: &ConvLayer| l.channels == 0 || l.kernel == 0 || l.stride == 0;
+                if conv.layers.is_empty() || conv.layers.iter().any(zero) {
+                    return Err(field(
+                        "model.conv.layers",
+                        &format!("{:?}", conv.layers),
+                        "a non-empty list of layers with channels, kernel and stride >= 1",
+                    ));
+                }
+                conv.layers.len()
+            }
+        };
         if let Some(shared) = &m.shared_layers {
-            let layers = m.hidden.len().saturating_add(1);
+            let layers = m.hidden.len().saturating_add(1).saturating_add(conv_layers);
             let ascending = shared.windows(2).all(|w| w.first() < w.last());
             let in_range = shared
                 .iter()

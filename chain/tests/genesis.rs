@@ -263,3 +263,39 @@ fn momentum_genesis_loads_and_its_buffer_starts_at_zero() {
         }
     }
 }
+
+/// `model.conv` (obs_dim 4 as a 2 x 2 x 1 image): the image must hold exactly the
+/// observation, the stack must be non-empty with every size >= 1, and its layers count
+/// for `shared_layers`.
+#[test]
+fn conv_models_are_checked() {
+    let with_conv = |conv: Value| edited(move |v| v["model"]["conv"] = conv);
+    let layer = serde_json::json!({"channels": 2, "kernel": 1, "stride": 1});
+    let input = serde_json::json!({"height": 2, "width": 2, "channels": 1});
+    let cases = [
+        (
+            "model.conv.input",
+            serde_json::json!({"input": {"height": 3, "width": 2, "channels": 1}, "layers": [layer]}),
+        ),
+        (
+            "model.conv.layers",
+            serde_json::json!({"input": input, "layers": []}),
+        ),
+        (
+            "model.conv.layers",
+            serde_json::json!({"input": input, "layers": [{"channels": 2, "kernel": 0, "stride": 1}]}),
+        ),
+    ];
+    for (name, conv) in cases {
+        assert_eq!(field_err(&with_conv(conv)), name);
+    }
+    let (field, _) = parse_err(&with_conv(serde_json::json!({"input": input})));
+    assert!(field.starts_with("model.conv"), "{field}");
+    // With one convolution the layers are 0 (conv), 1 (hidden) and 2 (output): [2] is a
+    // proper subset, which it is not without the convolution.
+    let text = edited(|v| {
+        v["model"]["conv"] = serde_json::json!({"input": input, "layers": [layer]});
+        v["model"]["shared_layers"] = serde_json::json!([2]);
+    });
+    GenesisConfig::from_json(&text).expect("one conv layer makes [2] a proper subset");
+}

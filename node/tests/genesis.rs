@@ -88,3 +88,63 @@ fn generated_test_genesis_is_consistent() {
     let text = serde_json::to_string(&config).unwrap();
     NodeGenesis::from_json(&text).unwrap();
 }
+
+/// A pixel genesis: the arm's image, `model.conv` over it, and a layout rl computes with
+/// the convolutions first; an arm and a conv stack that disagree are refused by name.
+#[test]
+fn pixel_genesis_builds_and_mismatches_are_named() {
+    let mut spec = support::test_spec(0x207f_ffff);
+    spec.arm.pixels = 32;
+    spec.conv_layers = Some(swarm_worker::genesis::pixel_conv_layers());
+    spec.hidden = vec![16];
+    let config = build_config(&spec).unwrap();
+    let conv = config
+        .model
+        .conv
+        .clone()
+        .expect("a pixel genesis carries model.conv");
+    assert_eq!(
+        (conv.input.height, conv.input.width, conv.input.channels),
+        (32, 32, 2)
+    );
+    assert_eq!(config.model.obs_dim, 32 * 32 * 2);
+    // 32x32x2 -> (8x8 s4) 7x7x16 -> (4x4 s2) 2x2x32 = 128 -> 16 -> 9 and -> 16 -> 1.
+    let conv_params = (16 * 128 + 16) + (32 * 256 + 32);
+    let actor = conv_params + (16 * 128 + 16) + (9 * 16 + 9);
+    let critic = conv_params + (16 * 128 + 16) + (16 + 1);
+    assert_eq!(config.model.actor_params as usize, actor);
+    assert_eq!(config.model.param_count as usize, actor + critic);
+    let text = serde_json::to_string(&config).unwrap();
+    NodeGenesis::from_json(&text).unwrap();
+
+    let load = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        edit(&mut v);
+        NodeGenesis::from_json(&v.to_string())
+            .map(|_| ())
+            .unwrap_err()
+            .to_string()
+    };
+    // A state arm under a conv model, and a conv model whose image is not the arm's.
+    let msg = load(&|v| {
+        v["arm"]["pixels"] = 0.into();
+        v["model"]["obs_dim"] = 20.into();
+        v["model"]["conv"]["input"] = serde_json::json!({"height": 20, "width": 1, "channels": 1});
+    });
+    assert!(msg.contains("model.conv"), "{msg}");
+    let msg = load(&|v| {
+        v["model"]["conv"]["input"] = serde_json::json!({"height": 64, "width": 16, "channels": 2});
+    });
+    assert!(msg.contains("model.conv"), "{msg}");
+    // A kernel larger than its input is rl's refusal, named too.
+    let msg = load(&|v| v["model"]["conv"]["layers"][1]["kernel"] = 9.into());
+    assert!(msg.contains("model.conv"), "{msg}");
+    // The spec path: pixels without conv layers.
+    spec.conv_layers = None;
+    assert!(
+        build_config(&spec)
+            .unwrap_err()
+            .to_string()
+            .contains("model.conv")
+    );
+}

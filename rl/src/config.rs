@@ -7,6 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::conv::ConvConfig;
 use crate::error::RlError;
 use crate::nn::Activation;
 
@@ -236,6 +237,10 @@ pub struct ModelConfig {
     pub activation: Activation,
     /// Initial value of every Gaussian `log_std` entry (continuous actions only).
     pub init_log_std: f32,
+    /// Convolutions applied to an image observation before the hidden layers (each of
+    /// actor and critic has its own); absent for a state observation.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub conv: Option<ConvConfig>,
 }
 
 impl Default for ModelConfig {
@@ -245,6 +250,7 @@ impl Default for ModelConfig {
             hidden: vec![128, 128, 128],
             activation: Activation::Tanh,
             init_log_std: 0.0,
+            conv: None,
         }
     }
 }
@@ -271,6 +277,9 @@ impl ModelConfig {
                 field: "model.init_log_std".into(),
                 problem: format!("{} not in [-5, 5]", self.init_log_std),
             });
+        }
+        if let Some(conv) = &self.conv {
+            conv.geometry()?;
         }
         Ok(())
     }

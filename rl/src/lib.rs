@@ -19,7 +19,7 @@
 //! - [`env`]: the `Env` trait; [`arm`] (the task) and [`cartpole`] (the PPO check) implement it.
 //! - [`rollout`]: several envs stepped in lock-step by the policy, with auto-reset.
 //! - [`policy`]: the actor-critic, its flat parameter layout and deterministic init.
-//! - [`nn`] (MLP forward/backward over `gemm`), [`dist`] (categorical and Gaussian heads),
+//! - [`nn`] (MLP forward/backward over `gemm`, with an optional [`conv`] front for pixels), [`dist`] (categorical and Gaussian heads),
 //!   [`adam`]: the pieces the policy and the update are built from.
 //! - [`ppo`]: GAE and the clipped-surrogate epochs.
 //! - [`round`]: what the node calls: `Worker::run_round` and `evaluate`.
@@ -30,6 +30,7 @@ pub mod adam;
 pub mod arm;
 pub mod cartpole;
 pub mod config;
+pub mod conv;
 pub mod dist;
 pub mod env;
 pub mod error;

@@ -22,6 +22,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::conv::{ConvConfig, ConvGeom};
 use crate::error::RlError;
 use crate::gemm::{gemm_ab, gemm_abt_bias, gemm_atb};
 
@@ -83,13 +84,22 @@ impl Activation {
     }
 }
 
-/// The shape of one MLP and where each layer's parameters sit in its parameter slice.
+/// The shape of one network and where each layer's parameters sit in its parameter slice.
+///
+/// An optional stack of convolutions ([`crate::conv`]) comes first; each is, for the
+/// parameter layout and the products, a dense layer applied at every output position of
+/// its image (`rows = batch * positions`), so both kinds share one forward and backward.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Mlp {
+    /// Values per sample: the input, then each layer's output.
     sizes: Vec<usize>,
     activation: Activation,
     /// Offset of `W_l` in the parameter slice, one entry per layer.
     offsets: Vec<usize>,
+    /// Per layer: `(in, out)` of its weight seen as a dense `out x in` matrix.
+    dims: Vec<(usize, usize)>,
+    /// The convolution geometry of the first `convs.len()` layers.
+    convs: Vec<ConvGeom>,
     param_count: usize,
 }
 
@@ -101,8 +111,11 @@ pub struct MlpWorkspace {
     batch: usize,
     /// `acts[0]` is the input, `acts[l + 1]` the output of layer `l` (after activation).
     acts: Vec<Vec<f32>>,
+    /// The unfolded input of each convolution layer.
+    cols: Vec<Vec<f32>>,
     delta: Vec<f32>,
     delta_below: Vec<f32>,
+    dcols: Vec<f32>,
 }
 
 impl MlpWorkspace {
@@ -121,21 +134,66 @@ impl Mlp {
                 problem: format!("layer sizes {sizes:?}: need at least input and output, all > 0"),
             });
         }
-        let mut offsets = Vec::with_capacity(sizes.len() - 1);
-        let mut at = 0;
-        for pair in sizes.windows(2) {
-            offsets.push(at);
-            at += pair[1] * pair[0] + pair[1];
-        }
-        Ok(Self {
-            sizes: sizes.to_vec(),
+        let dims = sizes.windows(2).map(|p| (p[0], p[1])).collect();
+        Ok(Self::from_parts(
+            sizes.to_vec(),
+            dims,
+            Vec::new(),
             activation,
-            offsets,
-            param_count: at,
-        })
+        ))
     }
 
-    /// Layer sizes `[input, hidden..., output]`.
+    /// A network that convolves its image input with `conv`, flattens the last image
+    /// (HWC) and feeds it to dense layers of widths `dense` (`[hidden..., output]`).
+    pub fn with_conv(
+        conv: &ConvConfig,
+        dense: &[usize],
+        activation: Activation,
+    ) -> Result<Self, RlError> {
+        let convs = conv.geometry()?;
+        if dense.is_empty() || dense.contains(&0) {
+            return Err(RlError::Config {
+                field: "model.hidden".into(),
+                problem: format!("dense widths {dense:?}: need at least the output, all > 0"),
+            });
+        }
+        let mut sizes = vec![conv.input.len()];
+        let mut dims = Vec::new();
+        for g in &convs {
+            sizes.push(g.output.len());
+            dims.push((g.fan_in(), g.output.channels));
+        }
+        for &d in dense {
+            let below = sizes[sizes.len() - 1];
+            dims.push((below, d));
+            sizes.push(d);
+        }
+        Ok(Self::from_parts(sizes, dims, convs, activation))
+    }
+
+    fn from_parts(
+        sizes: Vec<usize>,
+        dims: Vec<(usize, usize)>,
+        convs: Vec<ConvGeom>,
+        activation: Activation,
+    ) -> Self {
+        let mut offsets = Vec::with_capacity(dims.len());
+        let mut at = 0;
+        for &(n_in, n_out) in &dims {
+            offsets.push(at);
+            at += n_out * n_in + n_out;
+        }
+        Self {
+            sizes,
+            activation,
+            offsets,
+            dims,
+            convs,
+            param_count: at,
+        }
+    }
+
+    /// Values per sample `[input, after layer 0, ..., output]`.
     pub fn sizes(&self) -> &[usize] {
         &self.sizes
     }
@@ -160,14 +218,15 @@ impl Mlp {
         self.sizes[self.sizes.len() - 1]
     }
 
-    /// Number of linear layers.
+    /// Number of layers (convolutions and dense).
     pub fn layers(&self) -> usize {
         self.offsets.len()
     }
 
-    /// `(in, out, weight offset, bias offset)` of layer `l` within the network's slice.
+    /// `(in, out, weight offset, bias offset)` of layer `l` within the network's slice,
+    /// with a convolution's weight seen as a dense `out x in` matrix (`in = k * k * C`).
     pub fn layer(&self, l: usize) -> (usize, usize, usize, usize) {
-        let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
+        let (n_in, n_out) = self.dims[l];
         let w = self.offsets[l];
         (n_in, n_out, w, w + n_in * n_out)
     }
@@ -189,15 +248,23 @@ impl Mlp {
         );
         ws.batch = batch;
         ws.acts.resize_with(self.sizes.len(), Vec::new);
+        ws.cols.resize_with(self.convs.len(), Vec::new);
         ws.acts[0].clear();
         ws.acts[0].extend_from_slice(x);
         for l in 0..self.layers() {
             let (n_in, n_out, w, b) = self.layer(l);
             let (below, above) = ws.acts.split_at_mut(l + 1);
             let (input, out) = (&below[l], &mut above[0]);
-            out.resize(batch * n_out, 0.0);
+            let (rows, a) = match self.convs.get(l) {
+                Some(g) => {
+                    g.im2col(input, &mut ws.cols[l]);
+                    (batch * g.positions(), &ws.cols[l])
+                }
+                None => (batch, input),
+            };
+            out.resize(rows * n_out, 0.0);
             let bias = &params[b..b + n_out];
-            gemm_abt_bias(batch, n_in, n_out, input, &params[w..b], bias, out);
+            gemm_abt_bias(rows, n_in, n_out, a, &params[w..b], bias, out);
             if l + 1 < self.layers() {
                 self.activation.forward(out);
             }
@@ -220,24 +287,38 @@ impl Mlp {
         ws.delta.extend_from_slice(dout);
         for l in (0..self.layers()).rev() {
             let (n_in, n_out, w, b) = self.layer(l);
-            let input = &ws.acts[l];
-            gemm_atb(n_out, batch, n_in, &ws.delta, input, 1.0, &mut grads[w..b]);
+            let conv = self.convs.get(l);
+            let (rows, a) = match conv {
+                Some(g) => (batch * g.positions(), &ws.cols[l]),
+                None => (batch, &ws.acts[l]),
+            };
+            gemm_atb(n_out, rows, n_in, &ws.delta, a, 1.0, &mut grads[w..b]);
             let gb = &mut grads[b..b + n_out];
             for row in ws.delta.chunks_exact(n_out) {
                 gb.iter_mut().zip(row).for_each(|(g, d)| *g += d);
             }
             if l > 0 {
-                ws.delta_below.resize(batch * n_in, 0.0);
-                gemm_ab(
-                    batch,
-                    n_out,
-                    n_in,
-                    &ws.delta,
-                    &params[w..b],
-                    0.0,
-                    &mut ws.delta_below,
-                );
-                self.activation.backward(input, &mut ws.delta_below);
+                let weight = &params[w..b];
+                match conv {
+                    Some(g) => {
+                        ws.dcols.resize(rows * n_in, 0.0);
+                        gemm_ab(rows, n_out, n_in, &ws.delta, weight, 0.0, &mut ws.dcols);
+                        g.col2im(&ws.dcols, &mut ws.delta_below);
+                    }
+                    None => {
+                        ws.delta_below.resize(rows * n_in, 0.0);
+                        gemm_ab(
+                            rows,
+                            n_out,
+                            n_in,
+                            &ws.delta,
+                            weight,
+                            0.0,
+                            &mut ws.delta_below,
+                        );
+                    }
+                }
+                self.activation.backward(&ws.acts[l], &mut ws.delta_below);
                 std::mem::swap(&mut ws.delta, &mut ws.delta_below);
             }
         }
@@ -270,11 +351,14 @@ mod tests {
 
     /// Loss = sum(output * r) for a fixed r, so dLoss/dOutput = r.
     fn check_gradients(activation: Activation) {
-        let mlp = Mlp::new(&[3, 5, 4, 2], activation).unwrap();
-        let mut params = params_for(&mlp, 7);
-        let batch = 4;
-        let x: Vec<f32> = (0..batch * 3).map(|i| (i as f32 * 0.71).sin()).collect();
-        let r: Vec<f32> = (0..batch * 2).map(|i| (i as f32 * 1.3).cos()).collect();
+        check_net_gradients(&Mlp::new(&[3, 5, 4, 2], activation).unwrap(), 4);
+    }
+
+    fn check_net_gradients(mlp: &Mlp, batch: usize) {
+        let mut params = params_for(mlp, 7);
+        let (n_in, n_out) = (mlp.input_dim(), mlp.output_dim());
+        let x: Vec<f32> = (0..batch * n_in).map(|i| (i as f32 * 0.71).sin()).collect();
+        let r: Vec<f32> = (0..batch * n_out).map(|i| (i as f32 * 1.3).cos()).collect();
         let mut ws = MlpWorkspace::new();
         let loss = |p: &[f32], ws: &mut MlpWorkspace| -> f64 {
             let y = mlp.forward(p, &x, ws);
@@ -301,6 +385,78 @@ mod tests {
                 "param {i}: numeric {numeric}, analytic {}",
                 grads[i]
             );
+        }
+    }
+
+    fn small_conv() -> ConvConfig {
+        ConvConfig {
+            input: crate::conv::ImageShape {
+                height: 7,
+                width: 6,
+                channels: 2,
+            },
+            layers: vec![
+                crate::conv::ConvSpec {
+                    channels: 3,
+                    kernel: 3,
+                    stride: 2,
+                },
+                crate::conv::ConvSpec {
+                    channels: 2,
+                    kernel: 2,
+                    stride: 1,
+                },
+            ],
+        }
+    }
+
+    #[test]
+    fn conv_net_gradients_match_finite_differences() {
+        for activation in [Activation::Tanh, Activation::Relu] {
+            let net = Mlp::with_conv(&small_conv(), &[4, 3], activation).unwrap();
+            // 7x6x2 -> 3x2x3 -> 2x1x2 -> 4 -> 3
+            assert_eq!(net.sizes(), &[84, 18, 4, 4, 3]);
+            assert_eq!(
+                net.param_count(),
+                (18 * 3 + 3) + (12 * 2 + 2) + (4 * 4 + 4) + (4 * 3 + 3)
+            );
+            check_net_gradients(&net, 3);
+        }
+    }
+
+    /// Each output of a convolution equals the defining sum, written without unfolding.
+    #[test]
+    fn conv_forward_matches_a_direct_convolution() {
+        let cfg = ConvConfig {
+            layers: vec![small_conv().layers[0]],
+            ..small_conv()
+        };
+        let net = Mlp::with_conv(&cfg, &[1], Activation::Tanh).unwrap();
+        let p = params_for(&net, 5);
+        let x: Vec<f32> = (0..84).map(|i| (i as f32 * 0.29).cos()).collect();
+        let mut ws = MlpWorkspace::new();
+        net.forward(&p, &x, &mut ws);
+        let hidden = &ws.acts[1];
+        let (k, s, c, w) = (3, 2, 2, 6);
+        for oy in 0..3 {
+            for ox in 0..2 {
+                for o in 0..3 {
+                    let mut z = p[3 * 18 + o];
+                    for ky in 0..k {
+                        for kx in 0..k {
+                            for ch in 0..c {
+                                let wv = p[((o * k + ky) * k + kx) * c + ch];
+                                z += wv * x[((oy * s + ky) * w + ox * s + kx) * c + ch];
+                            }
+                        }
+                    }
+                    let got = hidden[(oy * 2 + ox) * 3 + o];
+                    assert!(
+                        (got - tanh_fast(z)).abs() < 1e-5,
+                        "({oy},{ox},{o}): {got} vs {z}"
+                    );
+                }
+            }
         }
     }
 

@@ -16,6 +16,10 @@
 //! 2. continuous actions only: the Gaussian `log_std[A]` vector;
 //! 3. the critic MLP `[D, h_1, ..., h_k, 1]`, laid out like the actor.
 //!
+//! With `ModelConfig::conv` each network begins with its own convolution layers
+//! ([`crate::conv`] gives their layout; each is an `out x in` layer with `in = k*k*C`),
+//! and `D` above is the last convolution's output size; layer indices count them first.
+//!
 //! The *actor part* is 1 and 2, the *critic part* is 3 ([`ModelShape::actor_len`]).
 //! Export/import ([`export_params`], [`import_params`]) is each `f32` as its 4 IEEE
 //! little-endian bytes, so the round trip is exact for every bit pattern.
@@ -23,9 +27,9 @@
 //! # Initialisation (normative: genesis commits to the hash of the initial vector)
 //!
 //! Every node must compute identical bits, so [`init`] uses only ChaCha20 and IEEE
-//! correctly-rounded `f64` operations (`+ - * / sqrt`), no libm. For each MLP layer, in
-//! layout order (actor layers, then critic layers), with `r = max(out, in)` and
-//! `c = min(out, in)`:
+//! correctly-rounded `f64` operations (`+ - * / sqrt`), no libm. For each layer
+//! (convolutions included, as their `out x in` matrices), in layout order (actor layers,
+//! then critic layers), with `r = max(out, in)` and `c = min(out, in)`:
 //!
 //! 1. draw `r * c` uniforms `u = 2 * (x >> 11) * 2^-53 - 1` in `[-1, 1)` from successive
 //!    `next_u64` outputs `x`, filling an `r x c` matrix column by column;
@@ -183,16 +187,33 @@ impl Policy {
             }
             ActionSpace::Continuous(d) => (*d, *d),
         };
-        let sizes = |last: usize| {
-            let mut s = vec![spec.obs_dim];
-            s.extend_from_slice(&cfg.hidden);
-            s.push(last);
-            s
+        let net = |last: usize| match &cfg.conv {
+            None => {
+                let mut s = vec![spec.obs_dim];
+                s.extend_from_slice(&cfg.hidden);
+                s.push(last);
+                Mlp::new(&s, cfg.activation)
+            }
+            Some(conv) => {
+                if conv.input.len() != spec.obs_dim {
+                    return Err(RlError::Config {
+                        field: "model.conv".into(),
+                        problem: format!(
+                            "input image has {} values, the observation {}",
+                            conv.input.len(),
+                            spec.obs_dim
+                        ),
+                    });
+                }
+                let mut dense = cfg.hidden.clone();
+                dense.push(last);
+                Mlp::with_conv(conv, &dense, cfg.activation)
+            }
         };
         Ok(Self {
             spec: spec.clone(),
-            actor: Mlp::new(&sizes(out), cfg.activation)?,
-            critic: Mlp::new(&sizes(1), cfg.activation)?,
+            actor: net(out)?,
+            critic: net(1)?,
             log_std_len,
             init_log_std: cfg.init_log_std,
         })

@@ -34,6 +34,13 @@ pub struct Overrides {
     pub hidden: Option<Vec<u32>>,
     /// `model.shared_layers` (the rest stay private to each worker).
     pub shared_layers: Option<Vec<u32>>,
+    /// `model.activation`.
+    pub activation: Option<swarm_chain::genesis::Activation>,
+    /// `arm.pixels`: observe an image of this side; `model.conv` becomes `conv_layers`,
+    /// or [`swarm_worker::genesis::pixel_conv_layers`] without them.
+    pub pixels: Option<u32>,
+    /// `model.conv.layers` (with `pixels`).
+    pub conv_layers: Option<Vec<swarm_rl::conv::ConvSpec>>,
     /// `limits.min_updates`.
     pub min_updates: Option<u32>,
     /// `limits.max_updates`.
@@ -81,6 +88,17 @@ impl Overrides {
         }
         if let Some(l) = &self.shared_layers {
             spec.shared_layers = Some(l.clone());
+        }
+        if let Some(a) = self.activation {
+            spec.activation = a;
+        }
+        if let Some(side) = self.pixels {
+            spec.arm.pixels = side;
+            spec.conv_layers = Some(
+                self.conv_layers
+                    .clone()
+                    .unwrap_or_else(swarm_worker::genesis::pixel_conv_layers),
+            );
         }
         if let Some(n) = self.min_updates {
             spec.min_updates = n;

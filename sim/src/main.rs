@@ -343,6 +343,15 @@ struct GenesisArgs {
     /// hidden layers); the rest stay private to each worker.
     #[arg(long, value_delimiter = ',')]
     shared_layers: Option<Vec<u32>>,
+    /// `model.activation`: tanh or relu.
+    #[arg(long)]
+    activation: Option<String>,
+    /// `arm.pixels`: observe an S x S rendering (two frames) through convolutions.
+    #[arg(long)]
+    pixels: Option<u32>,
+    /// `model.conv.layers` JSON with --pixels, e.g. '[{"channels":16,"kernel":8,"stride":4}]'.
+    #[arg(long, requires = "pixels")]
+    conv: Option<String>,
     /// `limits.max_updates`.
     #[arg(long)]
     max_updates: Option<u32>,
@@ -386,6 +395,14 @@ impl GenesisArgs {
             ppo: json("--ppo", self.ppo.as_ref())?,
             hidden: self.hidden.clone(),
             shared_layers: self.shared_layers.clone(),
+            activation: self
+                .activation
+                .as_ref()
+                .map(|a| json("--activation", Some(&format!("\"{a}\""))))
+                .transpose()?
+                .flatten(),
+            pixels: self.pixels,
+            conv_layers: json("--conv", self.conv.as_ref())?,
             max_updates: self.max_updates,
             staleness_blocks: self.staleness_blocks,
             lag_weights: self.lag_weights.clone(),

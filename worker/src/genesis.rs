@@ -15,13 +15,16 @@ use std::path::Path;
 use std::sync::Arc;
 
 use serde::Serialize;
-use swarm_chain::genesis::{ActionSpace as ChainAction, Activation as ChainActivation};
+use swarm_chain::genesis::{
+    ActionSpace as ChainAction, Activation as ChainActivation, ConvModel as ChainConv,
+};
 use swarm_chain::genesis::{Genesis, GenesisConfig};
 use swarm_chain::share::ShareRule;
 use swarm_chain::state::ModelState;
 use swarm_rl::RlError;
 use swarm_rl::arm::{ArmConfig, ArmEnv};
 use swarm_rl::config::{ModelConfig, PpoConfig};
+use swarm_rl::conv::{ConvConfig, ConvSpec, ImageShape};
 use swarm_rl::env::{ActionSpace, Env, EnvSpec};
 use swarm_rl::nn::Activation;
 use swarm_rl::policy::Policy;
@@ -114,13 +117,91 @@ fn rl_model(config: &GenesisConfig) -> Result<ModelConfig, GenesisError> {
         ChainActivation::Tanh => Activation::Tanh,
         ChainActivation::Relu => Activation::Relu,
     };
+    let conv = m.conv.as_ref().map(rl_conv).transpose()?;
     let model = ModelConfig {
         hidden,
         activation,
+        conv,
         ..ModelConfig::default()
     };
     model.validate().map_err(|e| rl_err("model", e))?;
     Ok(model)
+}
+
+/// rl's convolution stack for the chain's `model.conv`.
+fn rl_conv(c: &ChainConv) -> Result<ConvConfig, GenesisError> {
+    let size = |v: u32| usize::try_from(v).map_err(|_| bad("model.conv", format!("{v} too large")));
+    Ok(ConvConfig {
+        input: ImageShape {
+            height: size(c.input.height)?,
+            width: size(c.input.width)?,
+            channels: size(c.input.channels)?,
+        },
+        layers: c
+            .layers
+            .iter()
+            .map(|l| {
+                Ok(ConvSpec {
+                    channels: size(l.channels)?,
+                    kernel: size(l.kernel)?,
+                    stride: size(l.stride)?,
+                })
+            })
+            .collect::<Result<_, GenesisError>>()?,
+    })
+}
+
+/// The chain's `model.conv` for rl's layers over an arm's image.
+fn chain_conv(image: ImageShape, layers: &[ConvSpec]) -> ChainConv {
+    let u = |v: usize| u32::try_from(v).unwrap_or(u32::MAX);
+    ChainConv {
+        input: swarm_chain::genesis::ConvInput {
+            height: u(image.height),
+            width: u(image.width),
+            channels: u(image.channels),
+        },
+        layers: layers
+            .iter()
+            .map(|l| swarm_chain::genesis::ConvLayer {
+                channels: u(l.channels),
+                kernel: u(l.kernel),
+                stride: u(l.stride),
+            })
+            .collect(),
+    }
+}
+
+/// The convolutions a pixel genesis uses unless it names its own: the Atari network's
+/// first two layers at half their channels (8x8 stride 4, then 4x4 stride 2; a 64 x 64
+/// image becomes 15 x 15 x 16, then 6 x 6 x 32 = 1152 features for the hidden layers).
+pub fn pixel_conv_layers() -> Vec<ConvSpec> {
+    vec![
+        ConvSpec {
+            channels: 16,
+            kernel: 8,
+            stride: 4,
+        },
+        ConvSpec {
+            channels: 32,
+            kernel: 4,
+            stride: 2,
+        },
+    ]
+}
+
+/// A pixel arm needs `model.conv` over exactly its image; a state arm needs none.
+fn conv_matches(arm: &ArmConfig, model: &ModelConfig) -> Result<(), GenesisError> {
+    match (arm.image(), &model.conv) {
+        (None, None) => Ok(()),
+        (Some(image), Some(conv)) if conv.input == image => Ok(()),
+        (image, conv) => Err(bad(
+            "model.conv",
+            format!(
+                "got input {:?}, expected {image:?} (the arm section's image; none for a state arm)",
+                conv.as_ref().map(|c| c.input)
+            ),
+        )),
+    }
 }
 
 fn spec_matches(config: &GenesisConfig, spec: &EnvSpec) -> Result<(), GenesisError> {
@@ -167,6 +248,7 @@ fn rl_parts(
     let ppo: PpoConfig = parse_section("ppo", &config.ppo)?;
     ppo.validate().map_err(|e| rl_err("ppo", e))?;
     let model = rl_model(config)?;
+    conv_matches(&arm, &model)?;
     let spec = ArmEnv::new(arm.clone())
         .map_err(|e| rl_err("arm", e))?
         .spec();
@@ -351,6 +433,9 @@ pub struct GenesisSpec {
     pub init_seed: u64,
     /// `model.shared_layers` (none: every layer shared).
     pub shared_layers: Option<Vec<u32>>,
+    /// `model.conv.layers`, over the arm's image (required with `arm.pixels`, refused
+    /// without).
+    pub conv_layers: Option<Vec<ConvSpec>>,
     /// `aggregation`.
     pub aggregation: swarm_chain::aggregate::AggregationRule,
     /// `codec` (how updates travel).
@@ -392,6 +477,18 @@ pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, GenesisError> {
         activation: spec.activation,
         init_seed: spec.init_seed,
         shared_layers: spec.shared_layers.clone(),
+        conv: match (spec.arm.image(), &spec.conv_layers) {
+            (None, None) => None,
+            (Some(image), Some(layers)) => Some(chain_conv(image, layers)),
+            (image, _) => {
+                return Err(bad(
+                    "model.conv",
+                    format!(
+                        "conv layers need an arm with pixels and a pixel arm needs them (image {image:?})"
+                    ),
+                ));
+            }
+        },
         param_count: 2,
         actor_params: 1,
         model_root: swarm_chain::hash::ModelRoot::ZERO,
@@ -548,6 +645,7 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
         },
         init_seed: 1,
         shared_layers: None,
+        conv_layers: None,
         aggregation: swarm_chain::aggregate::AggregationRule::SqrtScaledMedian,
         codec: DEVNET_CODEC,
         server_optimizer: swarm_chain::state::ServerOptimizer::Sgd { lr: 1.0 },

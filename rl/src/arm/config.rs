@@ -12,6 +12,7 @@ use rust_decimal::Decimal;
 use serde::{Deserialize, Serialize};
 
 use crate::RlError;
+use crate::conv::ImageShape;
 
 /// Number of joints (and moving links) of the arm.
 pub const NUM_JOINTS: usize = 3;
@@ -40,6 +41,18 @@ pub enum RewardMode {
     Dense,
 }
 
+/// Smallest image side of the pixel observation: below it the 1.5-pixel success radius
+/// is most of the image.
+pub const MIN_PIXELS: u32 = 16;
+/// Largest image side of the pixel observation.
+pub const MAX_PIXELS: u32 = 128;
+/// Frames in the pixel observation (this step's and the previous one), one channel each.
+pub const PIXEL_FRAMES: usize = 2;
+
+fn is_zero(v: &u32) -> bool {
+    *v == 0
+}
+
 /// The arm and its task. Lengths in metres, masses in kg, angles in radians, time in
 /// seconds, torques in N·m. The motors are rapier's acceleration-based position motors:
 /// each commands the joint acceleration `stiffness * (target - q) - damping * qdot`
@@ -65,6 +78,11 @@ pub struct ArmConfig {
     /// them the motion an action started is hidden state. `false` gives the 15 (18)-value
     /// layout.
     pub observe_motor_targets: bool,
+    /// Observe pixels instead of the state: the side `S` of a square grey rendering of the
+    /// arm and its target (`pixels` module), two frames (this step's and the last), so
+    /// `S * S * 2` values, HWC. 0 (the default) observes the state vector. Planar arm only.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub pixels: u32,
     /// `[min, max]` of each joint angle; motor targets and sampled targets stay inside.
     pub joint_limits: [[f32; 2]; NUM_JOINTS],
     /// Joint angles at the start of every episode (before `init_noise`). The default,
@@ -132,6 +150,7 @@ impl Default for ArmConfig {
             link_radius: 0.03,
             planar: true,
             observe_motor_targets: true,
+            pixels: 0,
             joint_limits: [[-2.5, 2.5], [-2.5, 2.5], [-2.5, 2.5]],
             home_angles: [0.0, 0.0, 0.0],
             init_noise: 0.1,
@@ -197,9 +216,22 @@ impl ArmConfig {
         if self.planar { 2 } else { 3 }
     }
 
+    /// The pixel observation's image shape (two frames as channels), if pixels are on.
+    pub fn image(&self) -> Option<ImageShape> {
+        let side = self.pixels as usize;
+        (side > 0).then_some(ImageShape {
+            height: side,
+            width: side,
+            channels: PIXEL_FRAMES,
+        })
+    }
+
     /// Length of the observation vector: planar 20 (15 without the motor targets),
-    /// spatial 24 (18).
+    /// spatial 24 (18); `pixels * pixels * 2` with pixels.
     pub fn obs_dim(&self) -> usize {
+        if let Some(image) = self.image() {
+            return image.len();
+        }
         let dims = self.position_dims();
         let base = 3 * NUM_JOINTS + 3 * dims;
         if self.observe_motor_targets {
@@ -242,6 +274,23 @@ impl ArmConfig {
             }
         }
         positive("link_radius", self.link_radius)?;
+        if self.pixels != 0 {
+            if !(MIN_PIXELS..=MAX_PIXELS).contains(&self.pixels) {
+                return Err(config_err(
+                    "pixels",
+                    format!(
+                        "{} must be 0 (state) or an image side in {MIN_PIXELS}..={MAX_PIXELS}",
+                        self.pixels
+                    ),
+                ));
+            }
+            if !self.planar {
+                return Err(config_err(
+                    "pixels",
+                    "the rendering is of the planar arm only",
+                ));
+            }
+        }
         non_negative("init_noise", self.init_noise)?;
         positive("motor_stiffness", self.motor_stiffness)?;
         non_negative("motor_damping", self.motor_damping)?;

@@ -17,9 +17,11 @@
 //! where `pending_i = clamp((joint_target_i - q_i) / (2 * action_step), -1, 1)` and
 //! `settle` is the forward kinematics of the motor targets; `observe_motor_targets =
 //! false` drops the last five (15 values). The spatial arm (`planar = false`) gives the
-//! same with xyz positions (24, or 18 values).
+//! same with xyz positions (24, or 18 values). With `pixels = S` the observation is instead
+//! an `S x S x 2` rendering of the arm and target ([`pixels`]: this frame and the last).
 
 pub mod config;
+pub mod pixels;
 mod sim;
 pub mod task;
 
@@ -46,6 +48,8 @@ pub struct ArmEnv {
     /// The physical state after the last reset or step.
     state: ArmState,
     tally: Tally,
+    /// Pixel observation only: the last rendered frame (`pixels^2` values, else empty).
+    frame: Vec<f32>,
 }
 
 impl ArmEnv {
@@ -63,6 +67,7 @@ impl ArmEnv {
             target,
             state: ArmState { q, qd, ee },
             tally: Tally::new(0.0),
+            frame: vec![0.0; (cfg.pixels as usize).pow(2)],
             cfg,
         })
     }
@@ -103,14 +108,33 @@ impl ArmEnv {
         task::greedy_action(&self.cfg, &self.joint_targets, self.target)
     }
 
-    fn write_obs(&self, obs: &mut [f32]) {
-        task::write_observation(
-            &self.cfg,
-            &self.state,
-            &self.joint_targets,
-            self.target,
-            obs,
-        );
+    /// Writes the observation. Pixels: renders this step's frame as channel 0 and the one
+    /// before as channel 1; `fresh` (a reset) repeats this frame there.
+    fn write_obs(&mut self, obs: &mut [f32], fresh: bool) {
+        if self.cfg.pixels == 0 {
+            task::write_observation(
+                &self.cfg,
+                &self.state,
+                &self.joint_targets,
+                self.target,
+                obs,
+            );
+            return;
+        }
+        let size = self.cfg.pixels as usize;
+        let obs = &mut obs[..self.cfg.obs_dim()];
+        if !fresh {
+            for (px, &prev) in obs.chunks_exact_mut(config::PIXEL_FRAMES).zip(&self.frame) {
+                px[1] = prev;
+            }
+        }
+        pixels::render(&self.cfg, &self.state.q, self.target, size, &mut self.frame);
+        for (px, &now) in obs.chunks_exact_mut(config::PIXEL_FRAMES).zip(&self.frame) {
+            px[0] = now;
+            if fresh {
+                px[1] = now;
+            }
+        }
     }
 
     /// The target increment of each joint, normalised to [-1, 1] (times `action_step` is
@@ -166,7 +190,7 @@ impl Env for ArmEnv {
         self.state = ArmState { q, qd, ee };
         self.target = task::sample_target(&self.cfg, ee, &mut rng);
         self.tally = Tally::new(self.distance());
-        self.write_obs(obs);
+        self.write_obs(obs, true);
     }
 
     fn step(&mut self, action: ActionRef<'_>, obs: &mut [f32]) -> Transition {
@@ -182,7 +206,7 @@ impl Env for ArmEnv {
         self.sim.step();
         let (q, qd, ee) = self.sim.read();
         self.state = ArmState { q, qd, ee };
-        self.write_obs(obs);
+        self.write_obs(obs, false);
         let dist = self.distance();
         task::score_step(&self.rule, &mut self.tally, dist, action_sq)
     }
