@@ -191,6 +191,10 @@ pub struct ConvModel {
     pub input: ConvInput,
     /// At least one layer.
     pub layers: Vec<ConvLayer>,
+    /// The last layer's maps become feature points (each channel's expected position
+    /// under a softmax, §3.9) instead of being flattened.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub spatial_softmax: bool,
 }
 
 /// Everything in `genesis.json`.

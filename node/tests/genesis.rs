@@ -116,6 +116,23 @@ fn pixel_genesis_builds_and_mismatches_are_named() {
     assert_eq!(config.model.param_count as usize, actor + critic);
     let text = serde_json::to_string(&config).unwrap();
     NodeGenesis::from_json(&text).unwrap();
+    // Feature points: the 2 x 2 x 32 maps become 64 values, so only the first dense layer
+    // changes (64 inputs instead of 128), and the flag is in the file.
+    let mut points = spec.clone();
+    points.spatial_softmax = true;
+    let with_points = build_config(&points).unwrap();
+    assert!(
+        with_points
+            .model
+            .conv
+            .as_ref()
+            .is_some_and(|c| c.spatial_softmax)
+    );
+    assert_eq!(
+        with_points.model.param_count as usize,
+        actor + critic - 2 * (16 * 64)
+    );
+    NodeGenesis::from_json(&serde_json::to_string(&with_points).unwrap()).unwrap();
 
     let load = |edit: &dyn Fn(&mut serde_json::Value)| {
         let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();

@@ -1,5 +1,6 @@
 //! Raw arm speed on one thread: env steps with random actions (resets included when an
-//! episode ends, as in a rollout), and the cost of one reset.
+//! episode ends, as in a rollout; the state and the 64 x 64 pixel observation), and the
+//! cost of one reset.
 //!
 //! `cargo bench -p swarm-rl --bench arm -- --quick`
 
@@ -70,6 +71,14 @@ fn bench_arm(c: &mut Criterion) {
         "step_spatial_discrete_paper",
         ArmConfig {
             planar: false,
+            ..ArmConfig::default()
+        },
+    );
+    random_steps(
+        c,
+        "step_pixels64_discrete_paper",
+        ArmConfig {
+            pixels: 64,
             ..ArmConfig::default()
         },
     );

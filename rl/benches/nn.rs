@@ -1,6 +1,7 @@
 //! MLP speed: every matrix product shape of a fwd+bwd, own kernel against
 //! `matrixmultiply` (group `gemm`); fwd+bwd(+Adam) of the 3x128 network on a 256
-//! minibatch; batch-1 inference; and the activation on its own.
+//! minibatch; the pixel network's convolutions; batch-1 inference; and the activation on
+//! its own.
 //!
 //! `cargo bench -p swarm-rl --bench nn -- --quick` (one group: append e.g. `gemm/`)
 #![allow(clippy::unwrap_used)] // benchmark setup: a failure is a bug to see at once
@@ -11,6 +12,7 @@ use std::time::Duration;
 use criterion::{Criterion, criterion_group, criterion_main};
 use swarm_rl::adam::Adam;
 use swarm_rl::config::ModelConfig;
+use swarm_rl::conv::{ConvConfig, ConvSpec, ImageShape};
 use swarm_rl::env::{ActionSpace, EnvSpec};
 use swarm_rl::ftz::FlushDenormals;
 use swarm_rl::gemm::{fast, reference};
@@ -217,10 +219,72 @@ fn gemm_shapes(c: &mut Criterion) {
     g.finish();
 }
 
+/// The pixel actor of `swarm-sim --pixels 64 --hidden 128` (64x64x2 -> 16 8x8 s4 -> 32
+/// 4x4 s2 -> 1152 -> 128 -> 9) on a 256 minibatch, and layer 0's unfolding on its own.
+fn conv_pixels64(c: &mut Criterion) {
+    let _ftz = FlushDenormals::enable();
+    let conv = ConvConfig {
+        input: ImageShape {
+            height: 64,
+            width: 64,
+            channels: 2,
+        },
+        layers: vec![
+            ConvSpec {
+                channels: 16,
+                kernel: 8,
+                stride: 4,
+            },
+            ConvSpec {
+                channels: 32,
+                kernel: 4,
+                stride: 2,
+            },
+        ],
+        spatial_softmax: false,
+    };
+    let net = Mlp::with_conv(&conv, &[128, 9], Activation::Tanh).unwrap();
+    let params = inputs(net.param_count())
+        .iter()
+        .map(|v| v * 0.05)
+        .collect::<Vec<_>>();
+    let x: Vec<f32> = inputs(256 * net.input_dim())
+        .iter()
+        .map(|v| v.abs())
+        .collect();
+    let dout = inputs(256 * 9);
+    let mut grads = vec![0.0; net.param_count()];
+    let mut ws = MlpWorkspace::new();
+    let geom = conv.geometry().unwrap()[0];
+    let mut cols = Vec::new();
+    let mut g = c.benchmark_group("conv_pixels64_batch256");
+    g.measurement_time(Duration::from_secs(3))
+        .warm_up_time(Duration::from_secs(1));
+    g.bench_function("forward", |b| {
+        b.iter(|| black_box(net.forward(&params, &x, &mut ws)[0]));
+    });
+    g.bench_function("forward_backward", |b| {
+        b.iter(|| {
+            net.forward(&params, &x, &mut ws);
+            grads.fill(0.0);
+            net.backward(&params, &mut ws, &dout, &mut grads);
+            black_box(grads[0])
+        });
+    });
+    g.bench_function("im2col_layer0", |b| {
+        b.iter(|| {
+            geom.im2col(&x, &mut cols);
+            black_box(cols[0])
+        });
+    });
+    g.finish();
+}
+
 criterion_group!(
     benches,
     gemm_shapes,
     mlp_3x128,
+    conv_pixels64,
     inference,
     activation,
     small_batches

@@ -14,6 +14,8 @@
 //! layer, the weight is an `out x in` matrix with `out = K` and `in = k * k * C`, which is
 //! how the policy initialises it (`DESIGN.md` §3.9).
 //!
+//! With `spatial_softmax` the last layer's maps become feature points ([`SpatialSoftmax`]).
+//!
 //! Forward unfolds each output position's receptive field into one row (`im2col`), so the
 //! layer is `rows x in` times `in x K`; backward folds the row gradients back (`col2im`).
 
@@ -73,6 +75,101 @@ pub struct ConvConfig {
     pub input: ImageShape,
     /// At least one layer, applied in order.
     pub layers: Vec<ConvSpec>,
+    /// Reduce the last layer's maps to feature points ([`SpatialSoftmax`]) instead of
+    /// flattening them: 2 values per channel, each map's expected position.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub spatial_softmax: bool,
+}
+
+/// The spatial soft-argmax of deep visuomotor policies (Levine, Finn et al. 2016): each
+/// channel of an `H x W x K` map becomes the expected pixel position under the softmax of
+/// its values, so a reaching policy gets coordinates (of the hand, of the target) rather
+/// than a coarse map it must decode.
+///
+/// For channel `c` with values `z[i][j][c]` (no activation before it), `p = softmax over
+/// all (i, j)`, and the outputs are `x_c = sum p * ((2j + 1) / W - 1)` and `y_c = sum p *
+/// ((2i + 1) / H - 1)`, both in `(-1, 1)`, in the order `[x_0, y_0, x_1, y_1, ...]`. It has
+/// no parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SpatialSoftmax {
+    /// The maps it reads.
+    pub input: ImageShape,
+}
+
+impl SpatialSoftmax {
+    /// Outputs per sample, `2 * channels`.
+    pub fn output_len(&self) -> usize {
+        2 * self.input.channels
+    }
+
+    fn coords(&self) -> (Vec<f32>, Vec<f32>) {
+        let (h, w) = (self.input.height as f32, self.input.width as f32);
+        let u = (0..self.input.width)
+            .map(|j| (2 * j + 1) as f32 / w - 1.0)
+            .collect();
+        let v = (0..self.input.height)
+            .map(|i| (2 * i + 1) as f32 / h - 1.0)
+            .collect();
+        (u, v)
+    }
+
+    /// `z` (`[batch][H][W][K]`) to the feature points (`[batch][2K]`); keeps the softmax
+    /// probabilities in `p` (the shape of `z`) for [`SpatialSoftmax::backward`].
+    pub fn forward(&self, z: &[f32], p: &mut Vec<f32>, out: &mut Vec<f32>) {
+        let (k, n) = (self.input.channels, self.input.len());
+        let (u, v) = self.coords();
+        let width = self.input.width;
+        p.clear();
+        p.extend_from_slice(z);
+        out.clear();
+        out.resize(z.len() / n * 2 * k, 0.0);
+        for (maps, feats) in p.chunks_exact_mut(n).zip(out.chunks_exact_mut(2 * k)) {
+            for c in 0..k {
+                let max = maps
+                    .iter()
+                    .skip(c)
+                    .step_by(k)
+                    .fold(f32::NEG_INFINITY, |m, &x| m.max(x));
+                let mut sum = 0.0_f32;
+                for x in maps.iter_mut().skip(c).step_by(k) {
+                    *x = (*x - max).exp();
+                    sum += *x;
+                }
+                let (mut ex, mut ey) = (0.0_f32, 0.0_f32);
+                let inv = 1.0 / sum;
+                for (at, x) in maps.iter_mut().skip(c).step_by(k).enumerate() {
+                    *x *= inv;
+                    ex += *x * u[at % width];
+                    ey += *x * v[at / width];
+                }
+                feats[2 * c] = ex;
+                feats[2 * c + 1] = ey;
+            }
+        }
+    }
+
+    /// The gradient with respect to `z` (written to `dz`, the shape of `z`) from that of
+    /// the outputs: `dz = p * ((u - x_c) * dx_c + (v - y_c) * dy_c)`.
+    pub fn backward(&self, p: &[f32], feats: &[f32], dfeats: &[f32], dz: &mut Vec<f32>) {
+        let (k, n) = (self.input.channels, self.input.len());
+        let (u, v) = self.coords();
+        let width = self.input.width;
+        dz.clear();
+        dz.resize(p.len(), 0.0);
+        let per = 2 * k;
+        for ((maps, g), (f, df)) in p
+            .chunks_exact(n)
+            .zip(dz.chunks_exact_mut(n))
+            .zip(feats.chunks_exact(per).zip(dfeats.chunks_exact(per)))
+        {
+            for c in 0..k {
+                let (x, y, gx, gy) = (f[2 * c], f[2 * c + 1], df[2 * c], df[2 * c + 1]);
+                for (at, (pv, gv)) in maps.iter().zip(g.iter_mut()).skip(c).step_by(k).enumerate() {
+                    *gv = pv * ((u[at % width] - x) * gx + (v[at / width] - y) * gy);
+                }
+            }
+        }
+    }
 }
 
 /// One convolution with its input and output geometry resolved.
@@ -232,6 +329,7 @@ mod tests {
                 kernel: k,
                 stride: s,
             }],
+            spatial_softmax: false,
         }
         .geometry()
         .unwrap()[0]
@@ -259,6 +357,7 @@ mod tests {
                 kernel: 9,
                 stride: 1,
             }],
+            spatial_softmax: false,
         };
         assert!(
             matches!(cfg.geometry(), Err(RlError::Config { field, .. }) if field == "model.conv")

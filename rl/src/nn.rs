@@ -22,7 +22,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::conv::{ConvConfig, ConvGeom};
+use crate::conv::{ConvConfig, ConvGeom, SpatialSoftmax};
 use crate::error::RlError;
 use crate::gemm::{gemm_ab, gemm_abt_bias, gemm_atb};
 
@@ -100,6 +100,8 @@ pub struct Mlp {
     dims: Vec<(usize, usize)>,
     /// The convolution geometry of the first `convs.len()` layers.
     convs: Vec<ConvGeom>,
+    /// Feature points of the last convolution's maps (which then have no activation).
+    spatial: Option<SpatialSoftmax>,
     param_count: usize,
 }
 
@@ -116,6 +118,9 @@ pub struct MlpWorkspace {
     delta: Vec<f32>,
     delta_below: Vec<f32>,
     dcols: Vec<f32>,
+    /// With feature points: the last convolution's output and its softmax.
+    maps: Vec<f32>,
+    probs: Vec<f32>,
 }
 
 impl MlpWorkspace {
@@ -139,6 +144,7 @@ impl Mlp {
             sizes.to_vec(),
             dims,
             Vec::new(),
+            None,
             activation,
         ))
     }
@@ -163,18 +169,29 @@ impl Mlp {
             sizes.push(g.output.len());
             dims.push((g.fan_in(), g.output.channels));
         }
+        let spatial = match convs.last() {
+            Some(g) if conv.spatial_softmax => {
+                let s = SpatialSoftmax { input: g.output };
+                if let Some(last) = sizes.last_mut() {
+                    *last = s.output_len();
+                }
+                Some(s)
+            }
+            _ => None,
+        };
         for &d in dense {
             let below = sizes[sizes.len() - 1];
             dims.push((below, d));
             sizes.push(d);
         }
-        Ok(Self::from_parts(sizes, dims, convs, activation))
+        Ok(Self::from_parts(sizes, dims, convs, spatial, activation))
     }
 
     fn from_parts(
         sizes: Vec<usize>,
         dims: Vec<(usize, usize)>,
         convs: Vec<ConvGeom>,
+        spatial: Option<SpatialSoftmax>,
         activation: Activation,
     ) -> Self {
         let mut offsets = Vec::with_capacity(dims.len());
@@ -189,6 +206,7 @@ impl Mlp {
             offsets,
             dims,
             convs,
+            spatial,
             param_count: at,
         }
     }
@@ -262,11 +280,20 @@ impl Mlp {
                 }
                 None => (batch, input),
             };
-            out.resize(rows * n_out, 0.0);
             let bias = &params[b..b + n_out];
-            gemm_abt_bias(rows, n_in, n_out, a, &params[w..b], bias, out);
-            if l + 1 < self.layers() {
-                self.activation.forward(out);
+            match self.spatial {
+                Some(s) if l + 1 == self.convs.len() => {
+                    ws.maps.resize(rows * n_out, 0.0);
+                    gemm_abt_bias(rows, n_in, n_out, a, &params[w..b], bias, &mut ws.maps);
+                    s.forward(&ws.maps, &mut ws.probs, out);
+                }
+                _ => {
+                    out.resize(rows * n_out, 0.0);
+                    gemm_abt_bias(rows, n_in, n_out, a, &params[w..b], bias, out);
+                    if l + 1 < self.layers() {
+                        self.activation.forward(out);
+                    }
+                }
             }
         }
         &ws.acts[self.layers()]
@@ -318,8 +345,15 @@ impl Mlp {
                         );
                     }
                 }
-                self.activation.backward(&ws.acts[l], &mut ws.delta_below);
-                std::mem::swap(&mut ws.delta, &mut ws.delta_below);
+                match self.spatial {
+                    Some(s) if l == self.convs.len() => {
+                        s.backward(&ws.probs, &ws.acts[l], &ws.delta_below, &mut ws.delta);
+                    }
+                    _ => {
+                        self.activation.backward(&ws.acts[l], &mut ws.delta_below);
+                        std::mem::swap(&mut ws.delta, &mut ws.delta_below);
+                    }
+                }
             }
         }
     }
@@ -407,6 +441,7 @@ mod tests {
                     stride: 1,
                 },
             ],
+            spatial_softmax: false,
         }
     }
 
@@ -422,6 +457,40 @@ mod tests {
             );
             check_net_gradients(&net, 3);
         }
+    }
+
+    #[test]
+    fn feature_point_gradients_match_finite_differences() {
+        let cfg = ConvConfig {
+            spatial_softmax: true,
+            ..small_conv()
+        };
+        for activation in [Activation::Tanh, Activation::Relu] {
+            let net = Mlp::with_conv(&cfg, &[4, 3], activation).unwrap();
+            // 7x6x2 -> 3x2x3 -> 2x1x2 maps -> 4 feature values -> 4 -> 3
+            assert_eq!(net.sizes(), &[84, 18, 4, 4, 3]);
+            check_net_gradients(&net, 3);
+        }
+    }
+
+    /// A map with one hot pixel puts its feature point at that pixel's centre.
+    #[test]
+    fn feature_points_are_expected_positions() {
+        let s = SpatialSoftmax {
+            input: crate::conv::ImageShape {
+                height: 4,
+                width: 5,
+                channels: 2,
+            },
+        };
+        let mut z = vec![0.0_f32; 40];
+        z[(2 * 5 + 3) * 2] = 40.0; // channel 0 peaks at row 2, column 3
+        let (mut p, mut out) = (Vec::new(), Vec::new());
+        s.forward(&z, &mut p, &mut out);
+        assert!((out[0] - (7.0 / 5.0 - 1.0)).abs() < 1e-6, "x {}", out[0]);
+        assert!((out[1] - (5.0 / 4.0 - 1.0)).abs() < 1e-6, "y {}", out[1]);
+        // Channel 1 is flat: its point is the image centre.
+        assert!(out[2].abs() < 1e-6 && out[3].abs() < 1e-6, "{out:?}");
     }
 
     /// Each output of a convolution equals the defining sum, written without unfolding.

@@ -41,6 +41,8 @@ pub struct Overrides {
     pub pixels: Option<u32>,
     /// `model.conv.layers` (with `pixels`).
     pub conv_layers: Option<Vec<swarm_rl::conv::ConvSpec>>,
+    /// `model.conv.spatial_softmax` (with `pixels`).
+    pub spatial_softmax: bool,
     /// `limits.min_updates`.
     pub min_updates: Option<u32>,
     /// `limits.max_updates`.
@@ -99,6 +101,7 @@ impl Overrides {
                     .clone()
                     .unwrap_or_else(swarm_worker::genesis::pixel_conv_layers),
             );
+            spec.spatial_softmax = self.spatial_softmax;
         }
         if let Some(n) = self.min_updates {
             spec.min_updates = n;

@@ -352,6 +352,9 @@ struct GenesisArgs {
     /// `model.conv.layers` JSON with --pixels, e.g. '[{"channels":16,"kernel":8,"stride":4}]'.
     #[arg(long, requires = "pixels")]
     conv: Option<String>,
+    /// `model.conv.spatial_softmax` with --pixels: the last maps become feature points.
+    #[arg(long, requires = "pixels")]
+    spatial_softmax: bool,
     /// `limits.max_updates`.
     #[arg(long)]
     max_updates: Option<u32>,
@@ -403,6 +406,7 @@ impl GenesisArgs {
                 .flatten(),
             pixels: self.pixels,
             conv_layers: json("--conv", self.conv.as_ref())?,
+            spatial_softmax: self.spatial_softmax,
             max_updates: self.max_updates,
             staleness_blocks: self.staleness_blocks,
             lag_weights: self.lag_weights.clone(),

@@ -148,11 +148,12 @@ fn rl_conv(c: &ChainConv) -> Result<ConvConfig, GenesisError> {
                 })
             })
             .collect::<Result<_, GenesisError>>()?,
+        spatial_softmax: c.spatial_softmax,
     })
 }
 
 /// The chain's `model.conv` for rl's layers over an arm's image.
-fn chain_conv(image: ImageShape, layers: &[ConvSpec]) -> ChainConv {
+fn chain_conv(image: ImageShape, layers: &[ConvSpec], spatial_softmax: bool) -> ChainConv {
     let u = |v: usize| u32::try_from(v).unwrap_or(u32::MAX);
     ChainConv {
         input: swarm_chain::genesis::ConvInput {
@@ -168,6 +169,7 @@ fn chain_conv(image: ImageShape, layers: &[ConvSpec]) -> ChainConv {
                 stride: u(l.stride),
             })
             .collect(),
+        spatial_softmax,
     }
 }
 
@@ -436,6 +438,8 @@ pub struct GenesisSpec {
     /// `model.conv.layers`, over the arm's image (required with `arm.pixels`, refused
     /// without).
     pub conv_layers: Option<Vec<ConvSpec>>,
+    /// `model.conv.spatial_softmax` (with `conv_layers`).
+    pub spatial_softmax: bool,
     /// `aggregation`.
     pub aggregation: swarm_chain::aggregate::AggregationRule,
     /// `codec` (how updates travel).
@@ -479,7 +483,7 @@ pub fn build_config(spec: &GenesisSpec) -> Result<GenesisConfig, GenesisError> {
         shared_layers: spec.shared_layers.clone(),
         conv: match (spec.arm.image(), &spec.conv_layers) {
             (None, None) => None,
-            (Some(image), Some(layers)) => Some(chain_conv(image, layers)),
+            (Some(image), Some(layers)) => Some(chain_conv(image, layers, spec.spatial_softmax)),
             (image, _) => {
                 return Err(bad(
                     "model.conv",
@@ -646,6 +650,7 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
         init_seed: 1,
         shared_layers: None,
         conv_layers: None,
+        spatial_softmax: false,
         aggregation: swarm_chain::aggregate::AggregationRule::SqrtScaledMedian,
         codec: DEVNET_CODEC,
         server_optimizer: swarm_chain::state::ServerOptimizer::Sgd { lr: 1.0 },

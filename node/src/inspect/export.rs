@@ -40,6 +40,9 @@ pub struct ModelLayout {
     pub shared_layers: Option<Vec<u32>>,
     /// Hidden activation.
     pub activation: Activation,
+    /// The convolutions before the hidden layers (image observations only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conv: Option<swarm_chain::genesis::ConvModel>,
     /// The chain.
     pub chain_id: ChainId,
     /// The block whose model this is.
@@ -89,6 +92,7 @@ pub fn export(src: &dyn Source, id: BlockId, out: &Path) -> Result<ModelLayout, 
         hidden: model.hidden.clone(),
         shared_layers: model.shared_layers.clone(),
         activation: model.activation,
+        conv: model.conv.clone(),
         chain_id: src.genesis().genesis.chain_id(),
         block: header.hash,
         height: header.height,
