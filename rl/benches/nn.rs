@@ -219,64 +219,73 @@ fn gemm_shapes(c: &mut Criterion) {
     g.finish();
 }
 
-/// The pixel actor of `swarm-sim --pixels 64 --hidden 128` (64x64x2 -> 16 8x8 s4 -> 32
-/// 4x4 s2 -> 1152 -> 128 -> 9) on a 256 minibatch, and layer 0's unfolding on its own.
-fn conv_pixels64(c: &mut Criterion) {
+/// Pixel actors on a 256 minibatch: `swarm-sim --pixels 64 --hidden 128` (64x64x2 -> 16
+/// 8x8 s4 -> 32 4x4 s2 -> 1152 -> 128 -> 9) and the feature-point network of
+/// results/pixels.md (32x32x2 -> 16 4x4 s2 -> 16 3x3 s1 -> 32 points -> 128 -> 9), and
+/// layer 0's unfolding on its own.
+fn conv_pixels(c: &mut Criterion) {
     let _ftz = FlushDenormals::enable();
-    let conv = ConvConfig {
-        input: ImageShape {
-            height: 64,
-            width: 64,
-            channels: 2,
-        },
-        layers: vec![
-            ConvSpec {
-                channels: 16,
-                kernel: 8,
-                stride: 4,
-            },
-            ConvSpec {
-                channels: 32,
-                kernel: 4,
-                stride: 2,
-            },
-        ],
-        spatial_softmax: false,
+    let spec = |channels, kernel, stride| ConvSpec {
+        channels,
+        kernel,
+        stride,
     };
-    let net = Mlp::with_conv(&conv, &[128, 9], Activation::Tanh).unwrap();
-    let params = inputs(net.param_count())
-        .iter()
-        .map(|v| v * 0.05)
-        .collect::<Vec<_>>();
-    let x: Vec<f32> = inputs(256 * net.input_dim())
-        .iter()
-        .map(|v| v.abs())
-        .collect();
-    let dout = inputs(256 * 9);
-    let mut grads = vec![0.0; net.param_count()];
-    let mut ws = MlpWorkspace::new();
-    let geom = conv.geometry().unwrap()[0];
-    let mut cols = Vec::new();
-    let mut g = c.benchmark_group("conv_pixels64_batch256");
+    let image = |side| ImageShape {
+        height: side,
+        width: side,
+        channels: 2,
+    };
+    let nets = [
+        (
+            "pixels64",
+            ConvConfig {
+                input: image(64),
+                layers: vec![spec(16, 8, 4), spec(32, 4, 2)],
+                spatial_softmax: false,
+            },
+        ),
+        (
+            "pixels32_points",
+            ConvConfig {
+                input: image(32),
+                layers: vec![spec(16, 4, 2), spec(16, 3, 1)],
+                spatial_softmax: true,
+            },
+        ),
+    ];
+    let mut g = c.benchmark_group("conv_batch256");
     g.measurement_time(Duration::from_secs(3))
         .warm_up_time(Duration::from_secs(1));
-    g.bench_function("forward", |b| {
-        b.iter(|| black_box(net.forward(&params, &x, &mut ws)[0]));
-    });
-    g.bench_function("forward_backward", |b| {
-        b.iter(|| {
-            net.forward(&params, &x, &mut ws);
-            grads.fill(0.0);
-            net.backward(&params, &mut ws, &dout, &mut grads);
-            black_box(grads[0])
+    for (name, conv) in nets {
+        let net = Mlp::with_conv(&conv, &[128, 9], Activation::Tanh).unwrap();
+        let params: Vec<f32> = inputs(net.param_count()).iter().map(|v| v * 0.05).collect();
+        let x: Vec<f32> = inputs(256 * net.input_dim())
+            .iter()
+            .map(|v| v.abs())
+            .collect();
+        let dout = inputs(256 * 9);
+        let mut grads = vec![0.0; net.param_count()];
+        let mut ws = MlpWorkspace::new();
+        let geom = conv.geometry().unwrap()[0];
+        let mut cols = Vec::new();
+        g.bench_function(format!("{name}/forward"), |b| {
+            b.iter(|| black_box(net.forward(&params, &x, &mut ws)[0]));
         });
-    });
-    g.bench_function("im2col_layer0", |b| {
-        b.iter(|| {
-            geom.im2col(&x, &mut cols);
-            black_box(cols[0])
+        g.bench_function(format!("{name}/forward_backward"), |b| {
+            b.iter(|| {
+                net.forward(&params, &x, &mut ws);
+                grads.fill(0.0);
+                net.backward(&params, &mut ws, &dout, &mut grads);
+                black_box(grads[0])
+            });
         });
-    });
+        g.bench_function(format!("{name}/im2col_layer0"), |b| {
+            b.iter(|| {
+                geom.im2col(&x, &mut cols);
+                black_box(cols[0])
+            });
+        });
+    }
     g.finish();
 }
 
@@ -284,7 +293,7 @@ criterion_group!(
     benches,
     gemm_shapes,
     mlp_3x128,
-    conv_pixels64,
+    conv_pixels,
     inference,
     activation,
     small_batches

@@ -115,35 +115,42 @@ impl SpatialSoftmax {
 
     /// `z` (`[batch][H][W][K]`) to the feature points (`[batch][2K]`); keeps the softmax
     /// probabilities in `p` (the shape of `z`) for [`SpatialSoftmax::backward`].
+    ///
+    /// Positions outside, channels inside, so every pass reads the maps contiguously.
     pub fn forward(&self, z: &[f32], p: &mut Vec<f32>, out: &mut Vec<f32>) {
         let (k, n) = (self.input.channels, self.input.len());
         let (u, v) = self.coords();
-        let width = self.input.width;
         p.clear();
         p.extend_from_slice(z);
         out.clear();
         out.resize(z.len() / n * 2 * k, 0.0);
+        let (mut max, mut sum) = (vec![0.0_f32; k], vec![0.0_f32; k]);
+        let (mut ex, mut ey) = (vec![0.0_f32; k], vec![0.0_f32; k]);
         for (maps, feats) in p.chunks_exact_mut(n).zip(out.chunks_exact_mut(2 * k)) {
+            max.fill(f32::NEG_INFINITY);
+            for px in maps.chunks_exact(k) {
+                max.iter_mut().zip(px).for_each(|(m, &x)| *m = m.max(x));
+            }
+            sum.fill(0.0);
+            ex.fill(0.0);
+            ey.fill(0.0);
+            for (at, px) in maps.chunks_exact_mut(k).enumerate() {
+                let (uj, vi) = (u[at % u.len()], v[at / u.len()]);
+                for c in 0..k {
+                    let e = (px[c] - max[c]).exp();
+                    px[c] = e;
+                    sum[c] += e;
+                    ex[c] += e * uj;
+                    ey[c] += e * vi;
+                }
+            }
+            let inv: Vec<f32> = sum.iter().map(|s| 1.0 / s).collect();
+            for px in maps.chunks_exact_mut(k) {
+                px.iter_mut().zip(&inv).for_each(|(x, i)| *x *= i);
+            }
             for c in 0..k {
-                let max = maps
-                    .iter()
-                    .skip(c)
-                    .step_by(k)
-                    .fold(f32::NEG_INFINITY, |m, &x| m.max(x));
-                let mut sum = 0.0_f32;
-                for x in maps.iter_mut().skip(c).step_by(k) {
-                    *x = (*x - max).exp();
-                    sum += *x;
-                }
-                let (mut ex, mut ey) = (0.0_f32, 0.0_f32);
-                let inv = 1.0 / sum;
-                for (at, x) in maps.iter_mut().skip(c).step_by(k).enumerate() {
-                    *x *= inv;
-                    ex += *x * u[at % width];
-                    ey += *x * v[at / width];
-                }
-                feats[2 * c] = ex;
-                feats[2 * c + 1] = ey;
+                feats[2 * c] = ex[c] * inv[c];
+                feats[2 * c + 1] = ey[c] * inv[c];
             }
         }
     }
@@ -153,7 +160,6 @@ impl SpatialSoftmax {
     pub fn backward(&self, p: &[f32], feats: &[f32], dfeats: &[f32], dz: &mut Vec<f32>) {
         let (k, n) = (self.input.channels, self.input.len());
         let (u, v) = self.coords();
-        let width = self.input.width;
         dz.clear();
         dz.resize(p.len(), 0.0);
         let per = 2 * k;
@@ -162,10 +168,11 @@ impl SpatialSoftmax {
             .zip(dz.chunks_exact_mut(n))
             .zip(feats.chunks_exact(per).zip(dfeats.chunks_exact(per)))
         {
-            for c in 0..k {
-                let (x, y, gx, gy) = (f[2 * c], f[2 * c + 1], df[2 * c], df[2 * c + 1]);
-                for (at, (pv, gv)) in maps.iter().zip(g.iter_mut()).skip(c).step_by(k).enumerate() {
-                    *gv = pv * ((u[at % width] - x) * gx + (v[at / width] - y) * gy);
+            for (at, (pv, gv)) in maps.chunks_exact(k).zip(g.chunks_exact_mut(k)).enumerate() {
+                let (uj, vi) = (u[at % u.len()], v[at / u.len()]);
+                for c in 0..k {
+                    let (x, y, gx, gy) = (f[2 * c], f[2 * c + 1], df[2 * c], df[2 * c + 1]);
+                    gv[c] = pv[c] * ((uj - x) * gx + (vi - y) * gy);
                 }
             }
         }
@@ -275,7 +282,12 @@ impl ConvGeom {
                     let Some(row) = rows.next() else { return };
                     for ky in 0..k {
                         let src = ((oy * s + ky) * w + ox * s) * c;
-                        row[ky * k * c..(ky + 1) * k * c].copy_from_slice(&image[src..src + k * c]);
+                        // An inline loop: the runs are short (k * C values) and a memcpy
+                        // call per run cost more than the copy.
+                        row[ky * k * c..(ky + 1) * k * c]
+                            .iter_mut()
+                            .zip(&image[src..src + k * c])
+                            .for_each(|(d, v)| *d = *v);
                     }
                 }
             }
