@@ -105,11 +105,11 @@ fn pixel_genesis_builds_and_mismatches_are_named() {
         .expect("a pixel genesis carries model.conv");
     assert_eq!(
         (conv.input.height, conv.input.width, conv.input.channels),
-        (32, 32, 2)
+        (32, 32, 3)
     );
-    assert_eq!(config.model.obs_dim, 32 * 32 * 2);
-    // 32x32x2 -> (8x8 s4) 7x7x16 -> (4x4 s2) 2x2x32 = 128 -> 16 -> 9 and -> 16 -> 1.
-    let conv_params = (16 * 128 + 16) + (32 * 256 + 32);
+    assert_eq!(config.model.obs_dim, 32 * 32 * 3);
+    // 32x32x3 -> (8x8 s4) 7x7x16 -> (4x4 s2) 2x2x32 = 128 -> 16 -> 9 and -> 16 -> 1.
+    let conv_params = (16 * 192 + 16) + (32 * 256 + 32);
     let actor = conv_params + (16 * 128 + 16) + (9 * 16 + 9);
     let critic = conv_params + (16 * 128 + 16) + (16 + 1);
     assert_eq!(config.model.actor_params as usize, actor);
@@ -150,7 +150,7 @@ fn pixel_genesis_builds_and_mismatches_are_named() {
     });
     assert!(msg.contains("model.conv"), "{msg}");
     let msg = load(&|v| {
-        v["model"]["conv"]["input"] = serde_json::json!({"height": 64, "width": 16, "channels": 2});
+        v["model"]["conv"]["input"] = serde_json::json!({"height": 64, "width": 16, "channels": 3});
     });
     assert!(msg.contains("model.conv"), "{msg}");
     // A kernel larger than its input is rl's refusal, named too.

@@ -219,9 +219,9 @@ fn gemm_shapes(c: &mut Criterion) {
     g.finish();
 }
 
-/// Pixel actors on a 256 minibatch: `swarm-sim --pixels 64 --hidden 128` (64x64x2 -> 16
+/// Pixel actors on a 256 minibatch: `swarm-sim --pixels 64 --hidden 128` (64x64x3 -> 16
 /// 8x8 s4 -> 32 4x4 s2 -> 1152 -> 128 -> 9) and the feature-point network of
-/// results/pixels.md (32x32x2 -> 16 4x4 s2 -> 16 3x3 s1 -> 32 points -> 128 -> 9), and
+/// results/pixels.md (32x32x3 -> 16 4x4 s2 -> 16 3x3 s1 -> 32 points -> 128 -> 9), and
 /// layer 0's unfolding on its own.
 fn conv_pixels(c: &mut Criterion) {
     let _ftz = FlushDenormals::enable();
@@ -233,7 +233,7 @@ fn conv_pixels(c: &mut Criterion) {
     let image = |side| ImageShape {
         height: side,
         width: side,
-        channels: 2,
+        channels: 3,
     };
     let nets = [
         (

@@ -652,41 +652,45 @@ fn overrides_reject_task_fields_out_of_band_values_and_junk() {
 }
 
 #[test]
-fn pixel_observations_stack_this_frame_and_the_last() {
+fn pixel_observations_hold_this_arm_the_last_arm_and_the_target() {
     let cfg = ArmConfig {
         pixels: 32,
         ..ArmConfig::default()
     };
     let mut arm = env(cfg.clone());
     let spec = arm.spec();
-    assert_eq!(spec.obs_dim, 32 * 32 * 2);
+    assert_eq!(spec.obs_dim, 32 * 32 * 3);
     assert_eq!(cfg.image().map(|i| i.len()), Some(spec.obs_dim));
     let mut obs = vec![-1.0; spec.obs_dim];
     arm.reset(5, &mut obs);
-    let frame = |obs: &[f32], c: usize| obs.iter().skip(c).step_by(2).copied().collect::<Vec<_>>();
-    // After a reset both frames are the same image, with the arm (1.0) and the target (0.5).
-    let first = frame(&obs, 0);
-    assert_eq!(first, frame(&obs, 1));
-    assert!(first.contains(&1.0) && first.contains(&0.5));
+    let channel =
+        |obs: &[f32], c: usize| obs.iter().skip(c).step_by(3).copied().collect::<Vec<_>>();
+    // After a reset both arm channels are the same image; the target is lit in its own.
+    let first = channel(&obs, 0);
+    let target = channel(&obs, 2);
+    assert_eq!(first, channel(&obs, 1));
+    assert!(first.contains(&1.0) && target.contains(&1.0));
     assert!(obs.iter().all(|v| (0.0..=1.0).contains(v)));
-    // A step moves the arm: the new frame differs, and the old one moved to channel 1.
+    // A step moves the arm: the new image differs, the old one moved to channel 1, and the
+    // target stays where it was.
     let mut moved = false;
     for _ in 0..5 {
-        let before = frame(&obs, 0);
+        let before = channel(&obs, 0);
         if arm
             .step(ActionRef::Discrete(&[2, 2, 2]), &mut obs)
             .terminated
         {
             break;
         }
-        assert_eq!(frame(&obs, 1), before);
-        moved |= frame(&obs, 0) != before;
+        assert_eq!(channel(&obs, 1), before);
+        assert_eq!(channel(&obs, 2), target);
+        moved |= channel(&obs, 0) != before;
     }
     assert!(moved, "turning every joint must change the image");
     // The same seed gives the same pixels; the rendering is deterministic.
     let mut again = vec![0.0; spec.obs_dim];
     arm.reset(5, &mut again);
-    assert_eq!(frame(&again, 0), first);
+    assert_eq!(channel(&again, 0), first);
 }
 
 #[test]

@@ -346,7 +346,7 @@ struct GenesisArgs {
     /// `model.activation`: tanh or relu.
     #[arg(long)]
     activation: Option<String>,
-    /// `arm.pixels`: observe an S x S rendering (two frames) through convolutions.
+    /// `arm.pixels`: observe an S x S x 3 rendering (arm, last arm, target) through convolutions.
     #[arg(long)]
     pixels: Option<u32>,
     /// `model.conv.layers` JSON with --pixels, e.g. '[{"channels":16,"kernel":8,"stride":4}]'.

@@ -46,8 +46,9 @@ pub enum RewardMode {
 pub const MIN_PIXELS: u32 = 16;
 /// Largest image side of the pixel observation.
 pub const MAX_PIXELS: u32 = 128;
-/// Frames in the pixel observation (this step's and the previous one), one channel each.
-pub const PIXEL_FRAMES: usize = 2;
+/// Channels of the pixel observation: the arm this step, the arm the step before, the
+/// target.
+pub const PIXEL_CHANNELS: usize = 3;
 
 fn is_zero(v: &u32) -> bool {
     *v == 0
@@ -79,8 +80,9 @@ pub struct ArmConfig {
     /// layout.
     pub observe_motor_targets: bool,
     /// Observe pixels instead of the state: the side `S` of a square grey rendering of the
-    /// arm and its target (`pixels` module), two frames (this step's and the last), so
-    /// `S * S * 2` values, HWC. 0 (the default) observes the state vector. Planar arm only.
+    /// arm and its target (`pixels` module): the arm this step, the arm the step before and
+    /// the target as three channels, `S * S * 3` values, HWC. 0 (the default) observes the
+    /// state vector. Planar arm only.
     #[serde(skip_serializing_if = "is_zero")]
     pub pixels: u32,
     /// `[min, max]` of each joint angle; motor targets and sampled targets stay inside.
@@ -216,18 +218,18 @@ impl ArmConfig {
         if self.planar { 2 } else { 3 }
     }
 
-    /// The pixel observation's image shape (two frames as channels), if pixels are on.
+    /// The pixel observation's image shape (arm, last arm, target), if pixels are on.
     pub fn image(&self) -> Option<ImageShape> {
         let side = self.pixels as usize;
         (side > 0).then_some(ImageShape {
             height: side,
             width: side,
-            channels: PIXEL_FRAMES,
+            channels: PIXEL_CHANNELS,
         })
     }
 
     /// Length of the observation vector: planar 20 (15 without the motor targets),
-    /// spatial 24 (18); `pixels * pixels * 2` with pixels.
+    /// spatial 24 (18); `pixels * pixels * 3` with pixels.
     pub fn obs_dim(&self) -> usize {
         if let Some(image) = self.image() {
             return image.len();

@@ -18,7 +18,7 @@
 //! `settle` is the forward kinematics of the motor targets; `observe_motor_targets =
 //! false` drops the last five (15 values). The spatial arm (`planar = false`) gives the
 //! same with xyz positions (24, or 18 values). With `pixels = S` the observation is instead
-//! an `S x S x 2` rendering of the arm and target ([`pixels`]: this frame and the last).
+//! an `S x S x 3` rendering ([`pixels`]: the arm this step and the last, the target).
 
 pub mod config;
 pub mod pixels;
@@ -48,7 +48,8 @@ pub struct ArmEnv {
     /// The physical state after the last reset or step.
     state: ArmState,
     tally: Tally,
-    /// Pixel observation only: the last rendered frame (`pixels^2` values, else empty).
+    /// Pixel observation only: the last rendered arm then target (`2 * pixels^2` values,
+    /// else empty).
     frame: Vec<f32>,
 }
 
@@ -67,7 +68,7 @@ impl ArmEnv {
             target,
             state: ArmState { q, qd, ee },
             tally: Tally::new(0.0),
-            frame: vec![0.0; (cfg.pixels as usize).pow(2)],
+            frame: vec![0.0; 2 * (cfg.pixels as usize).pow(2)],
             cfg,
         })
     }
@@ -108,8 +109,8 @@ impl ArmEnv {
         task::greedy_action(&self.cfg, &self.joint_targets, self.target)
     }
 
-    /// Writes the observation. Pixels: renders this step's frame as channel 0 and the one
-    /// before as channel 1; `fresh` (a reset) repeats this frame there.
+    /// Writes the observation. Pixels: renders this step's arm as channel 0, the one before
+    /// as channel 1 (`fresh`, a reset: this step's again) and the target as channel 2.
     fn write_obs(&mut self, obs: &mut [f32], fresh: bool) {
         if self.cfg.pixels == 0 {
             task::write_observation(
@@ -123,17 +124,20 @@ impl ArmEnv {
         }
         let size = self.cfg.pixels as usize;
         let obs = &mut obs[..self.cfg.obs_dim()];
+        let (arm, target) = self.frame.split_at_mut(size * size);
         if !fresh {
-            for (px, &prev) in obs.chunks_exact_mut(config::PIXEL_FRAMES).zip(&self.frame) {
+            for (px, &prev) in obs.chunks_exact_mut(config::PIXEL_CHANNELS).zip(arm.iter()) {
                 px[1] = prev;
             }
         }
-        pixels::render(&self.cfg, &self.state.q, self.target, size, &mut self.frame);
-        for (px, &now) in obs.chunks_exact_mut(config::PIXEL_FRAMES).zip(&self.frame) {
+        pixels::render(&self.cfg, &self.state.q, self.target, size, arm, target);
+        let channels = obs.chunks_exact_mut(config::PIXEL_CHANNELS);
+        for (px, (&now, &t)) in channels.zip(arm.iter().zip(target.iter())) {
             px[0] = now;
             if fresh {
                 px[1] = now;
             }
+            px[2] = t;
         }
     }
 

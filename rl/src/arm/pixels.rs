@@ -1,10 +1,12 @@
-//! The pixel observation: a small grey rendering of the planar arm and its target, drawn
-//! in software from the arm's own state (no GPU, no camera model).
+//! The pixel observation: a small rendering of the planar arm and its target, drawn in
+//! software from the arm's own state (no GPU, no camera model).
 //!
-//! Where it sits: with `ArmConfig::pixels = S` the arm observes `S x S x 2` values instead
-//! of its state vector ([`crate::arm`]): channel 0 is this step's image, channel 1 the
-//! previous step's (the same image after a reset), so motion is visible (frame stacking,
-//! as in the Atari recipe). A convolutional policy ([`crate::conv`]) reads it.
+//! Where it sits: with `ArmConfig::pixels = S` the arm observes `S x S x 3` values instead
+//! of its state vector ([`crate::arm`]), like a colour camera whose three channels are:
+//! 0 the arm this step, 1 the arm the step before (the same after a reset), so motion is
+//! visible (frame stacking, as in the Atari recipe), and 2 the target. The target has its
+//! own channel because in one grey image the hand covers it exactly when precision matters.
+//! A convolutional policy ([`crate::conv`]) reads it.
 //!
 //! The image (normative for the observation, which the policy's first layer sees):
 //! row-major, row 0 at the top. The base sits at the image centre; the world point `(x, y)`
@@ -12,16 +14,13 @@
 //! (S/2 - 2.5) / reach`, so a stretched arm's drawn edge stays inside the border, and pixel
 //! `(r, c)` is sampled at its centre `(c + 0.5, r + 0.5)`. Each link is a capsule from its
 //! joint to the next: a pixel at distance `d` (pixels) from the segment gets `clamp(1.5 -
-//! d, 0, 1)` (fully lit within half a pixel, fading to 0 at 1.5). The target is a disc of
-//! radius `rt = max(target_radius * ppm, 1.5)` at half intensity: `0.5 * clamp(rt + 0.5 -
-//! d, 0, 1)`. A pixel holds the maximum over the links and the target. The soft edges carry
-//! sub-pixel positions, which a 1.5-pixel success radius needs.
+//! d, 0, 1)` (fully lit within half a pixel, fading to 0 at 1.5), the maximum over the
+//! links. The target is a disc of radius `rt = max(target_radius * ppm, 1.5)`: `clamp(rt +
+//! 0.5 - d, 0, 1)`. The soft edges carry sub-pixel positions, which a success radius near
+//! one pixel needs.
 
 use super::config::{ArmConfig, NUM_JOINTS};
 use super::task::Point;
-
-/// Intensity of the target disc (the arm is drawn at 1.0).
-const TARGET_LEVEL: f32 = 0.5;
 
 /// Pixels per metre for an image of side `size`.
 fn pixels_per_metre(cfg: &ArmConfig, size: usize) -> f32 {
@@ -78,32 +77,38 @@ fn paint(
     }
 }
 
-/// Renders the arm at joint angles `q` and the target into `img` (`size * size` values,
-/// overwritten), as the module docs define.
-pub fn render(cfg: &ArmConfig, q: &[f32; NUM_JOINTS], target: Point, size: usize, img: &mut [f32]) {
-    let img = &mut img[..size * size];
-    img.fill(0.0);
+/// Renders the arm at joint angles `q` into `arm` and the target into `target` (each
+/// `size * size` values, overwritten), as the module docs define.
+pub fn render(
+    cfg: &ArmConfig,
+    q: &[f32; NUM_JOINTS],
+    target: Point,
+    size: usize,
+    arm: &mut [f32],
+    target_img: &mut [f32],
+) {
+    let (arm, target_img) = (&mut arm[..size * size], &mut target_img[..size * size]);
+    arm.fill(0.0);
+    target_img.fill(0.0);
     let ppm = pixels_per_metre(cfg, size);
     let half = size as f32 * 0.5;
     let to_px = |p: [f32; 2]| [half + p[0] * ppm, half - p[1] * ppm];
     let rt = (cfg.target_radius * ppm).max(1.5);
     let t = to_px([target[0], target[1]]);
-    paint(
-        img,
-        size,
+    let (lo, hi) = (
         [t[0] - rt - 1.0, t[1] - rt - 1.0],
         [t[0] + rt + 1.0, t[1] + rt + 1.0],
-        |p| {
-            let d = ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2)).sqrt();
-            TARGET_LEVEL * (rt + 0.5 - d).clamp(0.0, 1.0)
-        },
     );
+    paint(target_img, size, lo, hi, |p| {
+        let d = ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2)).sqrt();
+        (rt + 0.5 - d).clamp(0.0, 1.0)
+    });
     let pts = joint_points(cfg, q).map(to_px);
     for seg in pts.windows(2) {
         let (a, b) = (seg[0], seg[1]);
         let lo = [a[0].min(b[0]) - 2.0, a[1].min(b[1]) - 2.0];
         let hi = [a[0].max(b[0]) + 2.0, a[1].max(b[1]) + 2.0];
-        paint(img, size, lo, hi, |p| {
+        paint(arm, size, lo, hi, |p| {
             (1.5 - segment_distance(p, a, b)).clamp(0.0, 1.0)
         });
     }
@@ -120,42 +125,59 @@ mod tests {
         img[r * size + c]
     }
 
+    fn draw(cfg: &ArmConfig, q: [f32; 3], target: Point, size: usize) -> (Vec<f32>, Vec<f32>) {
+        let (mut arm, mut t) = (vec![0.7; size * size], vec![0.7; size * size]);
+        render(cfg, &q, target, size, &mut arm, &mut t);
+        (arm, t)
+    }
+
     #[test]
-    fn a_stretched_arm_lights_its_links_and_the_target_shows_at_half() {
+    fn a_stretched_arm_lights_its_links_and_the_target_its_own_channel() {
         let cfg = ArmConfig::default();
         let size = 64;
-        let mut img = vec![0.0; size * size];
-        render(&cfg, &[0.0; 3], [0.0, 0.6, 0.0], size, &mut img);
+        let (arm, target) = draw(&cfg, [0.0; 3], [0.0, 0.6, 0.0], size);
         // Along +x from the base to the reach: lit. Above the base at 0.6 m: the target.
         for x in [0.05, 0.3, 0.5, 0.9, 0.98] {
-            assert_eq!(at(&img, size, x, 0.0, &cfg), 1.0, "link at x = {x}");
+            assert_eq!(at(&arm, size, x, 0.0, &cfg), 1.0, "link at x = {x}");
+            assert_eq!(at(&target, size, x, 0.0, &cfg), 0.0, "no target at x = {x}");
         }
-        assert_eq!(at(&img, size, 0.0, 0.6, &cfg), TARGET_LEVEL);
+        assert_eq!(at(&target, size, 0.0, 0.6, &cfg), 1.0);
+        assert_eq!(at(&arm, size, 0.0, 0.6, &cfg), 0.0);
         // Far from both: dark. Every value in [0, 1].
-        assert_eq!(at(&img, size, -0.6, -0.6, &cfg), 0.0);
-        assert!(img.iter().all(|v| (0.0..=1.0).contains(v)));
+        assert_eq!(at(&arm, size, -0.6, -0.6, &cfg), 0.0);
+        assert!(arm.iter().chain(&target).all(|v| (0.0..=1.0).contains(v)));
         // The arm covers roughly its length times its ~2-pixel width.
-        let lit: f32 = img.iter().filter(|&&v| v == 1.0).count() as f32;
+        let lit: f32 = arm.iter().filter(|&&v| v == 1.0).count() as f32;
         let ppm = pixels_per_metre(&cfg, size);
         assert!((ppm * 1.5..ppm * 3.5).contains(&lit), "{lit} lit pixels");
+    }
+
+    /// The hand on the target hides neither: the reason the target has its own channel.
+    #[test]
+    fn the_hand_over_the_target_leaves_both_visible() {
+        let cfg = ArmConfig::default();
+        let (arm, target) = draw(&cfg, [0.0; 3], [1.0, 0.0, 0.0], 32);
+        let tip = at(&arm, 32, 0.98, 0.0, &cfg);
+        assert!(
+            tip > 0.5 && at(&target, 32, 0.98, 0.0, &cfg) > 0.5,
+            "tip {tip}"
+        );
     }
 
     #[test]
     fn the_image_follows_the_joints_and_stays_inside() {
         let cfg = ArmConfig::default();
         let size = 32;
-        let (mut a, mut b) = (vec![0.0; size * size], vec![0.0; size * size]);
-        render(&cfg, &[0.0; 3], [0.5, 0.5, 0.0], size, &mut a);
-        render(&cfg, &[1.0, 0.0, 0.0], [0.5, 0.5, 0.0], size, &mut b);
+        let (a, _) = draw(&cfg, [0.0; 3], [0.5, 0.5, 0.0], size);
+        let (b, _) = draw(&cfg, [1.0, 0.0, 0.0], [0.5, 0.5, 0.0], size);
         assert_ne!(a, b);
         assert!(at(&b, size, 1.0_f32.cos() * 0.7, 1.0_f32.sin() * 0.7, &cfg) > 0.5);
         // Straight up and fully stretched: the tip is lit, the border row is not.
-        render(
+        let (a, _) = draw(
             &cfg,
-            &[std::f32::consts::FRAC_PI_2, 0.0, 0.0],
+            [std::f32::consts::FRAC_PI_2, 0.0, 0.0],
             [0.5, 0.0, 0.0],
             size,
-            &mut a,
         );
         assert!(
             a[..size].iter().all(|&v| v == 0.0),
@@ -167,10 +189,10 @@ mod tests {
     #[test]
     fn rendering_is_a_pure_function_of_its_inputs() {
         let cfg = ArmConfig::default();
-        let mut a = vec![0.7; 64 * 64];
-        let mut b = vec![0.0; 64 * 64];
-        render(&cfg, &[0.3, -1.2, 2.0], [-0.4, 0.2, 0.0], 64, &mut a);
-        render(&cfg, &[0.3, -1.2, 2.0], [-0.4, 0.2, 0.0], 64, &mut b);
-        assert_eq!(a, b);
+        let q = [0.3, -1.2, 2.0];
+        assert_eq!(
+            draw(&cfg, q, [-0.4, 0.2, 0.0], 64),
+            draw(&cfg, q, [-0.4, 0.2, 0.0], 64)
+        );
     }
 }
