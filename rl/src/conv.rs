@@ -30,6 +30,9 @@ pub const MAX_IMAGE_SIDE: usize = 256;
 pub const MAX_CHANNELS: usize = 256;
 /// Largest kernel side.
 pub const MAX_KERNEL: usize = 16;
+/// Largest output of one layer, values per sample: a training minibatch keeps every
+/// layer's output and unfolded input, so this bounds a round's memory.
+pub const MAX_LAYER_VALUES: usize = 1 << 17;
 
 /// The shape of an image observation, HWC.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -239,6 +242,12 @@ impl ConvConfig {
                 width: (input.width - l.kernel) / l.stride + 1,
                 channels: l.channels,
             };
+            if output.len() > MAX_LAYER_VALUES {
+                return Err(conv_err(format!(
+                    "layer {n}: output {}x{}x{} exceeds {MAX_LAYER_VALUES} values",
+                    output.height, output.width, output.channels
+                )));
+            }
             out.push(ConvGeom {
                 input,
                 kernel: l.kernel,
@@ -388,6 +397,14 @@ mod tests {
         assert!(cfg.geometry().is_err());
         cfg.input.channels = 1;
         cfg.geometry().unwrap();
+        // 256 x 256 in, 3x3 stride 1, 4 channels: 254 * 254 * 4 values, too many.
+        cfg.input = ImageShape {
+            height: 256,
+            width: 256,
+            channels: 1,
+        };
+        cfg.layers[0].channels = 4;
+        assert!(cfg.geometry().is_err());
     }
 
     /// `<im2col(x), r> == <x, col2im(r)>` for arbitrary x and r: col2im is im2col's adjoint,
