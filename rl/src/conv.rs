@@ -147,9 +147,10 @@ impl SpatialSoftmax {
                     ey[c] += e * vi;
                 }
             }
-            let inv: Vec<f32> = sum.iter().map(|s| 1.0 / s).collect();
+            let inv = &mut sum;
+            inv.iter_mut().for_each(|s| *s = 1.0 / *s);
             for px in maps.chunks_exact_mut(k) {
-                px.iter_mut().zip(&inv).for_each(|(x, i)| *x *= i);
+                px.iter_mut().zip(inv.iter()).for_each(|(x, i)| *x *= i);
             }
             for c in 0..k {
                 feats[2 * c] = ex[c] * inv[c];
@@ -271,65 +272,73 @@ impl ConvGeom {
         self.kernel * self.kernel * self.input.channels
     }
 
-    /// Unfolds a batch of images (`[batch][H][W][C]`) into `cols`
-    /// (`[batch * positions][fan_in]`, in the weight's `[ky][kx][c]` order).
-    pub fn im2col(&self, x: &[f32], cols: &mut Vec<f32>) {
+    /// Calls `f(row, col, px)` for every run of `k * C` contiguous values of one image's
+    /// unfolding: values `col..col + k*C` of unfolded row `row` are image values `px..px +
+    /// k*C` (kernel row `ky` of output position `row`). [`ConvGeom::im2col`] copies along
+    /// these runs and [`ConvGeom::col2im`] adds back along them.
+    fn runs(&self, mut f: impl FnMut(usize, usize, usize)) {
         let (c, w, k, s) = (
             self.input.channels,
             self.input.width,
             self.kernel,
             self.stride,
         );
-        let batch = x.len() / self.input.len();
-        let fan_in = self.fan_in();
-        cols.clear();
-        cols.resize(batch * self.positions() * fan_in, 0.0);
-        let mut rows = cols.chunks_exact_mut(fan_in);
-        for image in x.chunks_exact(self.input.len()) {
-            for oy in 0..self.output.height {
-                for ox in 0..self.output.width {
-                    let Some(row) = rows.next() else { return };
-                    for ky in 0..k {
-                        let src = ((oy * s + ky) * w + ox * s) * c;
-                        // An inline loop: the runs are short (k * C values) and a memcpy
-                        // call per run cost more than the copy.
-                        row[ky * k * c..(ky + 1) * k * c]
-                            .iter_mut()
-                            .zip(&image[src..src + k * c])
-                            .for_each(|(d, v)| *d = *v);
-                    }
+        for oy in 0..self.output.height {
+            for ox in 0..self.output.width {
+                for ky in 0..k {
+                    f(
+                        oy * self.output.width + ox,
+                        ky * k * c,
+                        ((oy * s + ky) * w + ox * s) * c,
+                    );
                 }
             }
+        }
+    }
+
+    /// Unfolds a batch of images (`[batch][H][W][C]`) into `cols`
+    /// (`[batch * positions][fan_in]`, in the weight's `[ky][kx][c]` order).
+    pub fn im2col(&self, x: &[f32], cols: &mut Vec<f32>) {
+        let (run, fan_in) = (self.kernel * self.input.channels, self.fan_in());
+        let block = self.positions() * fan_in;
+        let batch = x.len() / self.input.len();
+        cols.clear();
+        cols.resize(batch * block, 0.0);
+        for (image, unfolded) in x
+            .chunks_exact(self.input.len())
+            .zip(cols.chunks_exact_mut(block))
+        {
+            self.runs(|row, col, px| {
+                let at = row * fan_in + col;
+                // An inline loop: the runs are short (k * C values) and a memcpy call per
+                // run cost more than the copy.
+                unfolded[at..at + run]
+                    .iter_mut()
+                    .zip(&image[px..px + run])
+                    .for_each(|(d, v)| *d = *v);
+            });
         }
     }
 
     /// The adjoint of [`ConvGeom::im2col`]: adds each row of `dcols` back onto the pixels
     /// it was read from, into `dx` (`[batch][H][W][C]`, overwritten).
     pub fn col2im(&self, dcols: &[f32], dx: &mut Vec<f32>) {
-        let (c, w, k, s) = (
-            self.input.channels,
-            self.input.width,
-            self.kernel,
-            self.stride,
-        );
-        let fan_in = self.fan_in();
-        let batch = dcols.len() / (self.positions() * fan_in);
+        let (run, fan_in) = (self.kernel * self.input.channels, self.fan_in());
+        let block = self.positions() * fan_in;
+        let batch = dcols.len() / block;
         dx.clear();
         dx.resize(batch * self.input.len(), 0.0);
-        let mut rows = dcols.chunks_exact(fan_in);
-        for image in dx.chunks_exact_mut(self.input.len()) {
-            for oy in 0..self.output.height {
-                for ox in 0..self.output.width {
-                    let Some(row) = rows.next() else { return };
-                    for ky in 0..k {
-                        let dst = ((oy * s + ky) * w + ox * s) * c;
-                        image[dst..dst + k * c]
-                            .iter_mut()
-                            .zip(&row[ky * k * c..(ky + 1) * k * c])
-                            .for_each(|(d, g)| *d += g);
-                    }
-                }
-            }
+        for (image, unfolded) in dx
+            .chunks_exact_mut(self.input.len())
+            .zip(dcols.chunks_exact(block))
+        {
+            self.runs(|row, col, px| {
+                let at = row * fan_in + col;
+                image[px..px + run]
+                    .iter_mut()
+                    .zip(&unfolded[at..at + run])
+                    .for_each(|(d, g)| *d += g);
+            });
         }
     }
 }

@@ -48,8 +48,8 @@ pub struct ArmEnv {
     /// The physical state after the last reset or step.
     state: ArmState,
     tally: Tally,
-    /// Pixel observation only: the last rendered arm then target (`2 * pixels^2` values,
-    /// else empty).
+    /// Pixel observation only: the last rendered arm, then the episode's target (rendered
+    /// at reset), `2 * pixels^2` values (else empty).
     frame: Vec<f32>,
 }
 
@@ -130,7 +130,10 @@ impl ArmEnv {
                 px[1] = prev;
             }
         }
-        pixels::render(&self.cfg, &self.state.q, self.target, size, arm, target);
+        pixels::render_arm(&self.cfg, &self.state.q, size, arm);
+        if fresh {
+            pixels::render_target(&self.cfg, self.target, size, target);
+        }
         let channels = obs.chunks_exact_mut(config::PIXEL_CHANNELS);
         for (px, (&now, &t)) in channels.zip(arm.iter().zip(target.iter())) {
             px[0] = now;

@@ -77,41 +77,48 @@ fn paint(
     }
 }
 
-/// Renders the arm at joint angles `q` into `arm` and the target into `target` (each
-/// `size * size` values, overwritten), as the module docs define.
-pub fn render(
-    cfg: &ArmConfig,
-    q: &[f32; NUM_JOINTS],
-    target: Point,
-    size: usize,
-    arm: &mut [f32],
-    target_img: &mut [f32],
-) {
-    let (arm, target_img) = (&mut arm[..size * size], &mut target_img[..size * size]);
-    arm.fill(0.0);
-    target_img.fill(0.0);
-    let ppm = pixels_per_metre(cfg, size);
-    let half = size as f32 * 0.5;
-    let to_px = |p: [f32; 2]| [half + p[0] * ppm, half - p[1] * ppm];
+/// Renders the target into `img` (`size * size` values, overwritten), as the module docs
+/// define. It stays put for an episode, so the arm renders it once a reset.
+pub fn render_target(cfg: &ArmConfig, target: Point, size: usize, img: &mut [f32]) {
+    let img = &mut img[..size * size];
+    img.fill(0.0);
+    let (ppm, to_px) = frame(cfg, size);
     let rt = (cfg.target_radius * ppm).max(1.5);
     let t = to_px([target[0], target[1]]);
     let (lo, hi) = (
         [t[0] - rt - 1.0, t[1] - rt - 1.0],
         [t[0] + rt + 1.0, t[1] + rt + 1.0],
     );
-    paint(target_img, size, lo, hi, |p| {
+    paint(img, size, lo, hi, |p| {
         let d = ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2)).sqrt();
         (rt + 0.5 - d).clamp(0.0, 1.0)
     });
+}
+
+/// Renders the arm at joint angles `q` into `img` (`size * size` values, overwritten), as
+/// the module docs define.
+pub fn render_arm(cfg: &ArmConfig, q: &[f32; NUM_JOINTS], size: usize, img: &mut [f32]) {
+    let img = &mut img[..size * size];
+    img.fill(0.0);
+    let (_, to_px) = frame(cfg, size);
     let pts = joint_points(cfg, q).map(to_px);
     for seg in pts.windows(2) {
         let (a, b) = (seg[0], seg[1]);
         let lo = [a[0].min(b[0]) - 2.0, a[1].min(b[1]) - 2.0];
         let hi = [a[0].max(b[0]) + 2.0, a[1].max(b[1]) + 2.0];
-        paint(arm, size, lo, hi, |p| {
+        paint(img, size, lo, hi, |p| {
             (1.5 - segment_distance(p, a, b)).clamp(0.0, 1.0)
         });
     }
+}
+
+/// Pixels per metre and the world-to-pixel map for an image of side `size`.
+fn frame(cfg: &ArmConfig, size: usize) -> (f32, impl Fn([f32; 2]) -> [f32; 2]) {
+    let ppm = pixels_per_metre(cfg, size);
+    let half = size as f32 * 0.5;
+    (ppm, move |p: [f32; 2]| {
+        [half + p[0] * ppm, half - p[1] * ppm]
+    })
 }
 
 #[cfg(test)]
@@ -127,7 +134,8 @@ mod tests {
 
     fn draw(cfg: &ArmConfig, q: [f32; 3], target: Point, size: usize) -> (Vec<f32>, Vec<f32>) {
         let (mut arm, mut t) = (vec![0.7; size * size], vec![0.7; size * size]);
-        render(cfg, &q, target, size, &mut arm, &mut t);
+        render_arm(cfg, &q, size, &mut arm);
+        render_target(cfg, target, size, &mut t);
         (arm, t)
     }
 
