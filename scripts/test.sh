@@ -48,7 +48,7 @@ if grep -qw avx512f /proc/cpuinfo 2>/dev/null; then other=portable; else other=a
 echo "learning tests again with SWARM_RL_KERNEL=$other"
 # --workspace keeps the first run's feature set, so nothing is compiled again.
 SWARM_RL_KERNEL="$other" cargo test --workspace --release \
-  --test arm_learning --test cartpole --test byzantine --test devnet3 --test byzantine_miner --test trust --test leakage 2>&1 | tee -a "$log"
+  --test arm_learning --test cartpole --test byzantine --test devnet3 --test byzantine_miner --test trust --test leakage --test linkage 2>&1 | tee -a "$log"
 
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --release -- -D warnings

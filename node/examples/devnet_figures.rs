@@ -39,6 +39,7 @@ fn options(genesis: &Path, dir: PathBuf, peers: Vec<libp2p::Multiaddr>, seed: u6
         dp: None,
         stem: swarm_node::stem::StemConfig::default(),
         observe_log: None,
+        unlinkable: false,
     }
 }
 

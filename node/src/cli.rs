@@ -94,6 +94,12 @@ pub struct Cli {
     /// `swarm-cli linkage`. Grows ~130 bytes an update: a measurement aid, not for days.
     #[arg(long, value_name = "FILE")]
     pub observe_log: Option<PathBuf>,
+    /// Train every round from the tip's model with fresh optimizer moments, and wait for
+    /// the next tip after each update: nothing this node keeps between rounds then shapes
+    /// its next update, so its updates cannot be linked by their direction. Costs the wall
+    /// time spent waiting for blocks.
+    #[arg(long)]
+    pub unlinkable: bool,
 }
 
 /// Parses a multiaddr, naming the flag's expected form on failure.
@@ -180,9 +186,10 @@ mod tests {
             "0.5",
             "--observe-log",
             "obs.jsonl",
+            "--unlinkable",
         ])
         .unwrap();
-        assert!(cli.no_stem);
+        assert!(cli.no_stem && cli.unlinkable);
         assert_eq!(cli.stem_fluff, 0.5);
         assert_eq!(cli.observe_log, Some(PathBuf::from("obs.jsonl")));
         assert_eq!((cli.dp_clip, cli.dp_noise), (Some(0.5), Some(1.1)));

@@ -73,6 +73,9 @@ pub struct NodeOptions {
     pub stem: StemConfig,
     /// Where to log what this node observes of every update (`None`: no log).
     pub observe_log: Option<PathBuf>,
+    /// Rounds from the tip with fresh optimizer moments, one update a tip
+    /// (`--unlinkable`, DESIGN.md §4).
+    pub unlinkable: bool,
 }
 
 impl NodeOptions {
@@ -108,6 +111,7 @@ impl NodeOptions {
                 ..StemConfig::default()
             },
             observe_log: cli.observe_log.clone(),
+            unlinkable: cli.unlinkable,
         }
     }
 }
@@ -367,6 +371,7 @@ fn start_worker(
         seed,
         own,
         private_store,
+        unlinkable: opts.unlinkable,
     };
     let privacy = match opts.dp {
         Some(dp) => {

@@ -55,6 +55,12 @@ pub struct WorkerConfig {
     pub own: OwnModel,
     /// Where the private layers are kept (none when every layer is shared).
     pub private_store: Option<PrivateLayers>,
+    /// Lockstep rounds for unlinkable updates (`--unlinkable`): each round starts from
+    /// the tip's params with fresh Adam moments, and after an update the worker waits
+    /// for the next tip instead of training on from its own model. What links a node's
+    /// consecutive updates by direction is exactly what it keeps between rounds (its
+    /// moments, its progress the chain lacks); this keeps neither.
+    pub unlinkable: bool,
 }
 
 /// What the worker needs from the rest of the node.
@@ -161,10 +167,15 @@ pub fn spawn(
     let envs = (0..cfg.ppo.num_envs)
         .map(|_| ArmEnv::new(cfg.arm.clone()))
         .collect::<Result<Vec<_>, _>>()?;
-    let worker = Worker::new(envs, &cfg.model, &cfg.ppo, cfg.seed)?;
+    let mut ppo = cfg.ppo.clone();
+    if cfg.unlinkable {
+        ppo.persist_optimizer = false;
+    }
+    let worker = Worker::new(envs, &cfg.model, &ppo, cfg.seed)?;
     let own = Own {
         model: cfg.own.clone(),
         store: cfg.private_store.clone(),
+        unlinkable: cfg.unlinkable,
     };
     std::thread::Builder::new()
         .name("ppo".to_owned())
@@ -200,10 +211,12 @@ struct Progress {
     budget_logged: bool,
 }
 
-/// The robot's full model and where its private layers are kept.
+/// The robot's full model, where its private layers are kept, and how it trains.
 struct Own {
     model: OwnModel,
     store: Option<PrivateLayers>,
+    /// [`WorkerConfig::unlinkable`].
+    unlinkable: bool,
 }
 
 impl Own {
@@ -246,6 +259,18 @@ fn run(
         links.metrics.set_privacy(dp.view());
     }
     while !*stop.borrow() {
+        // Unlinkable rounds start from a tip the last update is not on.
+        let mut wait = Duration::ZERO;
+        if own.unlinkable && p.local.sent_on_base() {
+            let wait_started = Instant::now();
+            while p.local.sent_on_base() {
+                if !wait_for_tip(rt, &mut tip_rx, &mut stop) {
+                    return own.save();
+                }
+                follow_tip(&mut p, links, rt, &mut tip_rx)?;
+            }
+            wait = wait_started.elapsed();
+        }
         let validated_before = links.metrics.validate_seconds.get();
         let started = Instant::now();
         let out = worker.run_round(own.model.with_shared(p.local.params()))?;
@@ -263,13 +288,12 @@ fn run(
 
         // The tip may have moved while we trained, or we may have trained far enough
         // ahead to wait for it (blocks stalled).
-        let mut wait = Duration::ZERO;
         if p.local.should_wait() {
             let wait_started = Instant::now();
             if !wait_for_tip(rt, &mut tip_rx, &mut stop) {
                 break;
             }
-            wait = wait_started.elapsed();
+            wait += wait_started.elapsed();
         }
         let publish_started = Instant::now();
         follow_tip(&mut p, links, rt, &mut tip_rx)?;

@@ -82,6 +82,13 @@ impl LocalModel {
         self.sent_on_base = false;
     }
 
+    /// Whether an update was sent on [`Self::base`] (a lockstep worker then waits for the
+    /// next tip before it trains again).
+    #[must_use]
+    pub fn sent_on_base(&self) -> bool {
+        self.sent_on_base
+    }
+
     /// Whether the worker has trained [`MAX_ROUNDS_AHEAD`] rounds since its last sent
     /// update and should wait for a new tip before training more.
     #[must_use]

@@ -125,6 +125,7 @@ pub fn options(
         dp: None,
         stem: swarm_node::stem::StemConfig::default(),
         observe_log: None,
+        unlinkable: false,
     }
 }
 
