@@ -74,7 +74,7 @@ pub struct NodeOptions {
     /// Where to log what this node observes of every update (`None`: no log).
     pub observe_log: Option<PathBuf>,
     /// Rounds from the tip with fresh optimizer moments, one update a tip
-    /// (`--unlinkable`, DESIGN.md §4).
+    /// (`--unlinkable`, DESIGN.md §5).
     pub unlinkable: bool,
 }
 
