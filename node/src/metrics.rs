@@ -171,8 +171,8 @@ pub struct Metrics {
     /// Seconds the worker trained, over all rounds: `phase_seconds_total{phase="train"}`.
     pub train_seconds: Seconds,
     /// Seconds the worker waited for a new tip, over all rounds (only after training
-    /// `MAX_ROUNDS_AHEAD` rounds past its last update: the worker does not wait for the
-    /// block it fed).
+    /// `MAX_ROUNDS_AHEAD` rounds past its last update, or after every update under
+    /// `--unlinkable`: otherwise the worker does not wait for the block it fed).
     pub wait_seconds: Seconds,
     /// Seconds the worker spent signing, admitting and publishing updates and rebasing,
     /// over all rounds.

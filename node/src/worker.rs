@@ -10,7 +10,8 @@
 //! [`crate::shares`]) -> `UpdateMsg::sign` on that tip -> own mempool (the same checks as gossip) -> the updates
 //! topic. The worker does not wait for the block it fed: it trains the next round while
 //! the block is mined, relayed and validated (it waits only after
-//! `MAX_ROUNDS_AHEAD` rounds without a new tip). The round's key is dropped (zeroized)
+//! `MAX_ROUNDS_AHEAD` rounds without a new tip, or after every update under
+//! `--unlinkable`). The round's key is dropped (zeroized)
 //! right after signing; no key outlives its round.
 
 use std::sync::Arc;
@@ -37,7 +38,7 @@ use crate::privacy::{Privacy, Release};
 use crate::shares::ShareBook;
 use crate::supervisor::Essential;
 use swarm_worker::layers::OwnModel;
-use swarm_worker::local_model::LocalModel;
+use swarm_worker::local_model::{LocalModel, MAX_ROUNDS_AHEAD};
 use swarm_worker::privacy::Privatised;
 
 /// What the worker trains and with which seed.
@@ -175,13 +176,13 @@ pub fn spawn(
     let own = Own {
         model: cfg.own.clone(),
         store: cfg.private_store.clone(),
-        unlinkable: cfg.unlinkable,
     };
+    let rounds_ahead = if cfg.unlinkable { 0 } else { MAX_ROUNDS_AHEAD };
     std::thread::Builder::new()
         .name("ppo".to_owned())
         .spawn(move || {
             let _essential = essential;
-            if let Err(e) = run(worker, own, &links, privacy, &rt)
+            if let Err(e) = run(worker, own, rounds_ahead, &links, privacy, &rt)
                 && !*links.stop.borrow()
             {
                 warn!(error = %e, "worker stopped");
@@ -211,12 +212,10 @@ struct Progress {
     budget_logged: bool,
 }
 
-/// The robot's full model, where its private layers are kept, and how it trains.
+/// The robot's full model and where its private layers are kept.
 struct Own {
     model: OwnModel,
     store: Option<PrivateLayers>,
-    /// [`WorkerConfig::unlinkable`].
-    unlinkable: bool,
 }
 
 impl Own {
@@ -235,6 +234,7 @@ struct RoundTimes {
 fn run(
     mut worker: Worker<ArmEnv>,
     mut own: Own,
+    rounds_ahead: u32,
     links: &WorkerLinks,
     privacy: Option<Privacy>,
     rt: &Handle,
@@ -248,7 +248,7 @@ fn run(
     let tip = tip_rx.borrow_and_update().clone();
     let mut p = Progress {
         round: 0,
-        local: LocalModel::new(tip.info.hash, tip.state.params()),
+        local: LocalModel::new(tip.info.hash, tip.state.params()).with_rounds_ahead(rounds_ahead),
         tip,
         pending: OwnUpdates::default(),
         peers: 0,
@@ -259,11 +259,13 @@ fn run(
         links.metrics.set_privacy(dp.view());
     }
     while !*stop.borrow() {
-        // Unlinkable rounds start from a tip the last update is not on.
+        // Trained as far past the last update as this worker may (blocks stalled; under
+        // `--unlinkable` not at all, so that every round starts from a tip the last
+        // update is not on): wait for a new tip.
         let mut wait = Duration::ZERO;
-        if own.unlinkable && p.local.sent_on_base() {
+        if p.local.should_wait() {
             let wait_started = Instant::now();
-            while p.local.sent_on_base() {
+            while p.local.should_wait() {
                 if !wait_for_tip(rt, &mut tip_rx, &mut stop) {
                     return own.save();
                 }
@@ -286,15 +288,7 @@ fn run(
             success_rate: out.episodes.success_rate,
         };
 
-        // The tip may have moved while we trained, or we may have trained far enough
-        // ahead to wait for it (blocks stalled).
-        if p.local.should_wait() {
-            let wait_started = Instant::now();
-            if !wait_for_tip(rt, &mut tip_rx, &mut stop) {
-                break;
-            }
-            wait += wait_started.elapsed();
-        }
+        // The tip may have moved while we trained.
         let publish_started = Instant::now();
         follow_tip(&mut p, links, rt, &mut tip_rx)?;
         if let Some(mut update) = p.local.pending_update(max_norm) {

@@ -32,6 +32,7 @@ pub struct LocalModel {
     reference: Vec<f32>,
     sent_on_base: bool,
     rounds_since_sent: u32,
+    rounds_ahead: u32,
 }
 
 impl LocalModel {
@@ -45,7 +46,17 @@ impl LocalModel {
             reference: global.to_vec(),
             sent_on_base: false,
             rounds_since_sent: 0,
+            rounds_ahead: MAX_ROUNDS_AHEAD,
         }
+    }
+
+    /// How many rounds the worker may train past its last sent update before it waits
+    /// for a new tip ([`MAX_ROUNDS_AHEAD`] unless set). 0 makes it a lockstep worker:
+    /// after an update, its next round starts from the next tip's params.
+    #[must_use]
+    pub fn with_rounds_ahead(mut self, rounds: u32) -> Self {
+        self.rounds_ahead = rounds;
+        self
     }
 
     /// The tip the next update is expressed against.
@@ -82,18 +93,12 @@ impl LocalModel {
         self.sent_on_base = false;
     }
 
-    /// Whether an update was sent on [`Self::base`] (a lockstep worker then waits for the
-    /// next tip before it trains again).
-    #[must_use]
-    pub fn sent_on_base(&self) -> bool {
-        self.sent_on_base
-    }
-
-    /// Whether the worker has trained [`MAX_ROUNDS_AHEAD`] rounds since its last sent
-    /// update and should wait for a new tip before training more.
+    /// Whether the worker has trained as many rounds as it may
+    /// ([`Self::with_rounds_ahead`]) since an update sent on [`Self::base`], and should
+    /// wait for a new tip before it trains again.
     #[must_use]
     pub fn should_wait(&self) -> bool {
-        self.sent_on_base && self.rounds_since_sent >= MAX_ROUNDS_AHEAD
+        self.sent_on_base && self.rounds_since_sent >= self.rounds_ahead
     }
 
     /// The update to send on [`Self::base`], if none has been sent on it yet and a round
@@ -265,5 +270,19 @@ mod tests {
         assert!(m.should_wait());
         m.rebase(hash(1), &[1.0]);
         assert!(!m.should_wait());
+    }
+
+    #[test]
+    fn a_lockstep_worker_waits_right_after_each_update() {
+        let mut m = LocalModel::new(hash(0), &[0.0]).with_rounds_ahead(0);
+        assert!(!m.should_wait(), "nothing sent on the base yet");
+        m.trained(vec![1.0]);
+        assert!(!m.should_wait());
+        let g = m.pending_update(100.0).unwrap();
+        m.sent(&g);
+        assert!(m.should_wait(), "the next round must start from a new tip");
+        m.rebase(hash(1), &[-1.0]);
+        assert!(!m.should_wait());
+        assert_eq!(m.params(), &[-1.0], "and from that tip's params");
     }
 }
