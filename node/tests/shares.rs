@@ -141,19 +141,24 @@ async fn sybil_pseudonyms_buy_slots_but_not_weight() {
     );
     assert!(honest_weight > 0, "honest updates carry shares");
     // The Sybil's share of the work done: its shares against every honest share found.
-    // Its share of the blocks' weight must be about that (a template that took updates by
-    // count would give it its slot share, ~0.8). Not less than a little more: this chain's
-    // blocks come as fast as the floor target allows, so an honest pipelined update often
-    // lands a block late and its shares on its base's parent no longer count (a block
-    // weighs only shares on its parent and grandparent), while the Sybil signs fresh on
-    // every tip. Measured over 9 runs: weight minus work -0.04 to +0.06 (8 runs of 0.18-0.24
-    // against 0.18-0.24, and 0.29 against 0.25), so the bound is 0.10.
+    // Its share of the blocks' weight must stay near that (a template that took updates by
+    // count would give it its slot share, ~0.8). It gets somewhat more: this chain's
+    // blocks come as fast as the floor target allows, so honest work is lost to timing
+    // while the Sybil, training nothing, signs fresh on every tip. Of the shares the
+    // honest nodes found, 42-66 % never reached a block in 12 runs (shares on tips no
+    // update of the node was based on, or carried by updates never mined; not separated),
+    // and a few more were on an update mined a block late, whose shares on its base's
+    // parent no longer count (a block weighs only shares on its parent and grandparent).
+    // Measured over 25 runs on one 2-core machine: weight minus work -0.05 to +0.16 (work
+    // 0.17-0.27, weight 0.17-0.37). The bound 0.25 holds that spread and still fails a
+    // rule that weighs updates by count (the Sybil then gets its slots, ~0.84) or by the
+    // square root of their shares (~0.65).
     let work_share = published_sybil_shares as f64 / (published_sybil_shares + honest_found) as f64;
     let weight_share = sybil_weight as f64 / weight as f64;
     let slot_share = sybil_slots as f64 / slots as f64;
     eprintln!("Sybil: slots {slot_share:.2}, weight {weight_share:.2}, work {work_share:.2}");
     assert!(
-        weight_share <= work_share + 0.10,
+        weight_share <= work_share + 0.25,
         "weight {weight_share:.3} above the work share {work_share:.3}"
     );
     // What an unweighted rule would have given it: the slots.
