@@ -128,6 +128,11 @@ pub struct PoolStatus {
     pub tip: BlockHash,
     /// Messages a child of `tip` may carry.
     pub for_tip: usize,
+    /// The weight (§3.11; the count without a share rule) of the heaviest block a child of
+    /// `tip` could carry now: its `max_updates` heaviest candidates. The miner restarts a
+    /// search whose template weighs less, so updates that arrive after a block's slots
+    /// were filled by lighter ones (e.g. pseudonyms of one share each) still enter it.
+    pub best_weight: u64,
     /// Messages held.
     pub count: usize,
     /// Encoded bytes held.
@@ -337,10 +342,29 @@ impl Pool {
                 .filter_map(|b| self.by_base.get(b))
                 .map(HashSet::len)
                 .sum(),
+            best_weight: self.best_weight(),
             count: self.entries.len(),
             bytes: self.bytes,
             version: self.version,
         }
+    }
+
+    /// See [`PoolStatus::best_weight`].
+    fn best_weight(&self) -> u64 {
+        let max = usize::try_from(self.max_updates).unwrap_or(usize::MAX);
+        let mut weights: Vec<u64> = self
+            .allowed
+            .iter()
+            .filter_map(|b| self.by_base.get(b))
+            .flatten()
+            .filter_map(|id| self.entries.get(id))
+            .map(|e| weight(&self.genesis, &e.msg, self.next_height))
+            .collect();
+        if weights.len() > max {
+            weights.select_nth_unstable_by(max, |a, b| b.cmp(a));
+            weights.truncate(max);
+        }
+        weights.iter().fold(0u64, |sum, &w| sum.saturating_add(w))
     }
 
     fn serve(&mut self, req: Request) {
@@ -1156,5 +1180,61 @@ mod tests {
                 .unwrap()
                 .is_added()
         );
+    }
+
+    /// The status carries the weight of the heaviest block the pool could fill: light
+    /// updates that took the slots first do not hide a heavier one that arrives later.
+    #[tokio::test]
+    async fn best_weight_is_the_heaviest_block_the_pool_could_fill() {
+        let mut spec = devnet_spec(1_700_000_000_000);
+        spec.hidden = vec![4];
+        spec.max_updates = 2;
+        let g = Arc::new(
+            NodeGenesis::from_config(build_config(&spec).unwrap())
+                .unwrap()
+                .genesis,
+        );
+        let h0 = *g.header();
+        let h1 = child(&h0);
+        let (_tip_tx, tip_rx) = watch::channel(tip_over(&g, &h1, &[h1, h0]));
+        let (_ev_tx, ev_rx) = mpsc::channel(8);
+        let (sup, _exits) = Supervisor::new();
+        let cfg = MempoolConfig::for_genesis(&g);
+        let pool = spawn(Arc::clone(&g), cfg, tip_rx, ev_rx, sup.guard("mempool"));
+        let mut status = pool.watch_status();
+        let one_share = |on: &SealedHeader| {
+            let k = crate::worker::fresh_key().unwrap();
+            let shares =
+                swarm_chain::share::mine(&g, on, k.verifying_key().to_bytes(), 0..u64::MAX, 1);
+            UpdateMsg::sign_with(
+                UpdateParts {
+                    shares,
+                    ..msg(&g, h1.hash(), &k).parts().clone()
+                },
+                g.config().codec,
+                &k,
+            )
+        };
+        let mut expect = async |held: usize, w: u64| {
+            let s = tokio::time::timeout(
+                std::time::Duration::from_secs(5),
+                status.wait_for(|s| s.for_tip == held),
+            )
+            .await;
+            assert!(s.is_ok(), "{:?}, not {held} held", pool.status());
+            assert_eq!(pool.status().best_weight, w);
+        };
+        // Two one-share updates fill both slots: weight 2.
+        for _ in 0..2 {
+            assert!(pool.insert(one_share(&h1)).await.unwrap().is_added());
+        }
+        expect(2, 2).await;
+        // A third light one adds nothing (no slot left)...
+        assert!(pool.insert(one_share(&h0)).await.unwrap().is_added());
+        expect(3, 2).await;
+        // ...a two-share one displaces a light one: 2 + 1.
+        let heavy = weighed(&g, &h1, &h0, &crate::worker::fresh_key().unwrap());
+        assert!(pool.insert(heavy).await.unwrap().is_added());
+        expect(4, 3).await;
     }
 }

@@ -12,11 +12,15 @@
 //! since every worker sends one update per tip. It counts contributions the chain has seen,
 //! not connected peers: peer ids are free, so counting them would let one client with many
 //! ids make every honest miner wait out its gather window, and a swarm that grows shows in
-//! its blocks within a few of them (a search restarts whenever the pool outgrows its
-//! template, so blocks take what arrives). The gather window (half the last round's
+//! its blocks within a few of them (a search restarts whenever the pool could fill a
+//! heavier block than its template, so blocks take what arrives). The gather window (half the last round's
 //! training time, 0.5-10 s) bounds the wait for workers that are slow or stopped. The hash thread blocks on its job queue when there
 //! is nothing to mine (no spinning, so 8 nodes share 2 cores), and a search is cancelled
-//! the moment the tip changes or the pool grows past what the template holds.
+//! the moment the tip changes or the pool's heaviest candidates outweigh the template:
+//! under a share rule a block's slots go to the most work, not to whichever updates came
+//! first (a Sybil that fills the slots with one-share pseudonyms the moment a tip arrives
+//! would otherwise push the honest updates, sent a round later, into the next block, where
+//! their shares on the base's parent no longer count).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -26,7 +30,7 @@ use swarm_chain::block::Block;
 use swarm_chain::blocktree::Accepted;
 use swarm_chain::hash::BlockHash;
 use swarm_chain::header::{HEADER_LEN, SealedHeader};
-use swarm_chain::share::{share_only_header, share_target};
+use swarm_chain::share::{share_only_header, share_target, weight};
 use swarm_chain::template::Template;
 use swarm_chain::{Encode, UpdateMsg};
 use swarm_consensus::pow::{NONCE_OFFSET, SearchOutcome, with_nonce};
@@ -404,8 +408,12 @@ async fn mine(
         target,
         share_job(links, parent),
     )?;
-    let held = template.msgs.len();
-    let max = usize::try_from(links.chain.genesis().limits().max_updates).unwrap_or(usize::MAX);
+    // What the template weighs: a pool that could fill a heavier block (more updates
+    // while slots are free, or heavier ones than it holds) restarts the search.
+    let height = template.header.height;
+    let held_weight = template.msgs.iter().fold(0u64, |sum, m| {
+        sum.saturating_add(weight(links.chain.genesis(), m, height))
+    });
     let started = Instant::now();
     let end = loop {
         tokio::select! {
@@ -421,7 +429,7 @@ async fn mine(
             r = pool_rx.changed() => {
                 if r.is_err() { break MineEnd::Stop; }
                 let s = *pool_rx.borrow();
-                if s.for_tip > held && held < max { break MineEnd::Restart; }
+                if s.best_weight > held_weight { break MineEnd::Restart; }
             }
             () = crate::supervisor::stopped(stop) => break MineEnd::Stop,
         }

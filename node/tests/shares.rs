@@ -2,8 +2,8 @@
 //! Weight by work among real nodes (genesis `limits.shares`): honest nodes find shares on
 //! their hash threads and every update they send carries some; a Sybil peer that signs
 //! a dozen updates per tip, each with one share of its own work, fills most of the block
-//! slots the honest updates leave, yet gets about its share of the work put on the wire
-//! as its share of the blocks' weight, not its slots; an update with no share is invalid (it costs its relayer
+//! slots the honest updates leave, yet gets no more than its share of the work put on the
+//! wire as its share of the blocks' weight, not its slots; an update with no share is invalid (it costs its relayer
 //! score) and never enters a block.
 
 mod support;
@@ -142,23 +142,22 @@ async fn sybil_pseudonyms_buy_slots_but_not_weight() {
     assert!(honest_weight > 0, "honest updates carry shares");
     // The Sybil's share of the work done: its shares against every honest share found.
     // Its share of the blocks' weight must stay near that (a template that took updates by
-    // count would give it its slot share, ~0.8). It gets somewhat more: this chain's
-    // blocks come as fast as the floor target allows, so honest work is lost to timing
-    // while the Sybil, training nothing, signs fresh on every tip. Of the shares the
-    // honest nodes found, 42-66 % never reached a block in 12 runs (shares on tips no
-    // update of the node was based on, or carried by updates never mined; not separated),
-    // and a few more were on an update mined a block late, whose shares on its base's
-    // parent no longer count (a block weighs only shares on its parent and grandparent).
-    // Measured over 25 runs on one 2-core machine: weight minus work -0.05 to +0.16 (work
-    // 0.17-0.27, weight 0.17-0.37). The bound 0.25 holds that spread and still fails a
-    // rule that weighs updates by count (the Sybil then gets its slots, ~0.84) or by the
-    // square root of their shares (~0.65).
+    // count would give it its slot share, ~0.8). The Sybil publishes the moment a tip
+    // arrives, so its one-share updates fill a block's slots before the honest updates
+    // (sent a round later) arrive; the miner restarts its search when the pool could fill
+    // a heavier block, so the honest ones still enter it. Measured over 25 runs on one
+    // 2-core machine: weight minus work -0.095 to +0.003 (median -0.047; weight 0.11-0.20,
+    // work 0.14-0.25), 54-84 % of the shares the honest nodes found reached a block. Before
+    // that restart (a full template was never rebuilt) the honest updates went a block
+    // late, where their shares on the base's parent no longer count: 32-58 % reached a
+    // block (18 runs) and the excess was up to +0.16 (31 runs). The bound +0.05 holds the spread and
+    // fails a rule that weighs by count (~0.8) or by the square root of shares (~0.65).
     let work_share = published_sybil_shares as f64 / (published_sybil_shares + honest_found) as f64;
     let weight_share = sybil_weight as f64 / weight as f64;
     let slot_share = sybil_slots as f64 / slots as f64;
     eprintln!("Sybil: slots {slot_share:.2}, weight {weight_share:.2}, work {work_share:.2}");
     assert!(
-        weight_share <= work_share + 0.25,
+        weight_share <= work_share + 0.05,
         "weight {weight_share:.3} above the work share {work_share:.3}"
     );
     // What an unweighted rule would have given it: the slots.
