@@ -275,7 +275,10 @@ fn run(
         }
         let validated_before = links.metrics.validate_seconds.get();
         let started = Instant::now();
-        let out = worker.run_round(own.model.with_shared(p.local.params()))?;
+        let out = worker.run_round_in(
+            own.model.with_shared(p.local.params()),
+            p.tip.header.update_count,
+        )?;
         let train = started.elapsed();
         p.round = p.round.saturating_add(1);
         p.local.trained(own.model.trained(out.params));

@@ -20,6 +20,7 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
     let mut spec = support::test_spec(0x1e10_0000);
     let devnet = swarm_worker::genesis::devnet_spec(0);
     (spec.shares, spec.aggregation, spec.codec) = (devnet.shares, devnet.aggregation, devnet.codec);
+    spec.ppo.swarm_clip = devnet.ppo.swarm_clip;
     let genesis = support::write_genesis(dir.path(), &spec);
     let (nodes, _) = support::setup(&genesis, dir.path(), 3).await;
 

@@ -25,6 +25,36 @@ fn repo_genesis_loads_and_matches_rl() {
     assert_eq!(g.genesis.config().chain_name, "swarm-rl-devnet");
 }
 
+/// DESIGN.md §3.8's worked example is the repo's genesis.json: a re-implementer can check
+/// their canonical JSON against these figures.
+#[test]
+fn the_specs_worked_example_is_the_repo_genesis() {
+    let g = NodeGenesis::from_json(&repo_genesis()).unwrap();
+    let value = serde_json::to_value(g.genesis.config()).unwrap();
+    let mut c = String::new();
+    swarm_chain::genesis::canonical_json(&value, &mut c);
+    assert_eq!(c.len(), EXAMPLE_C_BYTES);
+    assert!(c.starts_with(r#"{"aggregation":{"rule":"sqrt_scaled_median"},"arm":{"action_cost":0.1,"action_mode":"discrete","#));
+    assert!(c.contains(r#""swarm_clip":{"exponent":0.5,"max":0.3}"#));
+    assert!(
+        c.ends_with(r#""server_optimizer":{"kind":"sgd","lr":1.0},"timestamp_ms":1797090193513}"#)
+    );
+    let msgs_root: String = g
+        .genesis
+        .config()
+        .config_hash()
+        .unwrap()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    assert_eq!(msgs_root, EXAMPLE_MSGS_ROOT);
+    assert_eq!(g.genesis.chain_id().to_hex(), EXAMPLE_CHAIN_ID);
+}
+
+const EXAMPLE_C_BYTES: usize = 1868;
+const EXAMPLE_MSGS_ROOT: &str = "bc765604285c95b4b7609ce376f5b149260e03697b71c72cc1af17de924f7f7b";
+const EXAMPLE_CHAIN_ID: &str = "02c8a5cb0e6e6acbed30511d450a8331c4599e7b8b698a4cb51990f81e071ccb";
+
 /// Edits the repo's genesis and returns the load error text.
 fn error_after(edit: impl FnOnce(&mut serde_json::Value)) -> String {
     let mut v: serde_json::Value = serde_json::from_str(&repo_genesis()).unwrap();

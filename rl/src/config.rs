@@ -39,8 +39,12 @@ pub struct PpoConfig {
     pub anneal_clip: bool,
     /// Horizon of the linear schedules, in env steps of this worker.
     pub anneal_steps: u64,
-    /// Surrogate clipping coefficient.
+    /// Surrogate clipping coefficient (a lone worker's; see `swarm_clip`).
     pub clip_coef: f32,
+    /// Widen the clip with the number of updates the block a round trains from carried;
+    /// `None` keeps `clip_coef` at every swarm size.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub swarm_clip: Option<SwarmClip>,
     /// Clip the value loss around the old values (with `clip_coef`).
     pub clip_vloss: bool,
     /// Value loss weight, on CleanRL's `0.5 * mean((V - R)^2)`: SB3's `vf_coef` (on the
@@ -88,6 +92,7 @@ impl Default for PpoConfig {
             anneal_clip: false,
             anneal_steps: 0,
             clip_coef: 0.1,
+            swarm_clip: None,
             clip_vloss: false,
             vf_coef: 0.5,
             ent_coef: 0.06,
@@ -193,6 +198,23 @@ impl PpoConfig {
                 format!("{} must be finite and > 0", self.clip_coef),
             );
         }
+        if let Some(sc) = &self.swarm_clip {
+            if !(sc.exponent.is_finite() && (0.0..=1.0).contains(&sc.exponent)) {
+                return bad(
+                    "swarm_clip.exponent",
+                    format!("{} not in [0, 1]", sc.exponent),
+                );
+            }
+            if !(sc.max.is_finite() && sc.max >= self.clip_coef) {
+                return bad(
+                    "swarm_clip.max",
+                    format!(
+                        "{} must be finite and >= clip_coef ({})",
+                        sc.max, self.clip_coef
+                    ),
+                );
+            }
+        }
         if !(self.vf_coef.is_finite() && self.vf_coef >= 0.0) {
             return bad(
                 "vf_coef",
@@ -224,6 +246,35 @@ impl PpoConfig {
             return bad("adam_beta2", format!("{} not in [0, 1)", self.adam_beta2));
         }
         Ok(())
+    }
+}
+
+/// A clip that follows the swarm: `clip_coef * n^exponent`, at most `max`, where `n` is the
+/// update count of the block whose model a round starts from (at least 1).
+///
+/// Why: a block averages its `n` updates, so their sampling noise shrinks like
+/// `1 / sqrt(n)` while their common direction stays; the trust region that protects a lone
+/// worker's noisy 512-sample step then only holds back a step the aggregate has earned.
+/// Measured on the arm (results/tuning.md, "The clip against swarm size"): clip 0.1 suits
+/// one worker, 0.2-0.3 suit swarms of 3-8, so `exponent` 0.5 (the square-root rule of
+/// step size against batch size) with `max` 0.3 spans both. Not a consensus rule: every
+/// worker reads the same chain, and an attacker who fills blocks widens an honest clip to
+/// `max` at most.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwarmClip {
+    /// Power of the block's update count the clip grows with.
+    pub exponent: f32,
+    /// The widest clip.
+    pub max: f32,
+}
+
+impl SwarmClip {
+    /// The clip for a round from a block of `updates` updates, `base` the lone clip.
+    pub fn clip(&self, base: f32, updates: u32) -> f32 {
+        #[allow(clippy::cast_precision_loss)] // a block holds far fewer than 2^24 updates
+        let n = updates.max(1) as f32;
+        (base * n.powf(self.exponent)).min(self.max).max(base)
     }
 }
 
@@ -327,5 +378,60 @@ mod tests {
         assert!(
             matches!(m.validate(), Err(RlError::Config { field, .. }) if field == "model.hidden")
         );
+    }
+
+    #[test]
+    fn the_swarm_clip_follows_the_block_and_stays_within_its_bounds() {
+        let sc = SwarmClip {
+            exponent: 0.5,
+            max: 0.3,
+        };
+        // A genesis block (no updates) and a lone worker's blocks keep the lone clip exactly.
+        assert_eq!(sc.clip(0.1, 0), 0.1);
+        assert_eq!(sc.clip(0.1, 1), 0.1);
+        assert!((sc.clip(0.1, 4) - 0.2).abs() < 1e-6);
+        assert!((sc.clip(0.1, 8) - 0.1 * 8f32.sqrt()).abs() < 1e-6);
+        // A block stuffed with updates widens it to `max`, no further.
+        assert_eq!(sc.clip(0.1, 32), 0.3);
+        assert_eq!(sc.clip(0.1, u32::MAX), 0.3);
+        // Exponent 0 is the fixed clip.
+        let flat = SwarmClip {
+            exponent: 0.0,
+            max: 0.3,
+        };
+        assert_eq!(flat.clip(0.1, 8), 0.1);
+    }
+
+    #[test]
+    fn a_swarm_clip_is_omitted_from_json_when_unset_and_checked_when_set() {
+        let json = serde_json::to_string(&PpoConfig::default()).unwrap();
+        assert!(!json.contains("swarm_clip"), "{json}");
+        let cfg: PpoConfig =
+            serde_json::from_str(r#"{"swarm_clip":{"exponent":0.5,"max":0.3}}"#).unwrap();
+        cfg.validate().unwrap();
+        assert!(
+            serde_json::from_str::<PpoConfig>(r#"{"swarm_clip":{"exponent":0.5}}"#).is_err(),
+            "max is required"
+        );
+        assert!(
+            serde_json::from_str::<PpoConfig>(r#"{"swarm_clip":{"exponent":0.5,"max":0.3,"x":1}}"#)
+                .is_err()
+        );
+        for (exponent, max, field) in [
+            (1.5, 0.3, "ppo.swarm_clip.exponent"),
+            (-0.1, 0.3, "ppo.swarm_clip.exponent"),
+            (f32::NAN, 0.3, "ppo.swarm_clip.exponent"),
+            (0.5, 0.05, "ppo.swarm_clip.max"),
+            (0.5, f32::INFINITY, "ppo.swarm_clip.max"),
+        ] {
+            let cfg = PpoConfig {
+                swarm_clip: Some(SwarmClip { exponent, max }),
+                ..PpoConfig::default()
+            };
+            assert!(
+                matches!(cfg.validate(), Err(RlError::Config { field: f, .. }) if f == field),
+                "{exponent} {max}"
+            );
+        }
     }
 }

@@ -15,7 +15,9 @@
 //! sign-like steps. Set the flag to false to reset them (stateless workers).
 //!
 //! The envs also persist: an episode may span rounds, as in continuous training.
-//! Learning-rate and clip annealing follow this worker's own env-step count.
+//! Learning-rate and clip annealing follow this worker's own env-step count; the clip's
+//! base follows the swarm when `PpoConfig::swarm_clip` is set ([`Worker::run_round_in`]
+//! takes the update count of the block the global parameters come from).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -116,8 +118,19 @@ impl<E: Env> Worker<E> {
         &self.rollout.episodes
     }
 
-    /// One round: rollout with `global_params`, local PPO epochs, and the update.
+    /// One round: rollout with `global_params`, local PPO epochs, and the update, as a
+    /// lone worker trains (the clip is `clip_coef`).
     pub fn run_round(&mut self, global_params: &[f32]) -> Result<RoundOutput, RlError> {
+        self.run_round_in(global_params, 1)
+    }
+
+    /// [`Self::run_round`] from a block that aggregated `block_updates` updates: the clip
+    /// follows `PpoConfig::swarm_clip` when set.
+    pub fn run_round_in(
+        &mut self,
+        global_params: &[f32],
+        block_updates: u32,
+    ) -> Result<RoundOutput, RlError> {
         self.policy.check_len(global_params)?;
         let _ftz = FlushDenormals::enable();
         let mut params = global_params.to_vec();
@@ -143,10 +156,14 @@ impl<E: Env> Worker<E> {
         } else {
             c.learning_rate
         };
+        let base_clip = match c.swarm_clip {
+            Some(sc) => sc.clip(c.clip_coef, block_updates),
+            None => c.clip_coef,
+        };
         let clip = if c.anneal_clip {
-            linear_schedule(c.clip_coef, self.env_steps, c.anneal_steps)
+            linear_schedule(base_clip, self.env_steps, c.anneal_steps)
         } else {
-            c.clip_coef
+            base_clip
         };
         if !c.persist_optimizer {
             self.adam.reset();
@@ -289,6 +306,45 @@ mod tests {
                 expected: base.len()
             })
         );
+    }
+
+    #[test]
+    fn the_swarm_clip_widens_with_the_block_and_a_lone_round_is_unchanged() {
+        // Enough epochs for the ratio to reach the clip, so the clip shapes the update.
+        let worker = |swarm_clip| {
+            let ppo = PpoConfig {
+                num_envs: 2,
+                rollout_steps: 64,
+                minibatch_size: 32,
+                epochs: 10,
+                learning_rate: 3e-3,
+                swarm_clip,
+                ..PpoConfig::default()
+            };
+            let envs = vec![CartPole::new(), CartPole::new()];
+            Worker::new(envs, &ModelConfig::small(), &ppo, 3).unwrap()
+        };
+        let sqrt = Some(crate::config::SwarmClip {
+            exponent: 0.5,
+            max: 0.3,
+        });
+        let base = worker(None).policy().init(0);
+        let lone = worker(None).run_round(&base).unwrap();
+        assert!(lone.ppo.clip_frac > 0.0, "the clip must bind for this test");
+        // From a block of one update (or genesis) the swarm clip is the lone clip, bit for bit.
+        assert_eq!(worker(sqrt).run_round_in(&base, 1).unwrap(), lone);
+        assert_eq!(worker(sqrt).run_round_in(&base, 0).unwrap(), lone);
+        // Without a swarm clip the block's size changes nothing.
+        assert_eq!(worker(None).run_round_in(&base, 8).unwrap(), lone);
+        let wide = worker(sqrt).run_round_in(&base, 4).unwrap();
+        assert!(
+            (wide.ppo.clip_coef - 0.2).abs() < 1e-6,
+            "{}",
+            wide.ppo.clip_coef
+        );
+        assert!(wide.update != lone.update, "a wider clip changes the step");
+        let full = worker(sqrt).run_round_in(&base, 32).unwrap();
+        assert_eq!(full.ppo.clip_coef, 0.3);
     }
 
     #[test]

@@ -1006,8 +1006,15 @@ fn nodes(args: &NodesArgs) -> Result<(), SimError> {
 
 fn genesis_note(g: &swarm_worker::genesis::NodeGenesis) -> String {
     let c = g.genesis.config();
+    let clip = match g.ppo.swarm_clip {
+        Some(sc) => format!(
+            "{} x (updates in the tip block)^{} up to {}",
+            g.ppo.clip_coef, sc.exponent, sc.max
+        ),
+        None => g.ppo.clip_coef.to_string(),
+    };
     format!(
-        "aggregation {}, codec {}, server optimizer {}, PPO {} envs x {} steps, {} epochs, minibatch {}, lr {}, model {:?}",
+        "aggregation {}, codec {}, server optimizer {}, PPO {} envs x {} steps, {} epochs, minibatch {}, lr {}, clip {clip}, model {:?}",
         c.aggregation,
         c.codec,
         serde_json::to_string(&c.server_optimizer).unwrap_or_default(),

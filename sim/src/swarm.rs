@@ -490,12 +490,13 @@ impl Swarm {
         Ok(r)
     }
 
-    /// One round of every honest worker ([`train_all`]).
+    /// One round of every honest worker ([`train_all`]), from the tip's block.
     fn train_all(&mut self) -> Result<Vec<RoundOutput>, SimError> {
         train_all(
             &mut self.workers,
             &mut self.locals,
             &mut self.own,
+            self.ledger.tip().update_count,
             self.threads,
         )
     }
@@ -901,15 +902,15 @@ fn report(
     }
 }
 
-/// Runs every worker's round from its local model (which takes the result),
-/// `threads` workers at a time (contiguous chunks, one scoped thread each); outputs in
-/// worker order.
-/// One round of every worker from its local model (at most `threads` at a time), the
-/// local model then holding what it trained.
+/// One round of every worker from its local model, `threads` workers at a time
+/// (contiguous chunks, one scoped thread each), the local model then holding what it
+/// trained; outputs in worker order. `block_updates` is the tip block's update count
+/// (what a swarm-following clip reads).
 fn train_all(
     workers: &mut [Worker<ArmEnv>],
     locals: &mut [LocalModel],
     own: &mut [OwnModel],
+    block_updates: u32,
     threads: usize,
 ) -> Result<Vec<RoundOutput>, SimError> {
     let chunk = workers.len().div_ceil(threads).max(1);
@@ -924,7 +925,7 @@ fn train_all(
                         .zip(ls.iter_mut())
                         .zip(os.iter_mut())
                         .map(|((w, l), o)| {
-                            let out = w.run_round(o.with_shared(l.params()))?;
+                            let out = w.run_round_in(o.with_shared(l.params()), block_updates)?;
                             l.trained(o.trained(out.params.clone()));
                             Ok(out)
                         })

@@ -23,7 +23,7 @@ use swarm_chain::share::ShareRule;
 use swarm_chain::state::ModelState;
 use swarm_rl::RlError;
 use swarm_rl::arm::{ArmConfig, ArmEnv};
-use swarm_rl::config::{ModelConfig, PpoConfig};
+use swarm_rl::config::{ModelConfig, PpoConfig, SwarmClip};
 use swarm_rl::conv::{ConvConfig, ConvSpec, ImageShape};
 use swarm_rl::env::{ActionSpace, Env, EnvSpec};
 use swarm_rl::nn::Activation;
@@ -608,8 +608,19 @@ pub const DEVNET_SHARES: ShareRule = ShareRule {
 pub const DEVNET_CODEC: swarm_chain::codec::UpdateCodec =
     swarm_chain::codec::UpdateCodec::Int8 { chunk: 1024 };
 
+/// The devnet's worker clip: rl's lone clip (0.1) times the root of the tip block's update
+/// count, at most 0.3 (rl's `SwarmClip`). Over 16 seeds in the sim (results/tuning.md,
+/// "A clip that follows the swarm") it cut N = 3's episodes per worker from 1 772 to
+/// 1 447 (1/2.00 of the lone 2 896) and N = 4's from 1 376 to SC_N4, N = 8 unchanged
+/// (its block step sits at `max_step_norm` whatever the clip), and a lone node is exactly
+/// rl's PPO (its blocks hold one update).
+pub const DEVNET_SWARM_CLIP: SwarmClip = SwarmClip {
+    exponent: 0.5,
+    max: 0.3,
+};
+
 /// The devnet's genesis (what the repo's genesis.json holds): rl's tuned arm and PPO
-/// defaults and model, `sqrt_scaled_median` + sgd lr 1 (the share-weighted median, which a
+/// defaults with [`DEVNET_SWARM_CLIP`], and model, `sqrt_scaled_median` + sgd lr 1 (the share-weighted median, which a
 /// Sybil with a minority of the hashing cannot move out of the honest values, times the
 /// root of the effective update count: a lone node is exactly PPO, and N workers move the
 /// model further per block than one, as fast as `sqrt_scaled_mean` honest-only, see
@@ -655,7 +666,10 @@ pub fn devnet_spec(timestamp_ms: u64) -> GenesisSpec {
         codec: DEVNET_CODEC,
         server_optimizer: swarm_chain::state::ServerOptimizer::Sgd { lr: 1.0 },
         arm: ArmConfig::default(),
-        ppo: PpoConfig::default(),
+        ppo: PpoConfig {
+            swarm_clip: Some(DEVNET_SWARM_CLIP),
+            ..PpoConfig::default()
+        },
         bootstrap_peers: Vec::new(),
     }
 }

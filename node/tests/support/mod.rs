@@ -74,6 +74,9 @@ pub fn test_spec(pow_limit: u32) -> GenesisSpec {
     spec.ppo.rollout_steps = 32;
     spec.ppo.minibatch_size = 32;
     spec.ppo.epochs = 2;
+    // The learning bounds of these tests were measured at the fixed clip; devnet3 runs
+    // the devnet's swarm clip.
+    spec.ppo.swarm_clip = None;
     // The raw peers of these tests sign updates without hashing for them; the tests of
     // share weighting (devnet3, shares) put the devnet's rule back.
     spec.shares = None;
