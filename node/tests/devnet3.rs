@@ -61,8 +61,9 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
     let early = support::mean_return(nodes[0].chain(), 1, third).await;
     let late = support::mean_return(nodes[0].chain(), AGREE_HEIGHT - third + 1, AGREE_HEIGHT).await;
     eprintln!("chain mean return: blocks 1..={third}: {early:.3}, last {third} blocks: {late:.3}");
-    // Measured on both gemm paths at the arm's entropy bonus of 0.06 (7 runs): early
-    // 3.0-5.1, late 12.2-20.6, a rise of 8.0-15.5; a rise of 2 keeps every run 6 clear.
+    // Measured on both gemm paths with the devnet's swarm clip (8 runs): early 3.5-7.0,
+    // late 13.4-18.9, a rise of 6.5-14.0 (at the fixed clip, 7 runs: 8.0-15.5); a rise of
+    // 2 keeps every run 4 clear.
     assert!(
         late > early + 2.0,
         "mean return recorded in the chain did not rise: {early:.3} -> {late:.3}"
