@@ -237,7 +237,7 @@ pub fn spawn(
         seq: 0,
         version: 0,
     };
-    let (status_tx, status_rx) = watch::channel(pool.status());
+    let (status_tx, status_rx) = watch::channel(pool.status(None));
     // Weak: the task re-offers parked updates through a handle of its own, which must not
     // keep it alive once every outside handle is gone.
     let readmit = Readmit {
@@ -324,7 +324,7 @@ async fn run(
             },
         }
         status.send_if_modified(|s| {
-            let new = pool.status();
+            let new = pool.status(Some(s));
             let changed = *s != new;
             *s = new;
             changed
@@ -333,7 +333,14 @@ async fn run(
 }
 
 impl Pool {
-    fn status(&self) -> PoolStatus {
+    /// The summary. `prev`, the one last sent, lends its `best_weight` when `version` is
+    /// unchanged (nothing added, removed or retipped since), so a request that changes
+    /// nothing does not weigh the pool again.
+    fn status(&self, prev: Option<&PoolStatus>) -> PoolStatus {
+        let best_weight = match prev {
+            Some(p) if p.version == self.version => p.best_weight,
+            _ => self.best_weight(),
+        };
         PoolStatus {
             tip: self.tip,
             for_tip: self
@@ -342,7 +349,7 @@ impl Pool {
                 .filter_map(|b| self.by_base.get(b))
                 .map(HashSet::len)
                 .sum(),
-            best_weight: self.best_weight(),
+            best_weight,
             count: self.entries.len(),
             bytes: self.bytes,
             version: self.version,
@@ -1096,15 +1103,25 @@ mod tests {
         swarm_chain::share::share_only_header(parent, [1; 32], parent.timestamp_ms + 1).seal()
     }
 
-    /// `key`'s update on `base` carrying two shares on `on`.
+    /// The devnet genesis (share weights on) with a tiny model and `max_updates`.
+    fn weighed_genesis(max_updates: u32) -> Arc<Genesis> {
+        let mut spec = devnet_spec(1_700_000_000_000);
+        spec.hidden = vec![4];
+        spec.max_updates = max_updates;
+        let g = NodeGenesis::from_config(build_config(&spec).unwrap()).unwrap();
+        Arc::new(g.genesis)
+    }
+
+    /// `key`'s update on `base` carrying `n` shares on `on`.
     fn weighed(
         g: &Genesis,
         base: &SealedHeader,
         on: &SealedHeader,
         key: &ed25519_dalek::SigningKey,
+        n: usize,
     ) -> UpdateMsg {
         let pseudonym = key.verifying_key().to_bytes();
-        let shares = swarm_chain::share::mine(g, on, pseudonym, 0..u64::MAX, 2);
+        let shares = swarm_chain::share::mine(g, on, pseudonym, 0..u64::MAX, n);
         UpdateMsg::sign_with(
             UpdateParts {
                 shares,
@@ -1120,13 +1137,7 @@ mod tests {
     /// it no longer weighs, and candidates go heaviest first.
     #[tokio::test]
     async fn under_a_share_rule_weights_count_for_a_block_on_the_tip() {
-        let mut spec = devnet_spec(1_700_000_000_000);
-        spec.hidden = vec![4];
-        let g = Arc::new(
-            NodeGenesis::from_config(build_config(&spec).unwrap())
-                .unwrap()
-                .genesis,
-        );
+        let g = weighed_genesis(swarm_worker::genesis::DEVNET_MAX_UPDATES);
         assert!(g.limits().shares.is_some());
         let h0 = *g.header();
         let h1 = child(&h0);
@@ -1140,21 +1151,9 @@ mod tests {
         let key = || crate::worker::fresh_key().unwrap();
 
         // On the tip h1: shares on h1's parent count in a block on h1.
-        let on_parent = weighed(&g, &h1, &h0, &key());
+        let on_parent = weighed(&g, &h1, &h0, &key(), 2);
         assert!(pool.insert(on_parent.clone()).await.unwrap().is_added());
-        let one = {
-            let k = key();
-            let shares =
-                swarm_chain::share::mine(&g, &h1, k.verifying_key().to_bytes(), 0..u64::MAX, 1);
-            UpdateMsg::sign_with(
-                UpdateParts {
-                    shares,
-                    ..msg(&g, h1.hash(), &k).parts().clone()
-                },
-                g.config().codec,
-                &k,
-            )
-        };
+        let one = weighed(&g, &h1, &h1, &key(), 1);
         assert!(pool.insert(one.clone()).await.unwrap().is_added());
         let order: Vec<MsgId> = pool
             .candidates(h1.hash())
@@ -1170,12 +1169,12 @@ mod tests {
         assert_eq!(pool.get(on_parent.id()).await.unwrap(), None, "evicted");
         assert_eq!(pool.get(one.id()).await.unwrap(), Some(one.clone()));
         // Late, not misbehaving: the same kind of update arriving now is not Reject.
-        let late = weighed(&g, &h1, &h0, &key());
+        let late = weighed(&g, &h1, &h0, &key(), 2);
         let a = pool.insert(late).await.unwrap();
         assert!(matches!(a, Admission::NotForTip), "{a:?}");
         // Shares on h1 still count for an update based on h1.
         assert!(
-            pool.insert(weighed(&g, &h1, &h1, &key()))
+            pool.insert(weighed(&g, &h1, &h1, &key(), 2))
                 .await
                 .unwrap()
                 .is_added()
@@ -1186,14 +1185,7 @@ mod tests {
     /// updates that took the slots first do not hide a heavier one that arrives later.
     #[tokio::test]
     async fn best_weight_is_the_heaviest_block_the_pool_could_fill() {
-        let mut spec = devnet_spec(1_700_000_000_000);
-        spec.hidden = vec![4];
-        spec.max_updates = 2;
-        let g = Arc::new(
-            NodeGenesis::from_config(build_config(&spec).unwrap())
-                .unwrap()
-                .genesis,
-        );
+        let g = weighed_genesis(2);
         let h0 = *g.header();
         let h1 = child(&h0);
         let (_tip_tx, tip_rx) = watch::channel(tip_over(&g, &h1, &[h1, h0]));
@@ -1202,19 +1194,7 @@ mod tests {
         let cfg = MempoolConfig::for_genesis(&g);
         let pool = spawn(Arc::clone(&g), cfg, tip_rx, ev_rx, sup.guard("mempool"));
         let mut status = pool.watch_status();
-        let one_share = |on: &SealedHeader| {
-            let k = crate::worker::fresh_key().unwrap();
-            let shares =
-                swarm_chain::share::mine(&g, on, k.verifying_key().to_bytes(), 0..u64::MAX, 1);
-            UpdateMsg::sign_with(
-                UpdateParts {
-                    shares,
-                    ..msg(&g, h1.hash(), &k).parts().clone()
-                },
-                g.config().codec,
-                &k,
-            )
-        };
+        let key = || crate::worker::fresh_key().unwrap();
         let mut expect = async |held: usize, w: u64| {
             let s = tokio::time::timeout(
                 std::time::Duration::from_secs(5),
@@ -1226,14 +1206,24 @@ mod tests {
         };
         // Two one-share updates fill both slots: weight 2.
         for _ in 0..2 {
-            assert!(pool.insert(one_share(&h1)).await.unwrap().is_added());
+            assert!(
+                pool.insert(weighed(&g, &h1, &h1, &key(), 1))
+                    .await
+                    .unwrap()
+                    .is_added()
+            );
         }
         expect(2, 2).await;
         // A third light one adds nothing (no slot left)...
-        assert!(pool.insert(one_share(&h0)).await.unwrap().is_added());
+        assert!(
+            pool.insert(weighed(&g, &h1, &h0, &key(), 1))
+                .await
+                .unwrap()
+                .is_added()
+        );
         expect(3, 2).await;
         // ...a two-share one displaces a light one: 2 + 1.
-        let heavy = weighed(&g, &h1, &h0, &crate::worker::fresh_key().unwrap());
+        let heavy = weighed(&g, &h1, &h0, &key(), 2);
         assert!(pool.insert(heavy).await.unwrap().is_added());
         expect(4, 3).await;
     }

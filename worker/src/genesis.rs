@@ -611,7 +611,7 @@ pub const DEVNET_CODEC: swarm_chain::codec::UpdateCodec =
 /// The devnet's worker clip: rl's lone clip (0.1) times the root of the tip block's update
 /// count, at most 0.3 (rl's `SwarmClip`). Over 16 seeds in the sim (results/tuning.md,
 /// "A clip that follows the swarm") it cut N = 3's episodes per worker from 1 772 to
-/// 1 447 (1/2.00 of the lone 2 896) and N = 4's from 1 376 to SC_N4, N = 8 unchanged
+/// 1 447 (1/2.00 of the lone 2 896) and N = 4's from 1 376 to 1 275, N = 8 unchanged
 /// (its block step sits at `max_step_norm` whatever the clip), and a lone node is exactly
 /// rl's PPO (its blocks hold one update).
 pub const DEVNET_SWARM_CLIP: SwarmClip = SwarmClip {
@@ -620,8 +620,8 @@ pub const DEVNET_SWARM_CLIP: SwarmClip = SwarmClip {
 };
 
 /// The devnet's genesis (what the repo's genesis.json holds): rl's tuned arm and PPO
-/// defaults with [`DEVNET_SWARM_CLIP`], and model, `sqrt_scaled_median` + sgd lr 1 (the share-weighted median, which a
-/// Sybil with a minority of the hashing cannot move out of the honest values, times the
+/// defaults with [`DEVNET_SWARM_CLIP`], and model, `sqrt_scaled_median` + sgd lr 1 (the
+/// share-weighted median, which a Sybil with a minority of the hashing cannot move out of the honest values, times the
 /// root of the effective update count: a lone node is exactly PPO, and N workers move the
 /// model further per block than one, as fast as `sqrt_scaled_mean` honest-only, see
 /// results/scaled_median.md), a 1 s block interval (rl's default
