@@ -9,7 +9,8 @@
 //! share rule, the key the hash thread mined its shares for, with those shares:
 //! [`crate::shares`]) -> `UpdateMsg::sign` on that tip -> own mempool (the same checks as gossip) -> the updates
 //! topic. The worker does not wait for the block it fed: it trains the next round while
-//! the block is mined, relayed and validated (it waits only after
+//! the block is mined, relayed and validated, from the block its pool would make of the
+//! updates seen so far ([`foresee`]) rather than from the tip plus its own update (it waits only after
 //! `MAX_ROUNDS_AHEAD` rounds without a new tip, or after every update under
 //! `--unlinkable`). The round's key is dropped (zeroized)
 //! right after signing; no key outlives its round.
@@ -92,6 +93,15 @@ struct OwnUpdates(Vec<(MsgId, BlockHash)>);
 impl OwnUpdates {
     fn push(&mut self, id: MsgId, base: BlockHash) {
         self.0.push((id, base));
+    }
+
+    /// Our update on `base`, if one was published.
+    fn on(&self, base: BlockHash) -> Option<MsgId> {
+        self.0
+            .iter()
+            .rev()
+            .find(|(_, b)| *b == base)
+            .map(|(id, _)| *id)
     }
 
     /// Walks the best chain from `new` back to `old` (at most the staleness window),
@@ -210,6 +220,10 @@ struct Progress {
     privacy: Option<Privacy>,
     /// Whether the spent budget was logged (once).
     budget_logged: bool,
+    /// The block this node's pool would make on the tip, once the local model moved onto
+    /// it ([`foresee`]): the pool version it was built from, and its update count (what
+    /// the swarm clip reads).
+    foreseen: Option<(u64, u32)>,
 }
 
 /// The robot's full model and where its private layers are kept.
@@ -254,6 +268,7 @@ fn run(
         peers: 0,
         privacy,
         budget_logged: false,
+        foreseen: None,
     };
     if let Some(dp) = &p.privacy {
         links.metrics.set_privacy(dp.view());
@@ -275,10 +290,9 @@ fn run(
         }
         let validated_before = links.metrics.validate_seconds.get();
         let started = Instant::now();
-        let out = worker.run_round_in(
-            own.model.with_shared(p.local.params()),
-            p.tip.header.update_count,
-        )?;
+        foresee(&mut p, links, rt)?;
+        let block_updates = p.foreseen.map_or(p.tip.header.update_count, |(_, n)| n);
+        let out = worker.run_round_in(own.model.with_shared(p.local.params()), block_updates)?;
         let train = started.elapsed();
         p.round = p.round.saturating_add(1);
         p.local.trained(own.model.trained(out.params));
@@ -387,6 +401,7 @@ fn follow_tip(
     let included = rt.block_on(p.pending.settle(&links.chain, &p.tip, &new_tip))?;
     links.metrics.own_updates_included.add(included);
     p.local.rebase(new_tip.info.hash, new_tip.state.params());
+    p.foreseen = None;
     p.tip = new_tip;
     // For the progress line; asked once a tip, not every round.
     if let Some(net) = &links.net {
@@ -394,6 +409,36 @@ fn follow_tip(
             .block_on(net.peers())
             .map_or(p.peers, |peers| peers.len());
     }
+    Ok(())
+}
+
+/// Once our update on the tip is in the pool, moves the local model onto the block the
+/// pool would make now (`LocalModel::speculate`: our update and every peer's that has
+/// arrived, through the chain's own template), and again whenever the pool changed: the
+/// rounds trained while the block is mined then start from where the swarm is about to be
+/// instead of from the tip plus our own update, and are stale by only what the block
+/// that arrives holds beyond it. In the sim (`--foresight 0.5`, N = 8, 32 seeds) seeing
+/// half the peers' updates took the train-ahead worker from +19.5 % episodes over a
+/// lockstep worker to -3.0 % (results/tuning.md, "Training from the foreseen block").
+fn foresee(p: &mut Progress, links: &WorkerLinks, rt: &Handle) -> Result<(), NodeError> {
+    let base = p.local.base();
+    let Some(own) = p.pending.on(base) else {
+        return Ok(());
+    };
+    let status = links.mempool.status();
+    if status.tip != base || p.foreseen.is_some_and(|(v, _)| v == status.version) {
+        return Ok(());
+    }
+    let candidates = rt.block_on(links.mempool.candidates(base))?;
+    let now = crate::chain_service::now_ms();
+    let Ok(t) = rt.block_on(links.chain.template(base, candidates, now))? else {
+        return Ok(());
+    };
+    if !t.msgs.iter().any(|m| m.id() == own) {
+        return Ok(());
+    }
+    p.local.speculate(t.state.params());
+    p.foreseen = Some((status.version, t.header.update_count));
     Ok(())
 }
 

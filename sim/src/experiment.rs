@@ -33,6 +33,8 @@ pub struct ExperimentConfig {
     pub rounds_per_block: usize,
     /// What a worker does while a block is mined (`NetworkConfig::pipeline`).
     pub pipeline: crate::swarm::Pipeline,
+    /// Train-ahead from the foreseen block (`NetworkConfig::foresight`).
+    pub foresight: Option<f64>,
     /// Share of rounds a worker holds its update back (`NetworkConfig::hold_fraction`).
     pub hold_fraction: f64,
     /// Training threads.
@@ -120,6 +122,7 @@ pub fn run_experiment(
                 late_fraction: cfg.late_fraction,
                 rounds_per_block: cfg.rounds_per_block,
                 pipeline: cfg.pipeline,
+                foresight: cfg.foresight,
                 hold_fraction: cfg.hold_fraction,
                 threads: cfg.threads,
                 dp: cfg.dp,

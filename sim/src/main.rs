@@ -134,6 +134,10 @@ struct ExperimentArgs {
     /// block, from its own model).
     #[arg(long, value_enum, default_value_t = Pipeline::Lockstep)]
     pipeline: Pipeline,
+    /// Train-ahead only: the worker trains its next rounds from the template of its own
+    /// update and the peers' updates it has seen, each seen with this probability.
+    #[arg(long)]
+    foresight: Option<f64>,
     /// Probability that a worker publishes nothing in a round and keeps its progress for
     /// its next update (random publication times).
     #[arg(long, default_value_t = 0.0)]
@@ -475,6 +479,10 @@ struct RunArgs {
     /// block, from its own model).
     #[arg(long, value_enum, default_value_t = Pipeline::Lockstep)]
     pipeline: Pipeline,
+    /// Train-ahead only: the worker trains its next rounds from the template of its own
+    /// update and the peers' updates it has seen, each seen with this probability.
+    #[arg(long)]
+    foresight: Option<f64>,
     /// Probability that a worker publishes nothing in a round and keeps its progress for
     /// its next update (random publication times).
     #[arg(long, default_value_t = 0.0)]
@@ -532,6 +540,7 @@ fn run(args: &RunArgs) -> Result<(), SimError> {
         threads: args.threads,
         rounds_per_block: args.rounds_per_block,
         pipeline: args.pipeline,
+        foresight: args.foresight,
         hold_fraction: args.hold,
         byzantine_miner: miner_config(args.miner_share, &args.miner_attack)?,
         byzantine_compute: args.byzantine_compute,
@@ -628,6 +637,7 @@ fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
         late_fraction: args.late,
         rounds_per_block: args.rounds_per_block,
         pipeline: args.pipeline,
+        foresight: args.foresight,
         hold_fraction: args.hold,
         threads: args.threads,
         dp: dp_noise(args, &g)?,
@@ -651,6 +661,13 @@ fn experiment(args: &ExperimentArgs) -> Result<(), SimError> {
     let note = match args.pipeline {
         Pipeline::Lockstep => note,
         Pipeline::TrainAhead => format!("{note}; trained ahead as the node's worker"),
+    };
+    let note = match args.foresight {
+        Some(q) => format!(
+            "{note}; from the foreseen block ({:.0} % of peers seen)",
+            q * 100.0
+        ),
+        None => note,
     };
     let note = if args.late > 0.0 {
         format!(

@@ -35,7 +35,7 @@ use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::{ChaCha8Rng, ChaCha20Rng};
 use swarm_chain::update::{Pseudonym, UpdateMsg, UpdateParts, UpdateStats};
 use swarm_chain::validate::ChainView;
-use swarm_chain::{BlockHash, ChainId, SealedHeader, build_template};
+use swarm_chain::{BlockHash, ChainError, ChainId, MsgId, SealedHeader, Template, build_template};
 use swarm_rl::arm::{ArmConfig, ArmEnv};
 use swarm_rl::policy::Policy;
 use swarm_rl::round::{EvalStats, RoundOutput, Worker, evaluate};
@@ -95,6 +95,11 @@ pub struct NetworkConfig {
     /// kept out of error feedback (swarm-worker's `privacy`), as the node's `--dp-clip` /
     /// `--dp-noise`.
     pub dp: Option<DpNoise>,
+    /// Under [`Pipeline::TrainAhead`], the worker trains its next rounds from the block its
+    /// node would mine (its own update and each peer's on the tip seen with this
+    /// probability, a template of them: `LocalModel::speculate`) instead of from the tip
+    /// plus its own update. `None`: the plain train-ahead worker.
+    pub foresight: Option<f64>,
     /// Robots that differ: each honest worker's arm is genesis's with its link lengths and
     /// masses drawn from these bands (from a stream of the run seed), and success is
     /// measured on every worker's own arm.
@@ -168,6 +173,7 @@ impl NetworkConfig {
             byzantine_compute: None,
             byzantine_burst: false,
             dp: None,
+            foresight: None,
             arm_spread: None,
         }
     }
@@ -230,6 +236,13 @@ pub struct Swarm {
     /// Under [`Pipeline::TrainAhead`], the rounds trained while the last block was
     /// mined: what the next updates carry (their stats and env steps).
     ahead: Vec<RoundOutput>,
+    /// [`NetworkConfig::foresight`], and the stream that decides what each worker saw.
+    foresight: Option<(f64, ChaCha8Rng)>,
+    /// Each worker's update of this round, if it sent one (whose template it foresees).
+    own_ids: Vec<Option<MsgId>>,
+    /// The update count of the block each worker trains from when it is not the tip (the
+    /// foreseen template's): what its swarm clip reads.
+    foreseen: Vec<Option<u32>>,
     byzantine: Option<(usize, Attack)>,
     byzantine_miner: Option<(f64, MinerAttack)>,
     share_nonces: u64,
@@ -297,6 +310,17 @@ impl Swarm {
                 format!("{} not in [0, 1)", cfg.late_fraction),
             ));
         }
+        if let Some(q) = cfg.foresight {
+            if !(0.0..=1.0).contains(&q) {
+                return Err(SimError::config("foresight", format!("{q} not in [0, 1]")));
+            }
+            if cfg.pipeline != Pipeline::TrainAhead {
+                return Err(SimError::config(
+                    "foresight",
+                    "only for the train-ahead pipeline",
+                ));
+            }
+        }
         if let Some(dp) = cfg.dp {
             check_dp(dp, &genesis)?;
         }
@@ -344,6 +368,11 @@ impl Swarm {
             hold_fraction: cfg.hold_fraction,
             hold_rng: ChaCha8Rng::seed_from_u64(stream(0x686f_6c64)),
             ahead: Vec::new(),
+            foresight: cfg
+                .foresight
+                .map(|q| (q, ChaCha8Rng::seed_from_u64(stream(0x7365_656e)))),
+            own_ids: vec![None; workers.len()],
+            foreseen: vec![None; workers.len()],
             ledger,
             workers,
             byzantine: cfg.byzantine,
@@ -436,11 +465,13 @@ impl Swarm {
         for local in &mut self.locals {
             local.rebase(base, global);
         }
+        self.foreseen.iter_mut().for_each(|b| *b = None);
         let (mut outputs, on_time, late, mut chain_s) = match self.pipeline {
             Pipeline::TrainAhead => {
                 let ahead = std::mem::take(&mut self.ahead);
                 let signing = Instant::now();
                 let (on_time, late) = self.sign_updates(&tip, &ahead);
+                self.foresee(&tip, &on_time, &late)?;
                 (Vec::new(), on_time, late, signing.elapsed().as_secs_f64())
             }
             Pipeline::Lockstep => {
@@ -490,13 +521,16 @@ impl Swarm {
         Ok(r)
     }
 
-    /// One round of every honest worker ([`train_all`]), from the tip's block.
+    /// One round of every honest worker ([`train_all`]), from the tip's block (or the one
+    /// it foresaw).
     fn train_all(&mut self) -> Result<Vec<RoundOutput>, SimError> {
+        let tip = self.ledger.tip().update_count;
+        let counts: Vec<u32> = self.foreseen.iter().map(|b| b.unwrap_or(tip)).collect();
         train_all(
             &mut self.workers,
             &mut self.locals,
             &mut self.own,
-            self.ledger.tip().update_count,
+            &counts,
             self.threads,
         )
     }
@@ -610,6 +644,7 @@ impl Swarm {
         let mut on_time = Vec::with_capacity(outputs.len());
         let mut late = Vec::new();
         let mut published = Vec::with_capacity(outputs.len());
+        self.own_ids.iter_mut().for_each(|id| *id = None);
         for (i, out) in outputs.iter().enumerate() {
             let Some(local) = self.locals.get_mut(i) else {
                 continue;
@@ -635,6 +670,9 @@ impl Swarm {
                 }
             }
             published.push((i, msg.update().to_vec()));
+            if let Some(id) = self.own_ids.get_mut(i) {
+                *id = Some(msg.id());
+            }
             // 3. Some updates miss this block and reach the next.
             if self.late_fraction > 0.0 && self.chance.random_bool(self.late_fraction) {
                 late.push(msg);
@@ -687,23 +725,15 @@ impl Swarm {
         (on_time, late)
     }
 
-    /// Steps 4 and 5: the block template over the waiting and on-time messages (the
-    /// validators' rules, the genesis aggregation and server optimizer), and the block
-    /// joins the ledger as the new tip. What the block did, or `None` when too few updates
-    /// were left (rule 6c dropped some): as a miner would, wait a round for more, everything
-    /// stays a candidate.
-    fn seal_block(
-        &mut self,
+    /// The template on `tip` from `candidates`, ordered as the node's miner offers them:
+    /// the heaviest first (a stable sort: among equals, the first to arrive); without
+    /// share weights, those on the tip first (`mempool::candidates`).
+    fn template(
+        &self,
         tip: &SealedHeader,
-        on_time: Vec<UpdateMsg>,
-        late: Vec<UpdateMsg>,
-    ) -> Result<Option<Sealed>, SimError> {
+        candidates: &mut [UpdateMsg],
+    ) -> Result<Template, ChainError> {
         let base = tip.hash();
-        let mut candidates = std::mem::take(&mut self.pending);
-        candidates.extend(on_time);
-        // The node's miner offers its template the heaviest updates first (a stable sort:
-        // among equals, the first to arrive); without share weights, those on the tip
-        // first (`mempool::candidates`).
         if self.genesis.genesis.limits().shares.is_some() {
             let (g, height) = (&self.genesis.genesis, tip.height.saturating_add(1));
             candidates.sort_by_key(|m| std::cmp::Reverse(swarm_chain::share::weight(g, m, height)));
@@ -718,14 +748,77 @@ impl Swarm {
                 .asert
                 .target_block_ms(),
         );
-        let template = match build_template(
+        build_template(
             &self.genesis.genesis,
             &self.ledger,
             tip,
             self.ledger.tip_state(),
             candidates.iter().cloned(),
             now_ms,
-        ) {
+        )
+    }
+
+    /// [`NetworkConfig::foresight`]: each worker that sent an update this round moves its
+    /// local model onto the template its node would mine from what it has seen: its own
+    /// update first, the updates left from earlier blocks, and each peer's update of this
+    /// round with the foresight's probability.
+    fn foresee(
+        &mut self,
+        tip: &SealedHeader,
+        on_time: &[UpdateMsg],
+        late: &[UpdateMsg],
+    ) -> Result<(), SimError> {
+        let Some((seen, mut rng)) = self.foresight.take() else {
+            return Ok(());
+        };
+        let mut result = Ok(());
+        for i in 0..self.locals.len() {
+            let Some(own) = self.own_ids.get(i).copied().flatten() else {
+                continue;
+            };
+            let round = || on_time.iter().chain(late);
+            let mut view: Vec<UpdateMsg> = round().filter(|m| m.id() == own).cloned().collect();
+            view.extend(self.pending.iter().cloned());
+            for m in round().filter(|m| m.id() != own) {
+                if rng.random_bool(seen) {
+                    view.push(m.clone());
+                }
+            }
+            match self.template(tip, &mut view) {
+                Ok(t) => {
+                    if let Some(local) = self.locals.get_mut(i) {
+                        local.speculate(t.state.params());
+                    }
+                    if let Some(b) = self.foreseen.get_mut(i) {
+                        *b = Some(t.header.update_count);
+                    }
+                }
+                Err(ChainError::TooFewUpdates { .. }) => {}
+                Err(e) => {
+                    result = Err(e.into());
+                    break;
+                }
+            }
+        }
+        self.foresight = Some((seen, rng));
+        result
+    }
+
+    /// Steps 4 and 5: the block template over the waiting and on-time messages (the
+    /// validators' rules, the genesis aggregation and server optimizer), and the block
+    /// joins the ledger as the new tip. What the block did, or `None` when too few updates
+    /// were left (rule 6c dropped some): as a miner would, wait a round for more, everything
+    /// stays a candidate.
+    fn seal_block(
+        &mut self,
+        tip: &SealedHeader,
+        on_time: Vec<UpdateMsg>,
+        late: Vec<UpdateMsg>,
+    ) -> Result<Option<Sealed>, SimError> {
+        let base = tip.hash();
+        let mut candidates = std::mem::take(&mut self.pending);
+        candidates.extend(on_time);
+        let template = match self.template(tip, &mut candidates) {
             Ok(t) => t,
             Err(swarm_chain::ChainError::TooFewUpdates { .. }) => {
                 self.pending = candidates;
@@ -904,13 +997,13 @@ fn report(
 
 /// One round of every worker from its local model, `threads` workers at a time
 /// (contiguous chunks, one scoped thread each), the local model then holding what it
-/// trained; outputs in worker order. `block_updates` is the tip block's update count
-/// (what a swarm-following clip reads).
+/// trained; outputs in worker order. `block_updates` holds, per worker, the update count
+/// of the block it trains from (what a swarm-following clip reads).
 fn train_all(
     workers: &mut [Worker<ArmEnv>],
     locals: &mut [LocalModel],
     own: &mut [OwnModel],
-    block_updates: u32,
+    block_updates: &[u32],
     threads: usize,
 ) -> Result<Vec<RoundOutput>, SimError> {
     let chunk = workers.len().div_ceil(threads).max(1);
@@ -919,13 +1012,15 @@ fn train_all(
             .chunks_mut(chunk)
             .zip(locals.chunks_mut(chunk))
             .zip(own.chunks_mut(chunk))
-            .map(|((ws, ls), os)| {
+            .zip(block_updates.chunks(chunk))
+            .map(|(((ws, ls), os), ns)| {
                 s.spawn(move || {
                     ws.iter_mut()
                         .zip(ls.iter_mut())
                         .zip(os.iter_mut())
-                        .map(|((w, l), o)| {
-                            let out = w.run_round_in(o.with_shared(l.params()), block_updates)?;
+                        .zip(ns)
+                        .map(|(((w, l), o), &n)| {
+                            let out = w.run_round_in(o.with_shared(l.params()), n)?;
                             l.trained(o.trained(out.params.clone()));
                             Ok(out)
                         })

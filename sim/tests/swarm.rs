@@ -213,6 +213,72 @@ fn trained_ahead_updates_are_the_rounds_of_the_last_block_signed_on_the_next_tip
 }
 
 #[test]
+fn a_worker_that_foresees_the_whole_block_trains_as_a_lockstep_one_a_round_later() {
+    let g = tiny(AggregationRule::SqrtScaledMedian);
+    let mut lockstep = Swarm::new(g.clone(), &NetworkConfig::honest(3, 4)).unwrap();
+    let foresee = |q| NetworkConfig {
+        pipeline: Pipeline::TrainAhead,
+        foresight: Some(q),
+        ..NetworkConfig::honest(3, 4)
+    };
+    let mut ahead = Swarm::new(g.clone(), &foresee(1.0)).unwrap();
+    let mut plain = Swarm::new(
+        g.clone(),
+        &NetworkConfig {
+            pipeline: Pipeline::TrainAhead,
+            ..NetworkConfig::honest(3, 4)
+        },
+    )
+    .unwrap();
+    // The first train-ahead round only trains (nothing is signed before it).
+    ahead.round().unwrap();
+    plain.round().unwrap();
+    let mut plain_far = 0.0f32;
+    for height in 1..=4u64 {
+        lockstep.round().unwrap();
+        ahead.round().unwrap();
+        plain.round().unwrap();
+        assert_eq!(ahead.ledger().tip().height, height);
+        // Every round after the first starts from the block it fed, as a lockstep round
+        // starts from the tip: the chains agree bit for bit.
+        assert_eq!(
+            ahead.global_params(),
+            lockstep.global_params(),
+            "block {height}"
+        );
+        plain_far = plain_far.max(max_abs_diff(
+            plain.global_params(),
+            lockstep.global_params(),
+        ));
+    }
+    assert!(
+        plain_far > 0.0,
+        "the plain train-ahead worker trains from elsewhere"
+    );
+
+    // Seeing part of the peers' updates lands in between, and the setting is checked.
+    let mut half = Swarm::new(g.clone(), &foresee(0.5)).unwrap();
+    for _ in 0..5 {
+        half.round().unwrap();
+    }
+    assert_eq!(half.ledger().tip().height, 4);
+    for (bad, cfg) in [
+        ("a probability", foresee(1.5)),
+        ("a probability", foresee(f64::NAN)),
+        (
+            "train-ahead only",
+            NetworkConfig {
+                foresight: Some(0.5),
+                ..NetworkConfig::honest(3, 4)
+            },
+        ),
+    ] {
+        let e = Swarm::new(g.clone(), &cfg).unwrap_err().to_string();
+        assert!(e.contains("foresight"), "{bad}: {e}");
+    }
+}
+
+#[test]
 fn a_held_update_goes_out_with_the_next_one() {
     let g = tiny(AggregationRule::SqrtScaledMean);
     let cfg = NetworkConfig {

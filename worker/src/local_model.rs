@@ -10,6 +10,11 @@
 //!   over: `θ <- P_B' + (θ - reference)`, `reference <- P_B'`. The next update on `B'` is
 //!   then exactly that unsent progress.
 //!
+//! * While the next block is mined, the candidate `C` the node's pool would make (its own
+//!   update among those of the peers that have arrived) can stand in for it
+//!   ([`LocalModel::speculate`]): `θ <- C + (θ - reference)`, `reference <- C`, the base
+//!   unchanged. The rebase on the block that arrives then corrects θ by only `P_B' - C`.
+//!
 //! A lone node (its own update is the block's aggregate, `P_B' = P_B - g`) thus trains as
 //! plain PPO: every rebase is the identity. With peers, rounds trained while the block was
 //! on its way are applied on top of the newer model (one block stale: the staleness
@@ -91,6 +96,24 @@ impl LocalModel {
         global.clone_into(&mut self.reference);
         self.base = base;
         self.sent_on_base = false;
+    }
+
+    /// A block on [`Self::base`] is being mined and `candidate` is the model it would
+    /// make (a template of the updates this node has seen on the base, its own among
+    /// them): carry the unsent progress onto it, as onto a tip, so the next rounds train
+    /// from where the swarm is about to be rather than from the base plus our own update
+    /// alone. The base stays: updates are still expressed against the chain's tip, and
+    /// the [`Self::rebase`] on the block that arrives moves θ by only what the block and
+    /// the candidate differ by. A no-op until an update was sent on the base (the
+    /// candidate holds it; before that the progress is measured against the base's params).
+    pub fn speculate(&mut self, candidate: &[f32]) {
+        if !self.sent_on_base || candidate.len() != self.params.len() {
+            return;
+        }
+        for ((theta, &r), &c) in self.params.iter_mut().zip(&self.reference).zip(candidate) {
+            *theta = c + (*theta - r);
+        }
+        candidate.clone_into(&mut self.reference);
     }
 
     /// Whether the worker has trained as many rounds as it may
@@ -251,6 +274,57 @@ mod tests {
         m.trained(m.params().to_vec());
         let rest = m.pending_update(100.0).unwrap();
         assert!((l2_norm(&rest) - 40.0).abs() < 0.1, "{rest:?}");
+    }
+
+    #[test]
+    fn a_candidate_block_moves_the_next_rounds_and_the_real_block_only_corrects() {
+        let p0 = vec![0.0f32; 2];
+        let mut m = LocalModel::new(hash(0), &p0);
+        m.trained(vec![-1.0, 0.0]);
+        m.speculate(&[5.0, 5.0]);
+        assert_eq!(
+            m.params(),
+            &[-1.0, 0.0],
+            "nothing sent on the base: no candidate"
+        );
+        let g = m.pending_update(100.0).unwrap();
+        m.sent(&g);
+        let other = [1.0f32, 0.0];
+        let p1 = block(&p0, &[&g, &other, &other, &other]);
+        m.speculate(&p1);
+        assert_eq!(m.params(), p1.as_slice(), "trains from the block to come");
+        assert_eq!(m.pending_update(100.0), None, "still one update per base");
+        m.trained(vec![-2.0, -2.0]); // progress (0, -2) from the candidate
+        // The block that arrives holds one update more than the candidate did.
+        let p1_real = block(&p0, &[&g, &other, &other, &other, &other]);
+        m.rebase(hash(1), &p1_real);
+        let expected: Vec<f32> = p1_real
+            .iter()
+            .zip([0.0, -2.0])
+            .map(|(p, d)| p + d)
+            .collect();
+        assert_eq!(m.params(), expected.as_slice());
+        assert_eq!(
+            m.pending_update(100.0).unwrap(),
+            vec![0.0, 2.0],
+            "only our progress"
+        );
+    }
+
+    #[test]
+    fn a_candidate_equal_to_the_block_is_bit_identical_to_waiting_for_it() {
+        let p0 = vec![0.3f32, -0.7, 1.1];
+        let mut m = LocalModel::new(hash(0), &p0);
+        m.trained(vec![0.1, -0.2, 0.9]);
+        let g = m.pending_update(100.0).unwrap();
+        m.sent(&g);
+        let p1 = block(&p0, &[&g, &[0.01, 0.02, -0.03]]);
+        let mut waited = m.clone();
+        m.speculate(&p1);
+        m.rebase(hash(1), &p1);
+        waited.rebase(hash(1), &p1);
+        assert_eq!(m.params(), waited.params());
+        assert_eq!(m.params(), p1.as_slice());
     }
 
     #[test]
