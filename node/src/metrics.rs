@@ -157,8 +157,9 @@ pub struct Metrics {
     pub round_train_seconds: Gauge,
     /// Last round's seconds spent waiting for a new tip.
     pub round_wait_seconds: Gauge,
-    /// Last round's seconds spent signing, admitting and publishing its update and
-    /// rebasing on a new tip (the chain's part of the worker's own time).
+    /// Last round's seconds spent signing, admitting and publishing its update,
+    /// rebasing on a new tip and building the foreseen block (the chain's part of the
+    /// worker's own time).
     pub round_publish_seconds: Gauge,
     /// Last round's seconds spent mining.
     pub round_mine_seconds: Gauge,
@@ -168,14 +169,17 @@ pub struct Metrics {
     pub rounds: Counter,
     /// The local worker's updates found in best-chain blocks (its rounds the chain took).
     pub own_updates_included: Counter,
+    /// Rounds the worker trained from the block its pool foresaw rather than from the tip
+    /// plus its own update (`worker::foresee`).
+    pub rounds_foreseen: Counter,
     /// Seconds the worker trained, over all rounds: `phase_seconds_total{phase="train"}`.
     pub train_seconds: Seconds,
     /// Seconds the worker waited for a new tip, over all rounds (only after training
     /// `MAX_ROUNDS_AHEAD` rounds past its last update, or after every update under
     /// `--unlinkable`: otherwise the worker does not wait for the block it fed).
     pub wait_seconds: Seconds,
-    /// Seconds the worker spent signing, admitting and publishing updates and rebasing,
-    /// over all rounds.
+    /// Seconds the worker spent signing, admitting and publishing updates, rebasing and
+    /// building foreseen blocks, over all rounds.
     pub publish_seconds: Seconds,
     /// Seconds the hash thread searched, cancelled searches included.
     pub mine_seconds: Seconds,
@@ -298,6 +302,7 @@ impl Metrics {
             round_validate_seconds: f.last_round("validate"),
             rounds: Counter::default(),
             own_updates_included: Counter::default(),
+            rounds_foreseen: Counter::default(),
             train_seconds: f.total("train"),
             wait_seconds: f.total("wait"),
             publish_seconds: f.total("publish"),
@@ -401,6 +406,11 @@ impl Metrics {
                 "own_updates_included",
                 "The local worker's updates found in best-chain blocks",
                 &self.own_updates_included,
+            ),
+            (
+                "rounds_foreseen",
+                "Training rounds started from the block the pool foresaw",
+                &self.rounds_foreseen,
             ),
         ] {
             r.register(name, help, c.0.clone());
@@ -566,6 +576,7 @@ mod tests {
             ("peers_wrong_genesis", OpenMetricsType::Counter),
             ("rounds", OpenMetricsType::Counter),
             ("own_updates_included", OpenMetricsType::Counter),
+            ("rounds_foreseen", OpenMetricsType::Counter),
             ("hash_rate", OpenMetricsType::Gauge),
             ("round_seconds", OpenMetricsType::Gauge),
             ("phase_seconds", OpenMetricsType::Counter),

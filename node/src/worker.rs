@@ -289,9 +289,15 @@ fn run(
             wait = wait_started.elapsed();
         }
         let validated_before = links.metrics.validate_seconds.get();
-        let started = Instant::now();
+        // The template is chain work: it counts with the publishing, not the training.
+        let foreseeing = Instant::now();
         foresee(&mut p, links, rt)?;
+        let foresaw = foreseeing.elapsed();
+        let started = Instant::now();
         let block_updates = p.foreseen.map_or(p.tip.header.update_count, |(_, n)| n);
+        if p.foreseen.is_some() {
+            links.metrics.rounds_foreseen.inc();
+        }
         let out = worker.run_round_in(own.model.with_shared(p.local.params()), block_updates)?;
         let train = started.elapsed();
         p.round = p.round.saturating_add(1);
@@ -333,7 +339,7 @@ fn run(
         let times = RoundTimes {
             train,
             wait,
-            publish: publish_started.elapsed(),
+            publish: publish_started.elapsed() + foresaw,
         };
         record_round(&p, &worker, links, &times, stats, validated_before);
     }

@@ -68,6 +68,16 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
         late > early + 2.0,
         "mean return recorded in the chain did not rise: {early:.3} -> {late:.3}"
     );
+    // While a block is mined, the workers train from the block their pool foresees.
+    let (rounds, foreseen) = nodes.iter().fold((0, 0), |(r, f), n| {
+        let m = n.metrics();
+        (r + m.rounds.get(), f + m.rounds_foreseen.get())
+    });
+    eprintln!("rounds {rounds}, of them from a foreseen block {foreseen}");
+    assert!(
+        foreseen > 0,
+        "no round of {rounds} started from a foreseen block"
+    );
     for n in nodes {
         n.shutdown().await;
     }
