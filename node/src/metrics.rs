@@ -590,7 +590,7 @@ mod tests {
                 .unwrap_or_else(|| panic!("{name}"));
             assert_eq!(f.family_type, kind, "{name}");
         }
-        assert_eq!(e.families.len(), 28, "no family besides these (no network)");
+        assert_eq!(e.families.len(), 29, "no family besides these (no network)");
         assert_eq!(e.families[&swarm("phase_seconds")].unit, "seconds");
         assert_eq!(e.families[&swarm("mempool_bytes")].unit, "bytes");
         assert_eq!(value(&e, "swarm_height", &[]), Some(7.0));

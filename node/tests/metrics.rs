@@ -125,6 +125,7 @@ async fn a_running_nodes_metrics_parse_and_agree_with_what_it_did() {
         ("swarm_peers_wrong_genesis", Counter),
         ("swarm_rounds", Counter),
         ("swarm_own_updates_included", Counter),
+        ("swarm_rounds_foreseen", Counter),
         ("swarm_hash_rate", Gauge),
         ("swarm_round_seconds", Gauge),
         ("swarm_phase_seconds", Counter),
