@@ -61,22 +61,24 @@ async fn three_nodes_agree_and_aggregate_each_others_updates() {
     let early = support::mean_return(nodes[0].chain(), 1, third).await;
     let late = support::mean_return(nodes[0].chain(), AGREE_HEIGHT - third + 1, AGREE_HEIGHT).await;
     eprintln!("chain mean return: blocks 1..={third}: {early:.3}, last {third} blocks: {late:.3}");
-    // Measured on both gemm paths with the devnet's swarm clip (8 runs): early 3.5-7.0,
-    // late 13.4-18.9, a rise of 6.5-14.0 (at the fixed clip, 7 runs: 8.0-15.5); a rise of
-    // 2 keeps every run 4 clear.
+    // Measured on both gemm paths with the devnet's swarm clip and the workers training
+    // from the foreseen block (8 runs): early 3.5-9.1, late 12.4-17.2, a rise of 6.5-11.8
+    // (from the tip plus the own update, 8 runs: 6.5-14.0; at the fixed clip, 7 runs:
+    // 8.0-15.5); a rise of 2 keeps every run 4 clear.
     assert!(
         late > early + 2.0,
         "mean return recorded in the chain did not rise: {early:.3} -> {late:.3}"
     );
-    // While a block is mined, the workers train from the block their pool foresees.
+    // While a block is mined, the workers train from the block their pool foresees: 0.90-0.95
+    // of all rounds in 11 runs (the rest are the rounds before an update is sent on a tip).
     let (rounds, foreseen) = nodes.iter().fold((0, 0), |(r, f), n| {
         let m = n.metrics();
         (r + m.rounds.get(), f + m.rounds_foreseen.get())
     });
     eprintln!("rounds {rounds}, of them from a foreseen block {foreseen}");
     assert!(
-        foreseen > 0,
-        "no round of {rounds} started from a foreseen block"
+        foreseen * 2 > rounds,
+        "only {foreseen} of {rounds} rounds started from a foreseen block"
     );
     for n in nodes {
         n.shutdown().await;
