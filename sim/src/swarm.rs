@@ -236,8 +236,10 @@ pub struct Swarm {
     /// Under [`Pipeline::TrainAhead`], the rounds trained while the last block was
     /// mined: what the next updates carry (their stats and env steps).
     ahead: Vec<RoundOutput>,
-    /// [`NetworkConfig::foresight`], and the stream that decides what each worker saw.
-    foresight: Option<(f64, ChaCha8Rng)>,
+    /// [`NetworkConfig::foresight`].
+    foresight: Option<f64>,
+    /// Decides which peers' updates each foreseeing worker saw (its own stream).
+    foresight_rng: ChaCha8Rng,
     /// Each worker's update of this round, if it sent one (whose template it foresees).
     own_ids: Vec<Option<MsgId>>,
     /// The update count of the block each worker trains from when it is not the tip (the
@@ -368,9 +370,8 @@ impl Swarm {
             hold_fraction: cfg.hold_fraction,
             hold_rng: ChaCha8Rng::seed_from_u64(stream(0x686f_6c64)),
             ahead: Vec::new(),
-            foresight: cfg
-                .foresight
-                .map(|q| (q, ChaCha8Rng::seed_from_u64(stream(0x7365_656e)))),
+            foresight: cfg.foresight,
+            foresight_rng: ChaCha8Rng::seed_from_u64(stream(0x7365_656e)),
             own_ids: vec![None; workers.len()],
             foreseen: vec![None; workers.len()],
             ledger,
@@ -768,10 +769,9 @@ impl Swarm {
         on_time: &[UpdateMsg],
         late: &[UpdateMsg],
     ) -> Result<(), SimError> {
-        let Some((seen, mut rng)) = self.foresight.take() else {
+        let Some(seen) = self.foresight else {
             return Ok(());
         };
-        let mut result = Ok(());
         for i in 0..self.locals.len() {
             let Some(own) = self.own_ids.get(i).copied().flatten() else {
                 continue;
@@ -780,7 +780,7 @@ impl Swarm {
             let mut view: Vec<UpdateMsg> = round().filter(|m| m.id() == own).cloned().collect();
             view.extend(self.pending.iter().cloned());
             for m in round().filter(|m| m.id() != own) {
-                if rng.random_bool(seen) {
+                if self.foresight_rng.random_bool(seen) {
                     view.push(m.clone());
                 }
             }
@@ -794,14 +794,10 @@ impl Swarm {
                     }
                 }
                 Err(ChainError::TooFewUpdates { .. }) => {}
-                Err(e) => {
-                    result = Err(e.into());
-                    break;
-                }
+                Err(e) => return Err(e.into()),
             }
         }
-        self.foresight = Some((seen, rng));
-        result
+        Ok(())
     }
 
     /// Steps 4 and 5: the block template over the waiting and on-time messages (the

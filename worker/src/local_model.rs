@@ -89,11 +89,8 @@ impl LocalModel {
         if base == self.base {
             return;
         }
-        for ((theta, &r), &g) in self.params.iter_mut().zip(&self.reference).zip(global) {
-            *theta = g + (*theta - r);
-        }
+        self.carry_onto(global);
         global.clone_into(&mut self.base_params);
-        global.clone_into(&mut self.reference);
         self.base = base;
         self.sent_on_base = false;
     }
@@ -110,10 +107,16 @@ impl LocalModel {
         if !self.sent_on_base || candidate.len() != self.params.len() {
             return;
         }
-        for ((theta, &r), &c) in self.params.iter_mut().zip(&self.reference).zip(candidate) {
-            *theta = c + (*theta - r);
+        self.carry_onto(candidate);
+    }
+
+    /// `θ <- model + (θ - reference)`, `reference <- model`: the progress the chain does
+    /// not hold yet, moved onto `model`.
+    fn carry_onto(&mut self, model: &[f32]) {
+        for ((theta, &r), &m) in self.params.iter_mut().zip(&self.reference).zip(model) {
+            *theta = m + (*theta - r);
         }
-        candidate.clone_into(&mut self.reference);
+        model.clone_into(&mut self.reference);
     }
 
     /// Whether the worker has trained as many rounds as it may
